@@ -1,0 +1,332 @@
+"""Post-processing: heatmap + depth + gesture → contact point, functional finger and wrist pose.
+
+Contact rule (:func:`robust_contact`):
+1. take the N brightest heatmap pixels that have valid depth;
+2. split their depths into layers wherever sorted depths jump by more than
+   ``max(layer_gap_m, layer_gap_rel · depth)``; layers holding less than ``min_layer_fraction``
+   of the pixels (and fewer than 3) are isolated outliers (flying pixels, specks);
+3. keep the nearest remaining layer: a heatmap that spills over an object's edge also covers
+   whatever lies behind it (the published method's failure case: a tool rack behind a
+   button), and the tool being touched is in front;
+4. in 3-D, drop points farther than 3 robust standard deviations (MAD) from the layer's
+   median; the contact is the layer point nearest the heat-weighted centroid, so it always
+   lies on the measured surface.
+
+The surface normal is the smallest principal axis of the valid points in a window around the
+contact pixel (same depth layer), turned towards the camera. The hand orientation and the
+wrist solve are those of :mod:`gaafdex_core.hand.wrist`.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gaafdex_core.capture import RGBDCapture, backproject_pixels, read_image_file
+from gaafdex_core.errors import InputError
+from gaafdex_core.hand.gestures import get_gesture
+from gaafdex_core.hand.model import ACTUATED_JOINTS, FINGERS, InspireHand, load_hand
+from gaafdex_core.hand.wrist import hand_orientation_from_surface, solve_wrist_pose
+from gaafdex_core.taxonomy import check_gesture_id, check_task, gesture_for
+
+SCHEMA_VERSION = 1
+
+
+@dataclass(frozen=True)
+class ContactParams:
+    """Settings of the contact rule (see the module docstring)."""
+
+    top_n: int = 50
+    layer_gap_m: float = 0.015
+    layer_gap_rel: float = 0.03
+    min_layer_fraction: float = 0.1
+    normal_window_px: int = 7
+
+
+@dataclass
+class Contact:
+    """A robust contact: pixel (u, v), camera-frame point and normal, and the pixels used."""
+
+    pixel: tuple[int, int]
+    point_camera: np.ndarray
+    normal_camera: np.ndarray
+    used_pixels: np.ndarray  # K×2 (u, v) of the top-N pixels kept
+    rejected_pixels: np.ndarray  # M×2 of the top-N pixels dropped (background, outliers)
+
+
+@dataclass
+class GraspProposal:
+    """A complete grasp proposal for one capture and task (all frames named in the fields).
+
+    ``T_world_hand`` / ``T_camera_hand`` map hand-frame points (``R_hand_base_link``) into the
+    world / camera frame; ``joints`` are the 6 actuated joint values in radians, by name.
+    """
+
+    capture_id: str
+    task: str
+    tool: str | None
+    gesture_id: int
+    gesture_name: str
+    functional_finger: str
+    joints: dict[str, float]
+    contact_pixel: tuple[int, int]
+    contact_camera: list[float]
+    contact_world: list[float]
+    normal_camera: list[float]
+    normal_world: list[float]
+    T_camera_hand: list[list[float]]
+    T_world_hand: list[list[float]]
+    top_pixels: list[list[int]]
+    gesture_scores: list[float] | None = None
+    model: str | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+    schema_version: int = SCHEMA_VERSION
+
+    def to_json(self) -> dict[str, Any]:
+        """A JSON-ready dict (every array as nested lists)."""
+        out = asdict(self)
+        out["contact_pixel"] = list(self.contact_pixel)
+        return out
+
+    @classmethod
+    def from_json(cls, obj: Mapping[str, Any], *, source: str | None = None) -> GraspProposal:
+        """Read a proposal back from :meth:`to_json`'s form, validating every field."""
+        if not isinstance(obj, Mapping):
+            raise InputError(source, None, "a JSON object", type(obj).__name__)
+        version = obj.get("schema_version")
+        if version != SCHEMA_VERSION:
+            raise InputError(source, "schema_version", f"{SCHEMA_VERSION}", version)
+        names = set(cls.__dataclass_fields__)
+        required = ("capture_id", "task", "gesture_id", "gesture_name", "functional_finger",
+                    "joints", "contact_pixel", "contact_camera", "contact_world",
+                    "normal_camera", "normal_world", "T_camera_hand", "T_world_hand",
+                    "top_pixels")
+        missing = [f for f in required if f not in obj]
+        if missing:
+            raise InputError(source, missing[0], "a value", "the field is missing")
+        check_task(obj["task"], source=source)
+        check_gesture_id(obj["gesture_id"], source=source, field="gesture_id")
+        if obj["functional_finger"] not in FINGERS:
+            raise InputError(source, "functional_finger", f"one of {', '.join(FINGERS)}",
+                             obj["functional_finger"])
+        load_hand().check_actuated(obj["joints"], source=source)
+        for key, shape in (("contact_camera", (3,)), ("contact_world", (3,)),
+                           ("normal_camera", (3,)), ("normal_world", (3,)),
+                           ("T_camera_hand", (4, 4)), ("T_world_hand", (4, 4)),
+                           ("contact_pixel", (2,))):
+            try:
+                arr = np.asarray(obj[key], dtype=np.float64)
+            except (TypeError, ValueError):
+                raise InputError(source, key, f"numbers of shape {shape}", obj[key]) from None
+            if arr.shape != shape or not np.all(np.isfinite(arr)):
+                raise InputError(source, key, f"finite numbers of shape {shape}", obj[key])
+        kwargs = {k: obj[k] for k in names if k in obj}
+        kwargs["contact_pixel"] = tuple(int(x) for x in obj["contact_pixel"])
+        return cls(**kwargs)
+
+    def save(self, path: str | Path) -> None:
+        """Write the proposal as JSON (atomically)."""
+        from gaafdex_core.capture import write_json
+
+        write_json(Path(path), self.to_json())
+
+    @classmethod
+    def load(cls, path: str | Path) -> GraspProposal:
+        """Read a proposal JSON file."""
+        from gaafdex_core.capture import read_json
+
+        return cls.from_json(read_json(Path(path)), source=str(path))
+
+
+# ---------------------------------------------------------------------------- heatmaps
+
+
+def read_heatmap(path: str | Path, *, size: tuple[int, int] | None = None) -> np.ndarray:
+    """A grayscale heatmap image (8 or 16 bit; AGD20K: 0–255) as float32 H×W in [0, 1].
+
+    ``size`` (width, height), when given, is the capture size the heatmap must match.
+    """
+    import cv2
+
+    path = Path(path)
+    image = read_image_file(path, field_name="heatmap", flags=cv2.IMREAD_UNCHANGED)
+    if image.ndim == 3:
+        image = cv2.cvtColor(image[:, :, :3], cv2.COLOR_BGR2GRAY)
+    scale = 65535.0 if image.dtype == np.uint16 else 255.0
+    heat = image.astype(np.float32) / np.float32(scale)
+    if size is not None and (heat.shape[1], heat.shape[0]) != tuple(size):
+        raise InputError(path, "heatmap", f"the capture's size {size[0]}×{size[1]} (W×H)",
+                         f"{heat.shape[1]}×{heat.shape[0]}")
+    return heat
+
+
+def check_heatmap(heatmap: np.ndarray, capture: RGBDCapture, *, source: str | None = None
+                  ) -> np.ndarray:
+    """Validate a heatmap against its capture: H×W like the image, finite, not all zero."""
+    heat = np.asarray(heatmap, dtype=np.float32)
+    if heat.shape != (capture.height, capture.width):
+        raise InputError(source, "heatmap", f"the capture's size {capture.width}×"
+                         f"{capture.height} (W×H)",
+                         f"shape {heat.shape}")
+    if not np.all(np.isfinite(heat)):
+        raise InputError(source, "heatmap", "finite values in [0, 1]", "NaN or infinite values")
+    if not float(heat.max()) > 0.0:
+        raise InputError(source, "heatmap", "some positive heat", "an all-zero heatmap")
+    return heat
+
+
+# ---------------------------------------------------------------------------- contact
+
+
+def _layers(z: np.ndarray, gap_m: float, gap_rel: float) -> np.ndarray:
+    """Layer label per depth value (0 = nearest), split at large jumps of sorted depth."""
+    order = np.argsort(z)
+    zs = z[order]
+    jumps = np.diff(zs) > np.maximum(gap_m, gap_rel * zs[:-1])
+    labels_sorted = np.concatenate([[0], np.cumsum(jumps)])
+    labels = np.empty_like(labels_sorted)
+    labels[order] = labels_sorted
+    return labels
+
+
+def robust_contact(capture: RGBDCapture, heatmap: np.ndarray,
+                   params: ContactParams = ContactParams(), *, source: str | None = None
+                   ) -> Contact:
+    """The contact of a heatmap on a capture, by the rule in the module docstring."""
+    heat = check_heatmap(heatmap, capture, source=source)
+    valid = capture.valid_depth & (heat > 0)
+    if not valid.any():
+        raise InputError(source or capture.source, "depth",
+                         "valid depth under the heatmap's non-zero pixels",
+                         "no valid (finite, positive) depth there")
+    flat = np.flatnonzero(valid)
+    n = min(params.top_n, flat.size)
+    top = flat[np.argpartition(-heat.ravel()[flat], n - 1)[:n]]
+    v, u = np.unravel_index(top, heat.shape)
+    w = heat.ravel()[top].astype(np.float64)
+    pts = backproject_pixels(capture.depth_m, u, v, capture.intrinsics)
+    labels = _layers(pts[:, 2], params.layer_gap_m, params.layer_gap_rel)
+    counts = np.bincount(labels)
+    big = counts >= max(min(3, n), params.min_layer_fraction * n)
+    if not big.any():  # every layer is tiny: take the heaviest one
+        big = counts == counts.max()
+    keep = labels == int(np.flatnonzero(big)[0])
+    kp, kw = pts[keep], w[keep]
+    med = np.median(kp, axis=0)
+    dist = np.linalg.norm(kp - med, axis=1)
+    mad = 1.4826 * np.median(dist) + 1e-4
+    inl = dist <= 3.0 * mad
+    kp, kw, ku, kv = kp[inl], kw[inl], u[keep][inl], v[keep][inl]
+    centroid = (kp * kw[:, None]).sum(0) / kw.sum()
+    i = int(np.argmin(np.linalg.norm(kp - centroid, axis=1)))
+    pixel = (int(ku[i]), int(kv[i]))
+    normal = surface_normal(capture, pixel, kp[i], params)
+    used = np.zeros(n, dtype=bool)
+    used[np.flatnonzero(keep)[inl]] = True
+    return Contact(pixel, kp[i], normal, np.stack([u[used], v[used]], 1),
+                   np.stack([u[~used], v[~used]], 1))
+
+
+def surface_normal(capture: RGBDCapture, pixel: tuple[int, int], point: np.ndarray,
+                   params: ContactParams = ContactParams()) -> np.ndarray:
+    """Unit surface normal (camera frame, facing the camera) at a contact pixel."""
+    u0, v0 = pixel
+    r = params.normal_window_px
+    us, vs = np.meshgrid(np.arange(max(0, u0 - r), min(capture.width, u0 + r + 1)),
+                         np.arange(max(0, v0 - r), min(capture.height, v0 + r + 1)))
+    us, vs = us.ravel(), vs.ravel()
+    ok = np.isfinite(capture.depth_m[vs, us])
+    us, vs = us[ok], vs[ok]
+    pts = backproject_pixels(capture.depth_m, us, vs, capture.intrinsics)
+    gap = max(params.layer_gap_m, params.layer_gap_rel * point[2])
+    pts = pts[np.abs(pts[:, 2] - point[2]) <= gap]
+    view = point / np.linalg.norm(point)
+    if len(pts) < 3:
+        return -view
+    centred = pts - pts.mean(0)
+    _, s, vt = np.linalg.svd(centred, full_matrices=False)
+    if s[1] < 1e-9:  # collinear points: no plane
+        return -view
+    n = vt[-1]
+    return n if np.dot(n, view) < 0 else -n
+
+
+# ---------------------------------------------------------------------------- proposal
+
+
+def resolve_gesture(task: str, tool: str | None, gesture_id: int | None,
+                    *, source: str | None = None) -> int:
+    """The gesture to use: the one given, else the published one for (task, tool)."""
+    if gesture_id is not None:
+        return check_gesture_id(gesture_id, source=source)
+    if tool is None:
+        raise InputError(source, "gesture", "a gesture id (the capture names no tool, so the "
+                         "task alone does not fix one)", None)
+    gid = gesture_for(task, tool)
+    if gid is None:
+        raise InputError(source, "gesture", f"a gesture id ({task} {tool} is not one of FAH's "
+                         "task–tool pairs)", None)
+    return gid
+
+
+def propose_grasp(
+    capture: RGBDCapture,
+    heatmap: np.ndarray,
+    task: str,
+    *,
+    gesture_id: int | None = None,
+    finger: str | None = None,
+    joints: Mapping[str, float] | None = None,
+    R_world_hand: np.ndarray | None = None,
+    hand: InspireHand | None = None,
+    params: ContactParams = ContactParams(),
+    gesture_scores: list[float] | None = None,
+    model: str | None = None,
+    source: str | None = None,
+) -> GraspProposal:
+    """A :class:`GraspProposal` from a capture, a heatmap (H×W, [0, 1]) and a task.
+
+    ``gesture_id`` defaults to the published one for the capture's tool; ``finger`` to the
+    gesture's functional finger; ``joints`` to the gesture's joint values; ``R_world_hand``
+    to the surface rule of :mod:`gaafdex_core.hand.wrist`.
+    """
+    check_task(task, source=source)
+    hand = hand or load_hand()
+    gid = resolve_gesture(task, capture.tool, gesture_id, source=source)
+    gesture = get_gesture(gid)
+    finger = finger or gesture.functional_finger
+    if finger not in FINGERS:
+        raise InputError(source, "finger", f"one of {', '.join(FINGERS)}", finger)
+    q = hand.check_actuated(joints if joints is not None else gesture.joints, source=source)
+    contact = robust_contact(capture, heatmap, params, source=source)
+    T_wc = capture.T_world_camera
+    R_wc = T_wc[:3, :3]
+    p_world = R_wc @ contact.point_camera + T_wc[:3, 3]
+    n_world = R_wc @ contact.normal_camera
+    if R_world_hand is None:
+        ray_world = R_wc @ (contact.point_camera / np.linalg.norm(contact.point_camera))
+        up_world = R_wc @ np.array([0.0, -1.0, 0.0])
+        R_world_hand = hand_orientation_from_surface(hand, q, finger, n_world, ray_world,
+                                                     fallback_up=up_world)
+    T_world_hand = solve_wrist_pose(hand, q, finger, p_world, R_world_hand)
+    T_camera_hand = np.linalg.inv(T_wc) @ T_world_hand
+    return GraspProposal(
+        capture_id=capture.capture_id, task=task, tool=capture.tool, gesture_id=gid,
+        gesture_name=gesture.name, functional_finger=finger,
+        joints={name: float(q[name]) for name in ACTUATED_JOINTS},
+        contact_pixel=contact.pixel, contact_camera=contact.point_camera.tolist(),
+        contact_world=p_world.tolist(), normal_camera=contact.normal_camera.tolist(),
+        normal_world=n_world.tolist(), T_camera_hand=T_camera_hand.tolist(),
+        T_world_hand=T_world_hand.tolist(), top_pixels=contact.used_pixels.tolist(),
+        gesture_scores=gesture_scores, model=model,
+    )
+
+
+def proposal_json(proposal: GraspProposal) -> str:
+    """The proposal as indented JSON text."""
+    return json.dumps(proposal.to_json(), indent=2)

@@ -1,0 +1,89 @@
+"""The wrist solve: the hand pose that puts a chosen fingertip of a gesture on a contact point.
+
+The published relation P_we = R (P_e − P_f) + P_wf, done with the full kinematics of every
+finger (thumb yaw included): given the hand orientation R and the gesture's joint values,
+forward kinematics gives the functional tip in the hand frame, p_tip, and the hand origin is
+placed at ``contact − R p_tip``, so the tip lands exactly on the contact.
+
+Default orientation rule (:func:`hand_orientation_from_surface`):
+1. the direction in which the functional fingertip moves as its finger closes (its pressing
+   direction, from the kinematics) points into the surface, along −n, where n is the
+   surface normal at the contact, oriented towards the camera;
+2. about that axis, the hand is turned so that the direction from the hand's root to the
+   fingertip, projected on the tangent plane, follows the viewing ray projected on that
+   plane: the hand reaches in from the camera's side, where the robot usually stands;
+3. where the viewing ray is parallel to n, ``fallback_up`` (default: the frame's −y, "up" in
+   an OpenCV camera) takes its place; where that is parallel too, any tangent is used.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+from gaafdex_core.hand.model import TIP_LINKS, InspireHand
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v)
+
+
+def _tangent(d: np.ndarray, n: np.ndarray) -> np.ndarray | None:
+    t = d - np.dot(d, n) * n
+    norm = np.linalg.norm(t)
+    return None if norm < 1e-6 else t / norm
+
+
+def hand_orientation_from_surface(
+    hand: InspireHand,
+    joints: Mapping[str, float],
+    finger: str,
+    normal: np.ndarray,
+    view_ray: np.ndarray,
+    *,
+    fallback_up: tuple[float, float, float] | np.ndarray = (0.0, -1.0, 0.0),
+) -> np.ndarray:
+    """``R_frame_hand`` (3×3) by the default rule in the module docstring.
+
+    ``normal`` and ``view_ray`` (camera → contact) are given in the same frame, which is the
+    frame of the returned rotation.
+    """
+    n = _unit(np.asarray(normal, dtype=np.float64))
+    press_hand = hand.closing_direction(joints, finger)
+    tip_hand = hand.link_poses(joints)[TIP_LINKS[finger]][:3, 3]
+    reach_hand = _tangent(tip_hand, press_hand)
+    if reach_hand is None:  # tip on the pressing axis through the root: use the finger axis
+        reach_hand = _tangent(np.array([0.0, -1.0, 0.0]), press_hand)
+    assert reach_hand is not None, "the hand's finger axis should not be its pressing axis"
+    target_press = -n
+    target_reach = _tangent(np.asarray(view_ray, dtype=np.float64), n)
+    if target_reach is None:
+        target_reach = _tangent(np.asarray(fallback_up, dtype=np.float64), n)
+    if target_reach is None:
+        target_reach = _tangent(np.array([1.0, 0.0, 0.0]), n)
+        if target_reach is None:
+            target_reach = _tangent(np.array([0.0, 1.0, 0.0]), n)
+    B_hand = np.stack([press_hand, reach_hand, np.cross(press_hand, reach_hand)], axis=1)
+    B_target = np.stack([target_press, target_reach, np.cross(target_press, target_reach)],
+                        axis=1)
+    return B_target @ B_hand.T
+
+
+def solve_wrist_pose(
+    hand: InspireHand,
+    joints: Mapping[str, float],
+    finger: str,
+    contact: np.ndarray,
+    R_frame_hand: np.ndarray,
+) -> np.ndarray:
+    """``T_frame_hand`` (4×4) with rotation ``R_frame_hand`` whose ``finger`` tip lies on
+    ``contact`` (a point in the same frame) when the hand takes ``joints``.
+    """
+    R = np.asarray(R_frame_hand, dtype=np.float64)
+    assert R.shape == (3, 3), "R_frame_hand should be 3×3"
+    tip_hand = hand.link_poses(joints)[TIP_LINKS[finger]][:3, 3]
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = np.asarray(contact, dtype=np.float64) - R @ tip_hand
+    return T

@@ -1,0 +1,10 @@
+#!/usr/bin/env bash
+# Sets everything up, then runs the linter and the whole test suite.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup.sh
+if [ -z "${GAAFDEX_SHARED:-}" ] && [ -d ../shared/reference ]; then
+  export GAAFDEX_SHARED=../shared
+fi
+.venv/bin/ruff check .
+exec .venv/bin/python -m pytest "$@"

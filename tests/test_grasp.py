@@ -1,0 +1,124 @@
+import cv2
+import numpy as np
+import pytest
+
+from gaafdex_core.capture import import_capture, project_points, transform_points
+from gaafdex_core.errors import InputError
+from gaafdex_core.grasp import ContactParams, GraspProposal, propose_grasp, robust_contact
+from gaafdex_core.hand import FINGERS, TIP_LINKS, default_gestures, load_hand
+
+
+def gaussian_heat(shape, u, v, sigma):
+    yy, xx = np.mgrid[0:shape[0], 0:shape[1]]
+    return np.exp(-((xx - u) ** 2 + (yy - v) ** 2) / (2 * sigma**2)).astype(np.float32)
+
+
+def tip_in_frame(proposal, frame="world"):
+    hand = load_hand()
+    T = np.asarray(proposal.T_world_hand if frame == "world" else proposal.T_camera_hand)
+    return (T @ hand.link_poses(proposal.joints)[TIP_LINKS[proposal.functional_finger]])[:3, 3]
+
+
+@pytest.mark.parametrize("name", ["blue_mug", "red_mug", "white_mug", "mustard"])
+def test_contact_on_real_objects(shared, name):
+    src = shared / "reference/rgbd/6dofgraspnet" / f"{name}.npz"
+    cap = import_capture(src)
+    obj = np.load(src)["smoothed_object_pc"].astype(np.float64)
+    uv = np.round(project_points(obj, cap.intrinsics)).astype(int)
+    ok = (uv[:, 0] >= 0) & (uv[:, 0] < cap.width) & (uv[:, 1] >= 0) & (uv[:, 1] < cap.height)
+    heat = np.zeros((cap.height, cap.width), np.float32)
+    heat[uv[ok, 1], uv[ok, 0]] = 1.0
+    heat = cv2.GaussianBlur(heat, (0, 0), 6)
+    heat /= heat.max()
+    p = propose_grasp(cap, heat, "hold", gesture_id=6)
+    c = np.asarray(p.contact_camera)
+    assert np.min(np.linalg.norm(obj - c, axis=1)) < 0.005
+    assert np.linalg.norm(tip_in_frame(p, "camera") - c) < 0.0005
+    n = np.asarray(p.normal_camera)
+    assert np.dot(n, c) < 0  # the normal faces the camera
+
+
+def test_contact_ignores_background_behind_a_thin_edge(capture_factory):
+    depth = np.full((120, 160), 1.5, np.float32)  # far wall
+    depth[:, 80:84] = 0.5  # a thin handle, 4 px wide
+    cap = capture_factory(width=160, height=120, depth=depth)
+    heat = gaussian_heat(depth.shape, 84.5, 60, 4.0)  # centred just off the edge
+    contact = robust_contact(cap, heat)
+    assert 80 <= contact.pixel[0] <= 83
+    assert contact.point_camera[2] == pytest.approx(0.5, abs=1e-6)
+    assert len(contact.rejected_pixels) > len(contact.used_pixels)  # most heat was on the wall
+
+
+def test_contact_ignores_flying_pixels(capture_factory):
+    depth = np.full((120, 160), 0.8, np.float32)
+    depth[60, 80] = depth[61, 81] = 0.3  # specks in front, at the heat peak
+    cap = capture_factory(width=160, height=120, depth=depth)
+    contact = robust_contact(cap, gaussian_heat(depth.shape, 80, 60, 5.0),
+                             ContactParams(top_n=60))
+    assert contact.point_camera[2] == pytest.approx(0.8, abs=1e-6)
+
+
+def test_tilted_plane_normal(capture_factory):
+    yy, xx = np.mgrid[0:120, 0:160].astype(np.float32)
+    n_true = np.array([0.3, 0.0, -1.0]) / np.linalg.norm([0.3, 0.0, -1.0])
+    # plane n·p = d: z = d / (n·ray) for each pixel ray
+    cap0 = capture_factory(width=160, height=120)
+    K = cap0.intrinsics
+    rays = np.stack([(xx - K.cx) / K.fx, (yy - K.cy) / K.fy, np.ones_like(xx)], -1)
+    z = (-0.7) / (rays @ n_true)
+    cap = capture_factory(width=160, height=120, depth=z.astype(np.float32))
+    contact = robust_contact(cap, gaussian_heat(z.shape, 70, 50, 4.0))
+    assert np.dot(contact.normal_camera, n_true) > 0.999
+
+
+@pytest.mark.parametrize("gid", range(14))
+def test_wrist_puts_each_finger_on_the_contact(capture_factory, gid):
+    T = np.eye(4)
+    T[:3, :3] = [[1, 0, 0], [0, 0, 1], [0, -1, 0]]
+    T[:3, 3] = [0.2, -0.5, 0.4]
+    cap = capture_factory(width=160, height=120, depth=0.6, T_world_camera=T)
+    heat = gaussian_heat((120, 160), 90, 50, 4.0)
+    hand = load_hand()
+    for finger in FINGERS:
+        p = propose_grasp(cap, heat, "hold", gesture_id=gid, finger=finger)
+        contact = np.asarray(p.contact_world)
+        assert np.linalg.norm(tip_in_frame(p) - contact) < 5e-4
+        assert np.allclose(contact, transform_points(T, np.asarray(p.contact_camera)[None])[0])
+        # the pressing direction of the finger points into the surface
+        R = np.asarray(p.T_world_hand)[:3, :3]
+        press = R @ hand.closing_direction(p.joints, finger)
+        assert np.dot(press, np.asarray(p.normal_world)) == pytest.approx(-1.0, abs=1e-6)
+        assert p.joints == default_gestures()[gid].joints
+
+
+def test_given_orientation_is_kept(capture_factory):
+    cap = capture_factory(width=160, height=120, depth=0.6, tool="drill")
+    theta = 0.7
+    R = np.array([[np.cos(theta), -np.sin(theta), 0], [np.sin(theta), np.cos(theta), 0],
+                  [0, 0, 1]])
+    p = propose_grasp(cap, gaussian_heat((120, 160), 80, 60, 3.0), "press", R_world_hand=R)
+    assert p.gesture_id == 0 and p.functional_finger == "index"  # press drill → trigger
+    assert np.allclose(np.asarray(p.T_world_hand)[:3, :3], R)
+    assert np.linalg.norm(tip_in_frame(p) - np.asarray(p.contact_world)) < 5e-4
+
+
+def test_proposal_json_round_trip(tmp_path, capture_factory):
+    cap = capture_factory(width=160, height=120, depth=0.6, tool="kettle")
+    p = propose_grasp(cap, gaussian_heat((120, 160), 80, 60, 3.0), "click")
+    assert p.gesture_id == 9
+    p.save(tmp_path / "p.json")
+    back = GraspProposal.load(tmp_path / "p.json")
+    assert back == p
+    data = p.to_json()
+    data["T_world_hand"] = [[1, 0], [0, 1]]
+    with pytest.raises(InputError, match="T_world_hand"):
+        GraspProposal.from_json(data, source="x.json")
+
+
+def test_gesture_needs_a_tool_or_an_id(capture_factory):
+    cap = capture_factory(width=160, height=120, depth=0.6)
+    with pytest.raises(InputError, match="names no tool"):
+        propose_grasp(cap, gaussian_heat((120, 160), 80, 60, 3.0), "hold")
+    cap_kettle = capture_factory(width=160, height=120, depth=0.6, tool="kettle")
+    with pytest.raises(InputError, match="not one of FAH's task–tool pairs"):
+        propose_grasp(cap_kettle, gaussian_heat((120, 160), 80, 60, 3.0), "grip")
