@@ -87,16 +87,16 @@ def main() -> None:
             rows.append(("back-projection + 5 mm voxel, numpy", size,
                          median_ms(lambda c=cap: point_cloud(c, voxel_m=0.005), 10)))
             rows.append(("5 mm voxel alone, Open3D", size, median_ms(open3d_voxel(cap), 10)))
-    scene = REPO / "sample_scenes" / "cup_table"
+    scene = REPO / "sample_scenes" / "drill_press_hold"
     cap = load_capture_folder(scene)
-    heat = read_heatmap(scene / "heatmap_hold.png", size=(cap.width, cap.height))
+    heat = read_heatmap(scene / "gt_press.png", size=(cap.width, cap.height))
     hand = load_hand()
-    rows.append(("propose (contact + normal + wrist)", "640×480",
-                 median_ms(lambda: propose_grasp(cap, heat, "hold", hand=hand), 50)))
-    print(f"{'operation':42s} {'size':>9s} {'median ms':>10s}")
-    print("-" * 63)
+    rows.append(("propose (contact, normal, orientation, wrist)", "640×480",
+                 median_ms(lambda: propose_grasp(cap, heat, "press", hand=hand), 50)))
+    print(f"{'operation':46s} {'size':>9s} {'median ms':>10s}")
+    print("-" * 67)
     for name, size, ms in rows:
-        print(f"{name:42s} {size:>9s} {ms:10.2f}")
+        print(f"{name:46s} {size:>9s} {ms:10.2f}")
 
 
 if __name__ == "__main__":

@@ -245,6 +245,23 @@ def write_png(path: Path, image: np.ndarray) -> None:
     _atomic_write_bytes(Path(path), buf.tobytes())
 
 
+def write_jpeg(path: Path, image: np.ndarray, *, quality: int = 92) -> None:
+    """Write an RGB image as JPEG atomically."""
+    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(image, cv2.COLOR_RGB2BGR),
+                           [cv2.IMWRITE_JPEG_QUALITY, quality])
+    if not ok:
+        raise OSError(f"{path}: OpenCV could not encode the image")
+    _atomic_write_bytes(Path(path), buf.tobytes())
+
+
+def write_image(path: Path, image: np.ndarray) -> None:
+    """Write an image as JPEG (``.jpg``/``.jpeg``) or PNG (anything else), atomically."""
+    if Path(path).suffix.lower() in (".jpg", ".jpeg"):
+        write_jpeg(path, image)
+    else:
+        write_png(path, image)
+
+
 def write_json(path: Path, obj: Any) -> None:
     """Write JSON atomically (temporary file, fsync, rename)."""
     _atomic_write_bytes(Path(path), (json.dumps(obj, indent=2) + "\n").encode())

@@ -176,6 +176,37 @@ def cmd_propose(args: argparse.Namespace) -> int:
     return 0
 
 
+# ---------------------------------------------------------------------------- synth
+
+
+def cmd_synth_dataset(args: argparse.Namespace) -> int:
+    from gaafdex_core.data.synth.dataset import generate_dataset, parse_pairs
+
+    manifest = generate_dataset(Path(args.out), per_pair=args.per_pair, seed=args.seed,
+                                pairs=parse_pairs(args.pairs), workers=args.workers,
+                                progress=not args.quiet)
+    print(f"wrote {manifest['images']} images for {len(manifest['pairs'])} task–tool pairs "
+          f"to {args.out}")
+    return 0
+
+
+def cmd_synth_preview(args: argparse.Namespace) -> int:
+    from gaafdex_core.capture import write_image
+    from gaafdex_core.data.synth.dataset import preview_sheet
+
+    write_image(Path(args.out), preview_sheet(Path(args.dataset)))
+    print(f"wrote {args.out}")
+    return 0
+
+
+def cmd_synth_scenes(args: argparse.Namespace) -> int:
+    from gaafdex_core.data.synth.dataset import generate_scenes
+
+    folders = generate_scenes(Path(args.out), seed=args.seed)
+    print(f"wrote {len(folders)} captures to {args.out}")
+    return 0
+
+
 # ---------------------------------------------------------------------------- parser
 
 
@@ -216,6 +247,26 @@ def build_parser() -> argparse.ArgumentParser:
     ges.add_argument("--render", metavar="FILE.png", help="write a contact sheet of all 14")
     ges.add_argument("--json", action="store_true")
     ges.set_defaults(func=cmd_gestures)
+
+    syn = sub.add_parser("synth", help="synthetic FAH-style data with known ground truth")
+    syn_sub = syn.add_subparsers(dest="synth_command", required=True)
+    ds = syn_sub.add_parser("dataset", help="write an FAH/AGD20K-layout dataset")
+    ds.add_argument("--out", required=True)
+    ds.add_argument("--per-pair", type=int, default=40,
+                    help="exocentric and egocentric images per task–tool pair (test: half)")
+    ds.add_argument("--seed", type=int, default=0)
+    ds.add_argument("--pairs", nargs="*", metavar="TASK/TOOL", help="only these pairs")
+    ds.add_argument("--workers", type=int, help="processes (default: up to 2)")
+    ds.add_argument("--quiet", action="store_true", help="no progress bar")
+    ds.set_defaults(func=cmd_synth_dataset)
+    pv = syn_sub.add_parser("preview", help="a contact sheet of a synthetic dataset")
+    pv.add_argument("dataset")
+    pv.add_argument("--out", required=True, metavar="FILE.png|FILE.jpg")
+    pv.set_defaults(func=cmd_synth_preview)
+    sc = syn_sub.add_parser("scenes", help="write the RGB-D sample scenes")
+    sc.add_argument("--out", required=True)
+    sc.add_argument("--seed", type=int, default=0)
+    sc.set_defaults(func=cmd_synth_scenes)
 
     pro = sub.add_parser("propose", help="a grasp proposal from a capture and a heatmap")
     pro.add_argument("capture", help="capture folder or any importable source")

@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -31,7 +32,7 @@ from gaafdex_core.capture import RGBDCapture, backproject_pixels, read_image_fil
 from gaafdex_core.errors import InputError
 from gaafdex_core.hand.gestures import get_gesture
 from gaafdex_core.hand.model import ACTUATED_JOINTS, FINGERS, InspireHand, load_hand
-from gaafdex_core.hand.wrist import hand_orientation_from_surface, solve_wrist_pose
+from gaafdex_core.hand.wrist import solve_wrist_pose
 from gaafdex_core.taxonomy import check_gesture_id, check_task, gesture_for
 
 SCHEMA_VERSION = 1
@@ -256,6 +257,62 @@ def surface_normal(capture: RGBDCapture, pixel: tuple[int, int], point: np.ndarr
     return n if np.dot(n, view) < 0 else -n
 
 
+# ---------------------------------------------------------------------------- orientation
+
+
+def _hidden_depth(capture: RGBDCapture, pts_camera: np.ndarray, margin_m: float) -> np.ndarray:
+    """Per point (…×3, camera frame): how far beyond ``margin_m`` it lies behind the surface
+    the camera sees at its pixel (0 where it is in front, or nothing is known there).
+    """
+    K = capture.intrinsics
+    z = pts_camera[..., 2]
+    safe = np.where(z > 1e-3, z, 1.0)
+    u = np.round(K.fx * pts_camera[..., 0] / safe + K.cx).astype(np.int64)
+    v = np.round(K.fy * pts_camera[..., 1] / safe + K.cy).astype(np.int64)
+    inside = (z > 1e-3) & (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
+    observed = np.full(z.shape, np.nan, dtype=np.float64)
+    observed[inside] = capture.depth_m[v[inside], u[inside]]
+    behind = np.nan_to_num(z - observed, nan=0.0) - margin_m
+    return np.clip(behind, 0.0, 0.2)
+
+
+def choose_hand_orientation(capture: RGBDCapture, hand: InspireHand,
+                            joints: Mapping[str, float], finger: str,
+                            contact_camera: np.ndarray, normal_camera: np.ndarray,
+                            *, hidden_margin_m: float = 0.02) -> np.ndarray:
+    """``R_camera_hand`` for a contact: the rule of :mod:`gaafdex_core.hand.wrist` unless the
+    hand would then sit inside or under what the camera sees.
+
+    Candidates around the rule (:func:`~gaafdex_core.hand.wrist.orientation_candidates`)
+    are scored by how far the hand's surface points lie more than ``hidden_margin_m``
+    behind the observed depth (a hand under the table or through the tool), then by how far
+    they depart from the rule; the lowest score wins.
+    """
+    from gaafdex_core.hand.wrist import orientation_candidates
+
+    Rs, prior = orientation_candidates(hand, joints, finger, normal_camera,
+                                       contact_camera / np.linalg.norm(contact_camera))
+    pts = _hand_sample_points(hand, joints)
+    tip = hand.link_poses(joints)[f"R_{finger}_tip"][:3, 3]
+    t = contact_camera[None] - Rs @ tip
+    pts_cam = np.swapaxes(Rs @ pts.T, 1, 2) + t[:, None, :]
+    hidden = _hidden_depth(capture, pts_cam, hidden_margin_m).mean(axis=1)
+    return Rs[int(np.argmin(100.0 * hidden + prior))]
+
+
+@lru_cache(maxsize=64)
+def _hand_points_cached(urdf: str, joints_key: tuple[tuple[str, float], ...]) -> np.ndarray:
+    from gaafdex_core.render import hand_parts, surface_samples
+
+    return surface_samples(hand_parts(load_hand(Path(urdf)), dict(joints_key)), 300)
+
+
+def _hand_sample_points(hand: InspireHand, joints: Mapping[str, float]) -> np.ndarray:
+    """300 points spread over the hand's surface, hand frame (cached per pose)."""
+    key = tuple(sorted((k, round(float(v), 6)) for k, v in joints.items()))
+    return _hand_points_cached(str(hand.urdf_path), key)
+
+
 # ---------------------------------------------------------------------------- proposal
 
 
@@ -309,10 +366,9 @@ def propose_grasp(
     p_world = R_wc @ contact.point_camera + T_wc[:3, 3]
     n_world = R_wc @ contact.normal_camera
     if R_world_hand is None:
-        ray_world = R_wc @ (contact.point_camera / np.linalg.norm(contact.point_camera))
-        up_world = R_wc @ np.array([0.0, -1.0, 0.0])
-        R_world_hand = hand_orientation_from_surface(hand, q, finger, n_world, ray_world,
-                                                     fallback_up=up_world)
+        R_world_hand = R_wc @ choose_hand_orientation(capture, hand, q, finger,
+                                                      contact.point_camera,
+                                                      contact.normal_camera)
     T_world_hand = solve_wrist_pose(hand, q, finger, p_world, R_world_hand)
     T_camera_hand = np.linalg.inv(T_wc) @ T_world_hand
     return GraspProposal(

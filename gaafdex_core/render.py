@@ -8,12 +8,41 @@ hand's URDF primitives as triangle meshes, posed by forward kinematics.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
 from gaafdex_core.capture import CameraIntrinsics
 from gaafdex_core.hand.model import InspireHand
+
+TEXTURES = ("plain", "stripes", "checker", "speckle")
+
+
+@dataclass(frozen=True)
+class Texture:
+    """A procedural texture: albedo × (1 − strength · pattern(p / scale)), where p is the hit
+    point in the part's own frame (``T_part_frame`` maps the mesh's frame into it), so the
+    pattern sticks to the part as it moves.
+    """
+
+    kind: str = "plain"
+    scale: float = 0.01
+    strength: float = 0.3
+    T_part_frame: np.ndarray = field(default_factory=lambda: np.eye(4))
+
+    def pattern(self, p_frame: np.ndarray) -> np.ndarray:
+        """Pattern values in [0, 1] at N×3 points given in the mesh's frame."""
+        p = (p_frame @ self.T_part_frame[:3, :3].T + self.T_part_frame[:3, 3]) / self.scale
+        if self.kind == "stripes":
+            return 0.5 + 0.5 * np.sin(2 * np.pi * p[:, 0])
+        if self.kind == "checker":
+            return (np.floor(p).astype(np.int64).sum(axis=1) % 2).astype(np.float64)
+        if self.kind == "speckle":
+            cell = np.floor(p * 2).astype(np.int64)
+            h = (cell[:, 0] * 73856093) ^ (cell[:, 1] * 19349663) ^ (cell[:, 2] * 83492791)
+            return ((h % 1009) / 1008.0) ** 2
+        return np.zeros(len(p))
 
 
 @dataclass
@@ -24,28 +53,34 @@ class MeshPart:
     vertices: np.ndarray
     triangles: np.ndarray
     rgb: tuple[float, float, float]
+    texture: Texture | None = None
 
     def transformed(self, T: np.ndarray) -> MeshPart:
         """The same part with its vertices mapped through the 4×4 transform ``T``."""
         v = self.vertices @ T[:3, :3].T + T[:3, 3]
-        return MeshPart(self.name, v, self.triangles, self.rgb)
+        tex = self.texture
+        if tex is not None:
+            tex = Texture(tex.kind, tex.scale, tex.strength, tex.T_part_frame @ np.linalg.inv(T))
+        return MeshPart(self.name, v, self.triangles, self.rgb, tex)
 
 
 @dataclass
 class Render:
     """What one render returns: ``color`` H×W×3 uint8, ``depth_m`` H×W float32 (NaN = miss),
-    ``part`` H×W int32 (index into the parts, −1 = background), ``normal`` H×W×3 (camera).
+    ``part`` H×W int32 (index into the parts, −1 = background), ``normal`` H×W×3 (camera),
+    ``points_world`` H×W×3 hit points (NaN = miss).
     """
 
     color: np.ndarray
     depth_m: np.ndarray
     part: np.ndarray
     normal: np.ndarray
+    points_world: np.ndarray
 
 
 def primitive_mesh(kind: str, size: Sequence[float], *, resolution: int = 20
                    ) -> tuple[np.ndarray, np.ndarray]:
-    """Vertices and triangles of a URDF primitive centred at its origin (cylinder along z)."""
+    """Vertices and triangles of a primitive centred at its origin (cylinder, torus along z)."""
     import open3d as o3d
 
     if kind == "box":
@@ -57,8 +92,13 @@ def primitive_mesh(kind: str, size: Sequence[float], *, resolution: int = 20
         mesh = o3d.geometry.TriangleMesh.create_cylinder(radius, length, resolution=resolution)
     elif kind == "sphere":
         mesh = o3d.geometry.TriangleMesh.create_sphere(size[0], resolution=resolution // 2)
+    elif kind == "torus":
+        major, minor = size
+        mesh = o3d.geometry.TriangleMesh.create_torus(major, minor, radial_resolution=2 *
+                                                      resolution, tubular_resolution=resolution
+                                                      // 2)
     else:
-        raise ValueError(f"primitive kind should be box, cylinder or sphere, got {kind!r}")
+        raise ValueError(f"primitive kind should be box, cylinder, sphere or torus, got {kind!r}")
     return np.asarray(mesh.vertices), np.asarray(mesh.triangles)
 
 
@@ -75,6 +115,20 @@ def hand_parts(hand: InspireHand, joints: Mapping[str, float],
         T = T0 @ poses[vis.link] @ vis.origin
         parts.append(MeshPart(vis.link, v, f, vis.rgba[:3]).transformed(T))
     return parts
+
+
+def surface_samples(parts: Sequence[MeshPart], count: int, *, seed: int = 0) -> np.ndarray:
+    """About ``count`` points spread over the parts' surfaces by area (deterministic)."""
+    tris = np.concatenate([p.vertices[p.triangles] for p in parts])  # F×3×3
+    area = 0.5 * np.linalg.norm(np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]),
+                                axis=1)
+    rng = np.random.default_rng(seed)
+    pick = rng.choice(len(tris), size=count, p=area / area.sum())
+    a, b = rng.uniform(size=(2, count))
+    flip = a + b > 1
+    a[flip], b[flip] = 1 - a[flip], 1 - b[flip]
+    t = tris[pick]
+    return t[:, 0] + a[:, None] * (t[:, 1] - t[:, 0]) + b[:, None] * (t[:, 2] - t[:, 0])
 
 
 def look_at(eye: Sequence[float], target: Sequence[float],
@@ -96,13 +150,20 @@ def look_at(eye: Sequence[float], target: Sequence[float],
     return T
 
 
-def camera_rays(intrinsics: CameraIntrinsics, T_world_camera: np.ndarray) -> np.ndarray:
-    """H×W×6 float32 rays (origin, unit direction) in the world frame, one per pixel centre."""
+@lru_cache(maxsize=8)
+def _unit_rays_camera(intrinsics: CameraIntrinsics) -> np.ndarray:
     u, v = np.meshgrid(np.arange(intrinsics.width, dtype=np.float64),
                        np.arange(intrinsics.height, dtype=np.float64))
     d = np.stack([(u - intrinsics.cx) / intrinsics.fx, (v - intrinsics.cy) / intrinsics.fy,
                   np.ones_like(u)], axis=-1)
     d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    d.flags.writeable = False
+    return d
+
+
+def camera_rays(intrinsics: CameraIntrinsics, T_world_camera: np.ndarray) -> np.ndarray:
+    """H×W×6 float32 rays (origin, unit direction) in the world frame, one per pixel centre."""
+    d = _unit_rays_camera(intrinsics)
     d_world = d @ T_world_camera[:3, :3].T
     origin = np.broadcast_to(T_world_camera[:3, 3], d_world.shape)
     return np.concatenate([origin, d_world], axis=-1).astype(np.float32)
@@ -143,9 +204,17 @@ def render(parts: Sequence[MeshPart], intrinsics: CameraIntrinsics, T_world_came
     albedo = np.array([p.rgb for p in parts] + [(0.0, 0.0, 0.0)], dtype=np.float64)
     shade = np.clip(ambient + (1.0 - ambient) * lambert, 0.0, 1.0)[..., None]
     rgb = albedo[np.where(hit, geom, len(parts))] * shade * 255.0
+    points = np.where(hit[..., None], rays[..., :3] + rays[..., 3:] * t_hit[..., None], np.nan)
+    for i, p in enumerate(parts):
+        if p.texture is None or p.texture.kind == "plain":
+            continue
+        sel = part == i
+        if sel.any():
+            rgb[sel] *= (1.0 - p.texture.strength * p.texture.pattern(points[sel]))[:, None]
     color = np.where(hit[..., None], rgb, np.asarray(background, dtype=np.float64))
     return Render(np.clip(np.round(color), 0, 255).astype(np.uint8), depth, part,
-                  np.where(hit[..., None], normal_cam, 0.0).astype(np.float32))
+                  np.where(hit[..., None], normal_cam, 0.0).astype(np.float32),
+                  points.astype(np.float32))
 
 
 def gesture_contact_sheet(hand: InspireHand, gestures: Sequence, *, tile: int = 240,

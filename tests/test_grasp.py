@@ -5,12 +5,26 @@ import pytest
 from gaafdex_core.capture import import_capture, project_points, transform_points
 from gaafdex_core.errors import InputError
 from gaafdex_core.grasp import ContactParams, GraspProposal, propose_grasp, robust_contact
-from gaafdex_core.hand import FINGERS, TIP_LINKS, default_gestures, load_hand
+from gaafdex_core.hand import (
+    FINGERS,
+    TIP_LINKS,
+    default_gestures,
+    hand_orientation_from_surface,
+    load_hand,
+    solve_wrist_pose,
+)
 
 
 def gaussian_heat(shape, u, v, sigma):
     yy, xx = np.mgrid[0:shape[0], 0:shape[1]]
     return np.exp(-((xx - u) ** 2 + (yy - v) ** 2) / (2 * sigma**2)).astype(np.float32)
+
+
+def hand_surface_camera(proposal, T=None):
+    from gaafdex_core.render import hand_parts
+
+    T = np.asarray(proposal.T_camera_hand) if T is None else T
+    return np.concatenate([m.vertices for m in hand_parts(load_hand(), proposal.joints, T)])
 
 
 def tip_in_frame(proposal, frame="world"):
@@ -84,11 +98,57 @@ def test_wrist_puts_each_finger_on_the_contact(capture_factory, gid):
         contact = np.asarray(p.contact_world)
         assert np.linalg.norm(tip_in_frame(p) - contact) < 5e-4
         assert np.allclose(contact, transform_points(T, np.asarray(p.contact_camera)[None])[0])
-        # the pressing direction of the finger points into the surface
+        # the pressing direction of the finger points into the surface (within 80°)
         R = np.asarray(p.T_world_hand)[:3, :3]
         press = R @ hand.closing_direction(p.joints, finger)
-        assert np.dot(press, np.asarray(p.normal_world)) == pytest.approx(-1.0, abs=1e-6)
+        assert np.dot(press, np.asarray(p.normal_world)) <= -np.cos(np.radians(80)) + 1e-9
         assert p.joints == default_gestures()[gid].joints
+        # and it goes no deeper behind the wall it touches than the plain rule would
+        rule = hand_orientation_from_surface(
+            hand, p.joints, finger, np.asarray(p.normal_camera),
+            np.asarray(p.contact_camera) / np.linalg.norm(p.contact_camera))
+        T_rule = solve_wrist_pose(hand, p.joints, finger, np.asarray(p.contact_camera), rule)
+        behind = [np.mean(np.clip(pts[:, 2] - 0.62, 0, 0.2)) for pts in (
+            hand_surface_camera(p), hand_surface_camera(p, T_rule))]
+        assert behind[0] <= behind[1] + 0.001
+
+
+def test_rule_orientation_when_nothing_is_in_the_way(capture_factory):
+    """On a point seen with nothing around it, the hand presses straight into the surface."""
+    depth = np.full((120, 160), np.nan, np.float32)
+    depth[55:66, 75:86] = 0.6  # a small patch in empty space
+    cap = capture_factory(width=160, height=120, depth=depth)
+    p = propose_grasp(cap, gaussian_heat((120, 160), 80, 60, 3.0), "press", gesture_id=9)
+    press = np.asarray(p.T_camera_hand)[:3, :3] @ load_hand().closing_direction(p.joints,
+                                                                                 "index")
+    assert np.dot(press, np.asarray(p.normal_camera)) == pytest.approx(-1.0, abs=1e-6)
+
+
+def test_hand_does_not_go_under_the_table(shared):
+    """A knife lying on a real table (GraspNet capture, real depth): the pinch stays above."""
+    from gaafdex_core.capture import import_capture as imp
+
+    cap = imp(shared / "reference/rgbd/graspnet_scene")
+    # the table itself, right of the objects: a flat patch
+    heat = gaussian_heat((cap.height, cap.width), 1100, 600, 6.0)
+    p = propose_grasp(cap, heat, "clamp", gesture_id=5)
+    hand = load_hand()
+    c = np.asarray(p.contact_camera)
+    rule = hand_orientation_from_surface(hand, p.joints, "index", np.asarray(p.normal_camera),
+                                         c / np.linalg.norm(c))
+    T_rule = solve_wrist_pose(hand, p.joints, "index", c, rule)
+
+    def hidden_mm(T):  # mean depth beyond 2 cm behind the observed surface
+        pts = hand_surface_camera(p, T)
+        K = cap.intrinsics
+        u = np.round(K.fx * pts[:, 0] / pts[:, 2] + K.cx).astype(int)
+        v = np.round(K.fy * pts[:, 1] / pts[:, 2] + K.cy).astype(int)
+        ok = (u >= 0) & (u < cap.width) & (v >= 0) & (v < cap.height)
+        behind = pts[ok, 2] - cap.depth_m[v[ok], u[ok]] - 0.02
+        return 1000 * np.mean(np.clip(behind[np.isfinite(behind)], 0, 0.2))
+
+    ours, plain = hidden_mm(np.asarray(p.T_camera_hand)), hidden_mm(T_rule)
+    assert ours < 1.5 and ours < plain / 3
 
 
 def test_given_orientation_is_kept(capture_factory):

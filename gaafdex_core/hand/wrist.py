@@ -14,6 +14,9 @@ Default orientation rule (:func:`hand_orientation_from_surface`):
    plane: the hand reaches in from the camera's side, where the robot usually stands;
 3. where the viewing ray is parallel to n, ``fallback_up`` (default: the frame's −y, "up" in
    an OpenCV camera) takes its place; where that is parallel too, any tangent is used.
+
+:func:`orientation_candidates` lists orientations around that rule, for a caller that can
+tell which of them keep the hand out of the scene (``gaafdex_core.grasp`` does, from depth).
 """
 
 from __future__ import annotations
@@ -68,6 +71,58 @@ def hand_orientation_from_surface(
     B_target = np.stack([target_press, target_reach, np.cross(target_press, target_reach)],
                         axis=1)
     return B_target @ B_hand.T
+
+
+def orientation_candidates(
+    hand: InspireHand,
+    joints: Mapping[str, float],
+    finger: str,
+    normal: np.ndarray,
+    view_ray: np.ndarray,
+    *,
+    tilts_deg: tuple[float, ...] = (0.0, 30.0, 55.0, 80.0),
+    rolls: int = 8,
+    fallback_up: tuple[float, float, float] | np.ndarray = (0.0, -1.0, 0.0),
+) -> tuple[np.ndarray, np.ndarray]:
+    """Hand orientations around the default rule, and how far each departs from it.
+
+    Returns K×3×3 rotations and K costs (0 for the rule's own orientation, the first one):
+    the pressing direction tilted from −n by each of ``tilts_deg`` (in 6 directions), and
+    the hand turned about it in ``rolls`` steps. Cost = (1 − cos tilt) + 0.1 · (1 − cos
+    roll) / 2, where roll is measured from the rule's reach direction.
+    """
+    n = _unit(np.asarray(normal, dtype=np.float64))
+    press_hand = hand.closing_direction(joints, finger)
+    tip_hand = hand.link_poses(joints)[TIP_LINKS[finger]][:3, 3]
+    reach_hand = _tangent(tip_hand, press_hand)
+    if reach_hand is None:
+        reach_hand = _tangent(np.array([0.0, -1.0, 0.0]), press_hand)
+    assert reach_hand is not None, "the hand's finger axis should not be its pressing axis"
+    B_hand = np.stack([press_hand, reach_hand, np.cross(press_hand, reach_hand)], axis=1)
+    reach0 = _tangent(np.asarray(view_ray, dtype=np.float64), n)
+    if reach0 is None:
+        reach0 = _tangent(np.asarray(fallback_up, dtype=np.float64), n)
+    if reach0 is None:
+        reach0 = _tangent(np.array([1.0, 0.0, 0.0]), n)
+        if reach0 is None:
+            reach0 = _tangent(np.array([0.0, 1.0, 0.0]), n)
+    side = np.cross(n, reach0)
+    tilt_az = [(0.0, 0.0)] + [(np.radians(t), a) for t in tilts_deg if t
+                              for a in np.linspace(0, 2 * np.pi, 6, endpoint=False)]
+    tilt, az = np.array(tilt_az).T  # M
+    n_t = (np.cos(tilt)[:, None] * n + np.sin(tilt)[:, None] *
+           (np.cos(az)[:, None] * reach0 + np.sin(az)[:, None] * side))  # M×3
+    r0 = reach0 - (n_t @ reach0)[:, None] * n_t
+    r0 /= np.linalg.norm(r0, axis=1, keepdims=True)
+    s0 = np.cross(n_t, r0)
+    roll = 2 * np.pi * np.arange(rolls) / rolls  # L
+    reach = (np.cos(roll)[None, :, None] * r0[:, None] +
+             np.sin(roll)[None, :, None] * s0[:, None])  # M×L×3
+    press = np.broadcast_to(-n_t[:, None], reach.shape)
+    B_target = np.stack([press, reach, np.cross(press, reach)], axis=-1)  # M×L×3×3
+    Rs = (B_target @ B_hand.T).reshape(-1, 3, 3)
+    costs = ((1 - np.cos(tilt))[:, None] + 0.1 * (1 - np.cos(roll))[None] / 2).reshape(-1)
+    return Rs, costs
 
 
 def solve_wrist_pose(

@@ -1,0 +1,1 @@
+"""Synthetic FAH-style data with known ground truth: procedural tools, renders, datasets."""

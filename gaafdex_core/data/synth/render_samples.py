@@ -1,0 +1,438 @@
+"""Rendered samples of the synthetic data: exocentric (tool + posed hand), egocentric (tool
+alone, with its GT heatmap) and RGB-D scenes, all on a table with a random camera and light.
+
+World frame: the table top is the plane z = 0, z up. Cameras are OpenCV pinholes like a
+RealSense D435's colour stream (640×480, fx ≈ 615). Every function takes a numpy
+``Generator`` and is deterministic for it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from gaafdex_core.capture import CameraIntrinsics, RGBDCapture, project_points
+from gaafdex_core.data.synth.shapes import Part, Tool, pose, rotation_rpy
+from gaafdex_core.data.synth.tools import make_tool
+from gaafdex_core.hand.gestures import get_gesture
+from gaafdex_core.hand.landmarks import FINGER_LANDMARKS, hand_landmarks
+from gaafdex_core.hand.model import InspireHand, load_hand
+from gaafdex_core.hand.wrist import hand_orientation_from_surface
+from gaafdex_core.render import (
+    MeshPart,
+    Render,
+    Texture,
+    hand_parts,
+    look_at,
+    render,
+    surface_samples,
+)
+from gaafdex_core.taxonomy import gesture_for
+
+WIDTH, HEIGHT = 640, 480
+MAX_PENETRATION_M = 0.002
+TABLE_SIZE_M = 1.6
+
+
+def d435_intrinsics(rng: np.random.Generator) -> CameraIntrinsics:
+    """D435-like colour intrinsics with a little per-unit spread."""
+    f = float(rng.uniform(608.0, 622.0))
+    return CameraIntrinsics(WIDTH, HEIGHT, f, f * float(rng.uniform(0.998, 1.002)),
+                            319.5 + float(rng.normal(0, 2)), 239.5 + float(rng.normal(0, 2)))
+
+
+def table_mesh(rng: np.random.Generator) -> MeshPart:
+    """A large table top (its upper face at z = 0) with a random finish."""
+    from gaafdex_core.render import primitive_mesh
+
+    v, f = primitive_mesh("box", (TABLE_SIZE_M, TABLE_SIZE_M, 0.04))
+    hue_pick = rng.integers(3)
+    rgb = [(0.55, 0.40, 0.27), (0.75, 0.75, 0.72), (0.25, 0.27, 0.30)][int(hue_pick)]
+    rgb = tuple(float(np.clip(c * rng.uniform(0.8, 1.15), 0, 1)) for c in rgb)
+    tex = Texture(str(rng.choice(["stripes", "speckle", "plain"])), float(rng.uniform(0.01,
+                  0.05)), float(rng.uniform(0.05, 0.2)))
+    return MeshPart("table", v, f, rgb, tex).transformed(pose(None, (0, 0, -0.02)))
+
+
+def room_meshes(rng: np.random.Generator) -> list[MeshPart]:
+    """A floor 0.75 m below the table top and four walls 1.6 m away, in random colours."""
+    from gaafdex_core.render import primitive_mesh
+
+    out = []
+    v, f = primitive_mesh("box", (8.0, 8.0, 0.05))
+    floor = tuple(float(c) for c in rng.uniform(0.2, 0.6, 3))
+    out.append(MeshPart("floor", v, f, floor).transformed(pose(None, (0, 0, -0.775))))
+    wall = tuple(float(c) for c in rng.uniform(0.5, 0.95, 3))
+    v, f = primitive_mesh("box", (4.0, 0.05, 4.0))
+    for k in range(4):
+        R = rotation_rpy(0, 0, np.pi / 2 * k)
+        shade = float(rng.uniform(0.85, 1.0))
+        out.append(MeshPart("wall", v, f, tuple(c * shade for c in wall)).transformed(
+            pose(R, R @ np.array([0.0, 1.6, 1.2]))))
+    return out
+
+
+def distractor_meshes(rng: np.random.Generator, keep_out: float, n: int) -> list[MeshPart]:
+    """``n`` random primitives on the table, at least ``keep_out`` metres from the origin."""
+    out = []
+    for i in range(n):
+        kind = str(rng.choice(["box", "cylinder", "sphere"]))
+        s = float(rng.uniform(0.025, 0.06))
+        ang, dist = rng.uniform(0, 2 * np.pi), keep_out + rng.uniform(0.03, 0.15)
+        xy = (dist * np.cos(ang), dist * np.sin(ang))
+        rgb = tuple(float(c) for c in rng.uniform(0.1, 0.95, 3))
+        if kind == "box":
+            size = (s, s * rng.uniform(0.6, 1.6), s * rng.uniform(0.5, 1.5))
+            part = Part(f"distractor_{i}", "box", size,
+                        pose(rotation_rpy(0, 0, rng.uniform(0, np.pi)), (*xy, size[2] / 2)),
+                        rgb)
+        elif kind == "cylinder":
+            h = s * rng.uniform(0.8, 2.5)
+            part = Part(f"distractor_{i}", "cylinder", (s / 2, h), pose(None, (*xy, h / 2)), rgb)
+        else:
+            part = Part(f"distractor_{i}", "sphere", (s / 2,), pose(None, (*xy, s / 2)), rgb)
+        part.texture = str(rng.choice(["plain", "checker", "stripes"]))
+        out.append(part.mesh())
+    return out
+
+
+def random_light(rng: np.random.Generator) -> np.ndarray:
+    """A light direction (pointing from the light into the scene), from above."""
+    az, el = rng.uniform(0, 2 * np.pi), rng.uniform(np.radians(35), np.radians(85))
+    return -np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+
+
+def sample_camera(rng: np.random.Generator, intr: CameraIntrinsics, target: np.ndarray,
+                  radius: float, *, facing: np.ndarray | None = None,
+                  max_angle_deg: float = 60.0, fill: tuple[float, float] = (0.45, 0.7),
+                  min_distance_m: float = 0.2) -> np.ndarray:
+    """``T_world_camera`` looking at ``target`` from a random direction above the table.
+
+    With ``facing`` (a unit vector), the viewing direction is within ``max_angle_deg`` of it;
+    the distance makes a sphere of ``radius`` fill a fraction ``fill`` of the image height.
+    """
+    for _ in range(200):
+        if facing is None:
+            az, el = rng.uniform(0, 2 * np.pi), rng.uniform(np.radians(20), np.radians(70))
+            d = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+        else:
+            v = rng.normal(size=3)
+            v /= np.linalg.norm(v)
+            ang = np.radians(max_angle_deg) * np.sqrt(rng.uniform())
+            t = v - np.dot(v, facing) * facing
+            t /= np.linalg.norm(t)
+            d = np.cos(ang) * facing + np.sin(ang) * t
+        if d[2] > np.sin(np.radians(12)):  # above the table, not grazing it
+            break
+    else:
+        d = np.array([0.0, -0.6, 0.8])
+    half_fov = np.arctan(intr.height / 2 / intr.fy)
+    frac = rng.uniform(*fill)
+    dist = max(radius / np.sin(half_fov * frac), min_distance_m)
+    eye = target + d / np.linalg.norm(d) * dist
+    aim = target + rng.normal(0, 0.08 * radius, 3)
+    return look_at(eye, aim, up=(0, 0, 1))
+
+
+def realsense_depth(depth_m: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """D435-like depth: noise growing with z², 1 mm steps, holes along depth edges."""
+    z = depth_m.astype(np.float64)
+    valid = np.isfinite(z)
+    filled = np.where(valid, z, 10.0).astype(np.float32)
+    k = np.ones((5, 5), np.uint8)
+    spread = cv2.dilate(filled, k) - cv2.erode(filled, k)
+    edge = (spread > 0.02) & (rng.uniform(size=z.shape) < 0.7)
+    dropout = rng.uniform(size=z.shape) < 0.004
+    noisy = z + rng.normal(size=z.shape) * (0.0008 + 0.0025 * np.nan_to_num(z) ** 2)
+    noisy = np.round(noisy * 1000) / 1000
+    out = np.where(valid & ~edge & ~dropout & (noisy > 0.15) & (noisy < 4.0), noisy, np.nan)
+    return out.astype(np.float32)
+
+
+def place_tool(tool: Tool, rng: np.random.Generator) -> np.ndarray:
+    """``T_world_tool``: the tool on the table near the origin, at a random yaw."""
+    return pose(rotation_rpy(0, 0, rng.uniform(0, 2 * np.pi)),
+                (rng.normal(0, 0.01), rng.normal(0, 0.01), 0.0))
+
+
+def _world(T: np.ndarray, p: np.ndarray) -> np.ndarray:
+    return T[:3, :3] @ p + T[:3, 3]
+
+
+def _region_world(tool: Tool, task: str, T_world_tool: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    r = tool.regions[task]
+    return _world(T_world_tool, r.anchor), T_world_tool[:3, :3] @ r.normal
+
+
+def _tool_render(tool: Tool, T_world_tool: np.ndarray, intr: CameraIntrinsics,
+                 T_world_camera: np.ndarray, light: np.ndarray, extra: list[MeshPart]
+                 ) -> Render:
+    return render(tool.meshes(T_world_tool) + extra, intr, T_world_camera,
+                  light_dir_world=light, ambient=0.4)
+
+
+def region_projection(tool: Tool, task: str, T_world_tool: np.ndarray,
+                      intr: CameraIntrinsics, T_world_camera: np.ndarray) -> np.ndarray:
+    """H×W bool: the task's functional region projected into the view, whatever hides it."""
+    part = tool.parts[tool.part_index(tool.regions[task].part)]
+    r = render([part.mesh().transformed(T_world_tool)], intr, T_world_camera)
+    return tool.region_mask(task, np.where(r.part == 0, tool.part_index(part.name), -1),
+                            r.points_world, T_world_tool)
+
+
+# ---------------------------------------------------------------------------- the hand
+
+
+@dataclass
+class HandPlacement:
+    """A gesture placed on a tool: the hand pose, its contact and how well it fits."""
+
+    gesture_id: int
+    finger: str
+    joints: dict[str, float]
+    T_world_hand: np.ndarray
+    contact_world: np.ndarray
+    normal_world: np.ndarray
+    penetration_m: float  # deepest hand sample point inside the tool or table
+    standoff_m: float  # how far the hand was pushed out along the normal
+
+
+def hand_surface_points(hand: InspireHand, joints: dict[str, float], *, count: int = 3000
+                        ) -> np.ndarray:
+    """Points on the hand's surface, hand frame: every mesh vertex and ``count`` more spread
+    over the surface by area (so a flat palm face is covered too).
+    """
+    parts = hand_parts(hand, joints)
+    return np.concatenate([*(p.vertices for p in parts), surface_samples(parts, count)])
+
+
+def _surface_sample(tool: Tool, task: str, rng: np.random.Generator
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """A point on the task's functional region (tool frame) and the outward normal there."""
+    reg = tool.regions[task]
+    part = tool.parts[tool.part_index(reg.part)]
+    n0 = reg.normal
+    t1 = np.cross(n0, [0.3, 0.5, 0.8])
+    t1 /= np.linalg.norm(t1)
+    t2 = np.cross(n0, t1)
+    off = rng.normal(size=2)
+    off *= 0.35 * reg.radius * np.sqrt(rng.uniform()) / (np.linalg.norm(off) + 1e-12)
+    p = reg.anchor + off[0] * t1 + off[1] * t2
+    eps = 1e-5
+    for _ in range(4):  # Newton steps onto the part's surface
+        d = part.sdf(p[None])[0]
+        g = np.array([(part.sdf((p + eps * e)[None])[0] - part.sdf((p - eps * e)[None])[0])
+                      / (2 * eps) for e in np.eye(3)])
+        g /= np.linalg.norm(g)
+        p = p - d * g
+    return p, g
+
+
+def _random_rotations(rng: np.random.Generator, n: int) -> np.ndarray:
+    """n×3×3 rotations, uniform over SO(3) (from uniform unit quaternions)."""
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+    ], axis=1)
+
+
+def place_hand(tool: Tool, task: str, T_world_tool: np.ndarray, rng: np.random.Generator,
+               hand: InspireHand | None = None, *, random_candidates: int = 200,
+               attempts: int = 6, max_standoff_m: float = 0.008) -> HandPlacement:
+    """Pose the task's gesture so its functional fingertip touches the functional region.
+
+    The fingertip is pinned on a point of the region; orientations are searched (24 with the
+    fingertip's pressing direction along the inward normal, turned about it, and
+    ``random_candidates`` uniform ones), scoring how deep the hand enters the tool or the
+    table beyond :data:`MAX_PENETRATION_M` first and how far the pressing direction is from
+    the inward normal second. The best is pushed out along the normal until no sample point
+    of the hand is deeper than :data:`MAX_PENETRATION_M`; a new contact point is drawn (up to
+    ``attempts`` times) while that needs more than ``max_standoff_m``.
+    """
+    hand = hand or load_hand()
+    gid = gesture_for(task, tool.name)
+    assert gid is not None, f"{task} {tool.name} is not an FAH pair"
+    joints = get_gesture(gid).joints
+    finger = tool.regions[task].finger
+    pts_hand = hand_surface_points(hand, joints)
+    coarse = pts_hand[:: max(1, len(pts_hand) // 900)]
+    tip = hand.link_poses(joints)[f"R_{finger}_tip"][:3, 3]
+    press = hand.closing_direction(joints, finger)
+    T_tool_world = np.linalg.inv(T_world_tool)
+
+    def penetration(R: np.ndarray, t: np.ndarray, pts: np.ndarray) -> np.ndarray:
+        """Deepest penetration per candidate: R K×3×3, t K×3 → K."""
+        pw = np.einsum("kij,nj->kni", R, pts) + t[:, None, :]
+        pt = pw @ T_tool_world[:3, :3].T + T_tool_world[:3, 3]
+        inside = tool.penetration(pt.reshape(-1, 3)).reshape(len(R), -1).max(axis=1)
+        return np.maximum(inside, np.maximum(0.0, -pw[..., 2].min(axis=1)))
+
+    best: HandPlacement | None = None
+    for _ in range(attempts):
+        p_tool, n_tool = _surface_sample(tool, task, rng)
+        contact, normal = _world(T_world_tool, p_tool), T_world_tool[:3, :3] @ n_tool
+        t1 = np.cross(normal, [0.3, 0.5, 0.8])
+        t1 /= np.linalg.norm(t1)
+        t2 = np.cross(normal, t1)
+        rolls = rng.uniform(0, 2 * np.pi) + np.linspace(0, 2 * np.pi, 24, endpoint=False)
+        aligned = np.stack([hand_orientation_from_surface(
+            hand, joints, finger, normal, np.cos(a) * t1 + np.sin(a) * t2) for a in rolls])
+        R = np.concatenate([aligned, _random_rotations(rng, random_candidates)])
+        t = contact[None] - np.einsum("kij,j->ki", R, tip)
+        pen = penetration(R, t, coarse)
+        misalign = 1.0 + np.einsum("kij,j->ki", R, press) @ normal  # 0 when pressing inward
+        k = int(np.argmin(200.0 * np.maximum(pen - MAX_PENETRATION_M, 0.0) + misalign))
+        Rk, tk = R[k], t[k].copy()
+        depth = float(penetration(Rk[None], tk[None], pts_hand)[0])
+        standoff = 0.0
+        for _ in range(10):
+            if depth <= MAX_PENETRATION_M:
+                break
+            step = depth - 0.5 * MAX_PENETRATION_M
+            tk += normal * step
+            standoff += step
+            depth = float(penetration(Rk[None], tk[None], pts_hand)[0])
+        T = pose(Rk, tk)
+        placed = HandPlacement(gid, finger, dict(joints), T, contact, normal, depth, standoff)
+        if best is None or placed.standoff_m < best.standoff_m:
+            best = placed
+        if standoff <= max_standoff_m and depth <= MAX_PENETRATION_M:
+            break
+    assert best is not None
+    return best
+
+
+# ---------------------------------------------------------------------------- samples
+
+
+@dataclass
+class ExoSample:
+    """An exocentric image: the tool with the posed hand, and its 21 landmarks (pixels)."""
+
+    image: np.ndarray
+    landmarks_px: np.ndarray  # 21×2
+    landmarks_world: np.ndarray  # 21×3
+    placement: HandPlacement
+    region_mask: np.ndarray  # the functional region projected into the view (occluded or not)
+    tool: Tool
+    T_world_tool: np.ndarray
+    T_world_camera: np.ndarray
+    intrinsics: CameraIntrinsics
+
+    @property
+    def functional_landmark(self) -> int:
+        """Landmark id of the functional fingertip."""
+        return FINGER_LANDMARKS[self.placement.finger][3]
+
+
+def render_exo(tool_name: str, task: str, rng: np.random.Generator,
+               hand: InspireHand | None = None, *, view_tries: int = 8) -> ExoSample:
+    """The tool with our Inspire hand in the task's gesture on its functional region.
+
+    Like a photo of a person using a tool, the view shows the fingertip on the functional
+    part: up to ``view_tries`` cameras are drawn until the functional fingertip landmark
+    projects inside the functional region.
+    """
+    hand = hand or load_hand()
+    tool = make_tool(tool_name, rng)
+    T_wt = place_tool(tool, rng)
+    placement = place_hand(tool, task, T_wt, rng, hand)
+    intr = d435_intrinsics(rng)
+    centre, radius = tool.bounding_radius()
+    target = (_world(T_wt, centre) + placement.contact_world) / 2
+    lm_world = hand_landmarks(hand, placement.joints, placement.T_world_hand)
+    tip = FINGER_LANDMARKS[placement.finger][3]
+    for _ in range(view_tries):
+        T_wc = sample_camera(rng, intr, target, radius * 1.5, facing=placement.normal_world,
+                             max_angle_deg=50)
+        T_cw = np.linalg.inv(T_wc)
+        lm_px = project_points(lm_world @ T_cw[:3, :3].T + T_cw[:3, 3], intr)
+        mask = region_projection(tool, task, T_wt, intr, T_wc)
+        u, v = np.round(lm_px[tip]).astype(int)
+        if 0 <= u < intr.width and 0 <= v < intr.height and mask[v, u]:
+            break
+    light = random_light(rng)
+    extra = [table_mesh(rng), *room_meshes(rng)]
+    tint = rng.uniform(0.85, 1.05)
+    hand_meshes = [MeshPart(m.name, m.vertices, m.triangles,
+                            tuple(float(np.clip(c * tint, 0, 1)) for c in m.rgb))
+                   for m in hand_parts(hand, placement.joints, placement.T_world_hand)]
+    r = _tool_render(tool, T_wt, intr, T_wc, light, extra + hand_meshes)
+    return ExoSample(r.color, lm_px, lm_world, placement, mask, tool, T_wt, T_wc, intr)
+
+
+@dataclass
+class EgoSample:
+    """An egocentric image: the tool alone, with the functional-region mask and GT heatmap
+    of each of its tasks.
+    """
+
+    image: np.ndarray
+    depth_m: np.ndarray
+    tool_mask: np.ndarray
+    region_masks: dict[str, np.ndarray]
+    heatmaps: dict[str, np.ndarray]  # float32 H×W in [0, 1]
+    part: np.ndarray
+    tool: Tool
+    T_world_tool: np.ndarray
+    T_world_camera: np.ndarray
+    intrinsics: CameraIntrinsics
+
+
+def gt_heatmap(region_mask: np.ndarray, tool_mask: np.ndarray) -> np.ndarray:
+    """The AGD20K-style GT heatmap of a region: its mask blurred, kept on the tool, max 1."""
+    area = float(region_mask.sum())
+    if area == 0:
+        return np.zeros(region_mask.shape, np.float32)
+    sigma = max(2.0, 0.35 * np.sqrt(area))
+    heat = cv2.GaussianBlur(region_mask.astype(np.float32), (0, 0), sigma) * tool_mask
+    return (heat / heat.max()).astype(np.float32)
+
+
+def render_ego(tool_name: str, rng: np.random.Generator, *, task: str | None = None,
+               distractors: int = 0, min_region_px: int = 25, tries: int = 12,
+               fill: tuple[float, float] = (0.45, 0.7)) -> EgoSample:
+    """The tool alone on the table; with ``task``, the camera sees that functional region
+    (at least ``min_region_px`` pixels of it).
+    """
+    tool = make_tool(tool_name, rng)
+    T_wt = place_tool(tool, rng)
+    centre, radius = tool.bounding_radius()
+    target = _world(T_wt, centre)
+    extra = [table_mesh(rng), *room_meshes(rng), *distractor_meshes(rng, radius, distractors)]
+    light = random_light(rng)
+    intr = d435_intrinsics(rng)
+    for _ in range(tries):
+        facing = None if task is None else _region_world(tool, task, T_wt)[1]
+        T_wc = sample_camera(rng, intr, target, radius, facing=facing, max_angle_deg=55,
+                             fill=fill, min_distance_m=0.2 if fill[1] > 0.5 else 0.35)
+        r = _tool_render(tool, T_wt, intr, T_wc, light, extra)
+        tool_mask = (r.part >= 0) & (r.part < len(tool.parts))
+        masks = {t: tool.region_mask(t, r.part, r.points_world, T_wt) for t in tool.regions}
+        if task is None or masks[task].sum() >= min_region_px:
+            break
+    heat = {t: gt_heatmap(m, tool_mask) for t, m in masks.items()}
+    return EgoSample(r.color, r.depth_m, tool_mask, masks, heat, r.part, tool, T_wt, T_wc,
+                     intr)
+
+
+def render_scene(tool_name: str, tasks: tuple[str, ...], rng: np.random.Generator,
+                 capture_id: str) -> tuple[RGBDCapture, dict[str, np.ndarray]]:
+    """An RGB-D capture of the tool among distractors (D435-like depth noise and holes), with
+    the GT heatmap of each task.
+    """
+    ego = render_ego(tool_name, rng, task=tasks[0], distractors=int(rng.integers(1, 4)),
+                     fill=(0.28, 0.45))
+    depth = realsense_depth(ego.depth_m, rng)
+    capture = RGBDCapture(ego.image, depth, ego.intrinsics, ego.T_world_camera,
+                          tool=tool_name, tasks=tasks, capture_id=capture_id)
+    return capture, {t: ego.heatmaps[t] for t in tasks}
+
+

@@ -1,0 +1,175 @@
+import hashlib
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from gaafdex_core.capture import load_capture_folder
+from gaafdex_core.cli import main
+from gaafdex_core.data.synth.dataset import (
+    SCENES,
+    generate_dataset,
+    generate_scenes,
+    preview_sheet,
+)
+from gaafdex_core.data.synth.render_samples import (
+    realsense_depth,
+    render_ego,
+    render_exo,
+)
+from gaafdex_core.data.synth.tools import BUILDERS, SYNTH_PAIRS, make_tool
+from gaafdex_core.hand import TIP_LINKS, load_hand
+from gaafdex_core.hand.landmarks import FINGER_LANDMARKS, hand_landmarks
+from gaafdex_core.render import hand_parts, surface_samples
+from gaafdex_core.taxonomy import TASKS
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def tree_digest(root: Path) -> dict[str, str]:
+    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def test_coverage_of_tools_tasks_and_pairs():
+    assert len(BUILDERS) >= 10
+    assert {t for t, _ in SYNTH_PAIRS} == set(TASKS)
+    assert len(SYNTH_PAIRS) >= 14
+
+
+def test_tools_vary_per_sample():
+    a = make_tool("drill", np.random.default_rng(1))
+    b = make_tool("drill", np.random.default_rng(2))
+    assert [p.name for p in a.parts] == [p.name for p in b.parts]
+    assert any(pa.size != pb.size for pa, pb in zip(a.parts, b.parts, strict=True))
+    assert any(pa.rgb != pb.rgb for pa, pb in zip(a.parts, b.parts, strict=True))
+
+
+def test_same_seed_same_bytes_other_seed_other_images(tmp_path):
+    pairs = [("press", "drill"), ("click", "mouse")]
+    generate_dataset(tmp_path / "a", per_pair=1, seed=5, pairs=pairs, workers=1,
+                     progress=False)
+    generate_dataset(tmp_path / "b", per_pair=1, seed=5, pairs=pairs, workers=2,
+                     progress=False)
+    generate_dataset(tmp_path / "c", per_pair=1, seed=6, pairs=pairs, workers=1,
+                     progress=False)
+    a, b, c = (tree_digest(tmp_path / x) for x in "abc")
+    assert len(a) == 2 * 5 + 1  # per pair: exo jpg + landmarks, ego, test jpg + GT; manifest
+    assert a == b
+    images = [k for k in a if k.endswith(".jpg")]
+    assert all(a[k] != c[k] for k in images)
+    manifest = json.loads((tmp_path / "a" / "synth.json").read_text())
+    assert manifest["seed"] == 5 and manifest["images"] == 6
+    rec = json.loads(next((tmp_path / "a").rglob("*.landmarks.json")).read_text())
+    assert len(rec["landmarks_px"]) == 21 and rec["format"] == "mediapipe_hand_21"
+
+
+@pytest.fixture(scope="module")
+def exo_samples():
+    hand = load_hand()
+    return [render_exo(tool, task, np.random.default_rng([7, i, k]), hand)
+            for i, (task, tool) in enumerate(SYNTH_PAIRS) for k in range(2)]
+
+
+def test_functional_fingertip_on_the_functional_region(exo_samples):
+    inside = 0
+    for s in exo_samples:
+        u, v = np.round(s.landmarks_px[s.functional_landmark]).astype(int)
+        h, w = s.region_mask.shape
+        inside += bool(0 <= u < w and 0 <= v < h and s.region_mask[v, u])
+    assert inside / len(exo_samples) >= 0.95
+
+
+def test_hand_does_not_pass_through_the_tool(exo_samples):
+    hand = load_hand()
+    worst = 0.0
+    for s in exo_samples:
+        parts = hand_parts(hand, s.placement.joints, s.placement.T_world_hand)
+        # an independent, denser sample of the hand's surface than the generator used
+        pts = np.concatenate([*(p.vertices for p in parts), surface_samples(parts, 6000,
+                                                                             seed=99)])
+        T = np.linalg.inv(s.T_world_tool)
+        depth = -s.tool.sdf(pts @ T[:3, :3].T + T[:3, 3])
+        worst = max(worst, float(depth.max()))
+    assert worst <= 0.003
+
+
+def test_landmarks_follow_the_kinematics(exo_samples):
+    hand = load_hand()
+    s = exo_samples[0]
+    poses = hand.link_poses(s.placement.joints)
+    lm = hand_landmarks(hand, s.placement.joints)
+    for finger, ids in FINGER_LANDMARKS.items():
+        assert np.allclose(lm[ids[3]], poses[TIP_LINKS[finger]][:3, 3])
+    T = s.placement.T_world_hand
+    assert np.allclose(s.landmarks_world, lm @ T[:3, :3].T + T[:3, 3])
+
+
+@pytest.mark.parametrize("pair", SYNTH_PAIRS, ids=[f"{t}-{o}" for t, o in SYNTH_PAIRS])
+def test_gt_heatmap_lies_on_the_tool_and_peaks_on_the_part(pair):
+    task, tool = pair
+    for k in range(2):
+        ego = render_ego(tool, np.random.default_rng([11, k]), task=task)
+        heat = ego.heatmaps[task]
+        assert heat.max() == pytest.approx(1.0)
+        assert heat[ego.tool_mask].sum() / heat.sum() >= 0.99
+        v, u = np.unravel_index(np.argmax(heat), heat.shape)
+        region_part = ego.tool.part_index(ego.tool.regions[task].part)
+        assert ego.part[v, u] == region_part
+
+
+def test_realsense_depth_has_edge_holes_and_depth_dependent_noise():
+    rng = np.random.default_rng(0)
+    depth = np.full((200, 200), 0.5, np.float32)
+    depth[:, 100:] = 2.0
+    noisy = realsense_depth(depth, rng)
+    assert np.isnan(noisy[:, 98:102]).mean() > 0.5  # holes along the edge
+    near, far = noisy[:, 10:90], noisy[:, 110:190]
+    assert np.nanstd(far) > 3 * np.nanstd(near)
+    assert np.allclose(np.round(noisy[np.isfinite(noisy)] * 1000),
+                       noisy[np.isfinite(noisy)] * 1000, atol=1e-3)  # 1 mm steps
+
+
+def test_bundled_sample_scenes():
+    folders = sorted(p for p in (REPO / "sample_scenes").iterdir() if p.is_dir())
+    assert len(folders) >= 8
+    caps = [load_capture_folder(f) for f in folders]
+    assert len({c.tool for c in caps}) >= 6
+    assert {t for c in caps for t in c.tasks} == set(TASKS)
+    for folder, cap in zip(folders, caps, strict=True):
+        assert not np.allclose(cap.T_world_camera, np.eye(4))
+        assert cap.valid_depth.mean() > 0.5
+        for task in cap.tasks:
+            gt = cv2.imread(str(folder / f"gt_{task}.png"), cv2.IMREAD_GRAYSCALE)
+            assert gt.shape == (cap.height, cap.width) and gt.max() == 255
+    size = sum(p.stat().st_size for p in (REPO / "sample_scenes").rglob("*") if p.is_file())
+    assert size <= 15 * 1024 * 1024
+
+
+def test_sample_scenes_are_reproduced_by_the_command(tmp_path):
+    generate_scenes(tmp_path, seed=0, scenes=SCENES[:3])
+    for tool, tasks in SCENES[:3]:
+        name = "_".join([tool, *tasks])
+        new = load_capture_folder(tmp_path / name)
+        old = load_capture_folder(REPO / "sample_scenes" / name)
+        assert np.abs(new.color.astype(int) - old.color).mean() < 0.5
+        both = new.valid_depth & old.valid_depth
+        assert np.mean(new.valid_depth == old.valid_depth) > 0.999
+        assert np.mean(np.abs(new.depth_m[both] - old.depth_m[both]) <= 0.0011) > 0.999
+        assert np.allclose(new.T_world_camera, old.T_world_camera, atol=1e-9)
+
+
+def test_preview_and_cli(tmp_path, capsys):
+    assert main(["synth", "dataset", "--out", str(tmp_path / "d"), "--per-pair", "1",
+                 "--pairs", "grip/scissors", "open/bottle", "--workers", "1", "--quiet"]) == 0
+    assert main(["synth", "preview", str(tmp_path / "d"), "--out",
+                 str(tmp_path / "p.png")]) == 0
+    sheet = cv2.imread(str(tmp_path / "p.png"))
+    assert sheet.shape[0] == 240 and sheet.std() > 20
+    assert np.array_equal(preview_sheet(tmp_path / "d")[:, :, ::-1], sheet)
+    capsys.readouterr()
+    assert main(["synth", "dataset", "--out", str(tmp_path / "e"), "--pairs", "fly/kite"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "field '--pairs'" in err[0]
