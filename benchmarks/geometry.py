@@ -8,14 +8,13 @@ Targets on the 2-core dev machine: back-projection at 640×480 within 10 ms, pro
 
 from __future__ import annotations
 
-import statistics
 import tempfile
-import time
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import open3d as o3d
+from timing import median_ms  # benchmarks/timing.py
 
 from gaafdex_core.capture import (
     CameraIntrinsics,
@@ -28,17 +27,6 @@ from gaafdex_core.grasp import propose_grasp, read_heatmap
 from gaafdex_core.hand import load_hand
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-def median_ms(fn: Callable[[], object], repeat: int = 30, warmup: int = 3) -> float:
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1000 * statistics.median(times)
 
 
 def synthetic(width: int, height: int) -> RGBDCapture:

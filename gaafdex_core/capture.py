@@ -220,7 +220,9 @@ _UMASK = os.umask(0)
 os.umask(_UMASK)
 
 
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write a file atomically: a temporary file beside it, fsync, rename, fsync the folder
+    (a crash leaves the old file or the new one, never a torn one)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
@@ -233,6 +235,11 @@ def _atomic_write_bytes(path: Path, data: bytes) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    dir_fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
 
 
 def write_png(path: Path, image: np.ndarray) -> None:
@@ -242,7 +249,7 @@ def write_png(path: Path, image: np.ndarray) -> None:
     ok, buf = cv2.imencode(".png", image)
     if not ok:
         raise OSError(f"{path}: OpenCV could not encode the image")
-    _atomic_write_bytes(Path(path), buf.tobytes())
+    atomic_write_bytes(Path(path), buf.tobytes())
 
 
 def write_jpeg(path: Path, image: np.ndarray, *, quality: int = 92) -> None:
@@ -251,7 +258,7 @@ def write_jpeg(path: Path, image: np.ndarray, *, quality: int = 92) -> None:
                            [cv2.IMWRITE_JPEG_QUALITY, quality])
     if not ok:
         raise OSError(f"{path}: OpenCV could not encode the image")
-    _atomic_write_bytes(Path(path), buf.tobytes())
+    atomic_write_bytes(Path(path), buf.tobytes())
 
 
 def write_image(path: Path, image: np.ndarray) -> None:
@@ -264,7 +271,7 @@ def write_image(path: Path, image: np.ndarray) -> None:
 
 def write_json(path: Path, obj: Any) -> None:
     """Write JSON atomically (temporary file, fsync, rename)."""
-    _atomic_write_bytes(Path(path), (json.dumps(obj, indent=2) + "\n").encode())
+    atomic_write_bytes(Path(path), (json.dumps(obj, indent=2) + "\n").encode())
 
 
 def read_json(path: Path, *, field_name: str = "json") -> Any:

@@ -183,7 +183,8 @@ def cmd_synth_dataset(args: argparse.Namespace) -> int:
     from gaafdex_core.data.synth.dataset import generate_dataset, parse_pairs
 
     manifest = generate_dataset(Path(args.out), per_pair=args.per_pair, seed=args.seed,
-                                pairs=parse_pairs(args.pairs), workers=args.workers,
+                                pairs=parse_pairs(args.pairs), splits=args.splits,
+                                workers=args.workers,
                                 progress=not args.quiet)
     print(f"wrote {manifest['images']} images for {len(manifest['pairs'])} task–tool pairs "
           f"to {args.out}")
@@ -204,6 +205,83 @@ def cmd_synth_scenes(args: argparse.Namespace) -> int:
 
     folders = generate_scenes(Path(args.out), seed=args.seed)
     print(f"wrote {len(folders)} captures to {args.out}")
+    return 0
+
+
+# ---------------------------------------------------------------------------- the model
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from gaafdex_core.train import TrainConfig, train
+
+    cfg = TrainConfig(data=args.data, out=args.out, backbone=args.backbone,
+                      backbone_weights=args.backbone_weights, image_size=args.image_size,
+                      epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
+                      seed=args.seed, device=args.device, cache=args.cache,
+                      bf16=not args.fp32, width=args.width, progress=not args.quiet)
+    entry = train(cfg, resume=args.resume, init=args.init)
+    if entry:
+        m = entry["test"]
+        print(f"done: epoch {entry['epoch'] + 1}, test KLD {m['KLD']:.3f} SIM {m['SIM']:.3f} "
+              f"NSS {m['NSS']:.3f}; checkpoints in {args.out}")
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from gaafdex_core.evaluate import evaluate, format_table
+
+    result = evaluate(args.data, args.checkpoint, device=args.device, grid_png=args.grid,
+                      progress=not args.quiet)
+    if args.json:
+        from gaafdex_core.capture import write_json
+
+        write_json(Path(args.json), result)
+    print(format_table(result))
+    return 0
+
+
+def cmd_predict(args: argparse.Namespace) -> int:
+    from gaafdex_core.capture import import_capture
+    from gaafdex_core.grasp import proposal_json
+    from gaafdex_core.predict import Predictor
+    from gaafdex_core.taxonomy import check_task
+
+    check_task(args.task, field="--task")
+    capture = import_capture(Path(args.capture))
+    predictor = Predictor(args.checkpoint, device=args.device,
+                          backbone_weights=args.backbone_weights)
+    proposal, maps = predictor.predict(capture, args.task)
+    if args.heatmap_out:
+        import numpy as np
+
+        from gaafdex_core.capture import write_png
+
+        write_png(Path(args.heatmap_out), np.round(maps["fine"] * 255).astype("uint8"))
+    if args.out:
+        proposal.save(Path(args.out))
+    if args.render:
+        from gaafdex_core.capture import write_png
+        from gaafdex_core.hand import load_hand
+        from gaafdex_core.render import proposal_overlay
+
+        write_png(Path(args.render), proposal_overlay(capture, maps["fine"], proposal,
+                                                      load_hand()))
+    if args.json:
+        print(proposal_json(proposal))
+    else:
+        c = proposal.contact_world
+        print(f"{proposal.capture_id} / {proposal.task}: gesture {proposal.gesture_id} "
+              f"({proposal.gesture_name}, p={max(proposal.gesture_scores or [0]):.2f}), "
+              f"{proposal.functional_finger} fingertip at pixel {proposal.contact_pixel}, "
+              f"world ({c[0]:+.4f}, {c[1]:+.4f}, {c[2]:+.4f}) m")
+    return 0
+
+
+def cmd_landmarks(args: argparse.Namespace) -> int:
+    from gaafdex_core.landmarks import write_dataset_landmarks
+
+    n, found = write_dataset_landmarks(Path(args.dataset), overwrite=args.overwrite)
+    print(f"{found} of {n} exocentric images have a hand; landmarks written beside them")
     return 0
 
 
@@ -256,6 +334,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="exocentric and egocentric images per task–tool pair (test: half)")
     ds.add_argument("--seed", type=int, default=0)
     ds.add_argument("--pairs", nargs="*", metavar="TASK/TOOL", help="only these pairs")
+    ds.add_argument("--splits", nargs="*", default=["exocentric", "egocentric", "test"],
+                    help="which parts to write (default: all three)")
     ds.add_argument("--workers", type=int, help="processes (default: up to 2)")
     ds.add_argument("--quiet", action="store_true", help="no progress bar")
     ds.set_defaults(func=cmd_synth_dataset)
@@ -267,6 +347,53 @@ def build_parser() -> argparse.ArgumentParser:
     sc.add_argument("--out", required=True)
     sc.add_argument("--seed", type=int, default=0)
     sc.set_defaults(func=cmd_synth_scenes)
+
+    tr = sub.add_parser("train", help="train GAAF-Dex's heads on an FAH-layout dataset")
+    tr.add_argument("--data", required=True)
+    tr.add_argument("--out", required=True, help="the run folder (checkpoints, log)")
+    tr.add_argument("--backbone", default="dinov2_vits14", help="dinov2_vits14 | dino_vits16")
+    tr.add_argument("--backbone-weights", help="dino_vits16: the official checkpoint file")
+    tr.add_argument("--image-size", type=int, default=224)
+    tr.add_argument("--epochs", type=int, default=8)
+    tr.add_argument("--batch-size", type=int, default=8)
+    tr.add_argument("--lr", type=float, default=5e-4)
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--device", default="cpu", help="cpu | cuda")
+    tr.add_argument("--cache", help="feature cache folder (default ~/.cache/gaafdex/features)")
+    tr.add_argument("--width", type=int, default=128, help="the heads' conv width")
+    tr.add_argument("--fp32", action="store_true", help="no bf16 autocast for the heads")
+    tr.add_argument("--resume", action="store_true", help="continue the run in --out")
+    tr.add_argument("--init", help="start from this checkpoint's heads")
+    tr.add_argument("--quiet", action="store_true")
+    tr.set_defaults(func=cmd_train)
+
+    ev = sub.add_parser("evaluate", help="KLD/SIM/NSS, baselines, gesture accuracy, latency")
+    ev.add_argument("--data", required=True)
+    ev.add_argument("--checkpoint", help="default: the demo checkpoint")
+    ev.add_argument("--device", default="cpu")
+    ev.add_argument("--json", metavar="FILE", help="also write the result as JSON")
+    ev.add_argument("--grid", metavar="FILE.png", help="write a grid of heatmap overlays")
+    ev.add_argument("--quiet", action="store_true")
+    ev.set_defaults(func=cmd_evaluate)
+
+    pr = sub.add_parser("predict", help="heatmap, gesture and grasp for a capture and task")
+    pr.add_argument("capture")
+    pr.add_argument("--task", required=True)
+    pr.add_argument("--checkpoint", help="default: the demo checkpoint")
+    pr.add_argument("--backbone-weights", help="for a checkpoint trained on dino_vits16")
+    pr.add_argument("--device", default="cpu")
+    pr.add_argument("--out", help="also write the proposal JSON here")
+    pr.add_argument("--heatmap-out", metavar="FILE.png", help="write the fine heatmap")
+    pr.add_argument("--render", metavar="FILE.png",
+                    help="draw the heatmap, the contact and the posed hand over the image")
+    pr.add_argument("--json", action="store_true")
+    pr.set_defaults(func=cmd_predict)
+
+    lm = sub.add_parser("landmarks", help="MediaPipe hand landmarks beside every exocentric "
+                        "image ([hands] extra)")
+    lm.add_argument("dataset")
+    lm.add_argument("--overwrite", action="store_true")
+    lm.set_defaults(func=cmd_landmarks)
 
     pro = sub.add_parser("propose", help="a grasp proposal from a capture and a heatmap")
     pro.add_argument("capture", help="capture folder or any importable source")

@@ -88,16 +88,14 @@ def parse_pairs(specs: Sequence[str] | None) -> tuple[tuple[str, str], ...]:
     return tuple(pairs)
 
 
-def dataset_items(per_pair: int, pairs: Sequence[tuple[str, str]]) -> list[Item]:
+def dataset_items(per_pair: int, pairs: Sequence[tuple[str, str]],
+                  splits: Sequence[str] = SPLITS) -> list[Item]:
     """``per_pair`` exocentric and egocentric training images and ⌈per_pair/2⌉ test images
-    for each pair.
-    """
-    items = []
-    for task, tool in pairs:
-        items += [Item("exocentric", task, tool, i) for i in range(per_pair)]
-        items += [Item("egocentric", task, tool, i) for i in range(per_pair)]
-        items += [Item("test", task, tool, i) for i in range(max(1, (per_pair + 1) // 2))]
-    return items
+    for each pair (of the ``splits`` asked for)."""
+    counts = {"exocentric": per_pair, "egocentric": per_pair,
+              "test": max(1, (per_pair + 1) // 2)}
+    return [Item(split, task, tool, i) for task, tool in pairs for split in SPLITS
+            if split in splits for i in range(counts[split])]
 
 
 def landmarks_record(sample: Any) -> dict[str, Any]:
@@ -153,13 +151,17 @@ def _write_item_args(args: tuple[Path, int, Item]) -> Item:
 
 def generate_dataset(out: Path, *, per_pair: int, seed: int,
                      pairs: Sequence[tuple[str, str]] = SYNTH_PAIRS,
-                     workers: int | None = None, progress: bool = True) -> dict[str, Any]:
+                     splits: Sequence[str] = SPLITS, workers: int | None = None,
+                     progress: bool = True) -> dict[str, Any]:
     """Write a synthetic FAH-layout dataset; returns (and writes) its manifest."""
     if per_pair < 1:
         raise InputError(None, "--per-pair", "a positive number of images per pair", per_pair)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    items = dataset_items(per_pair, pairs)
+    unknown = sorted(set(splits) - set(SPLITS))
+    if unknown:
+        raise InputError(None, "--splits", f"some of {', '.join(SPLITS)}", unknown[0])
+    items = dataset_items(per_pair, pairs, splits)
     workers = workers or min(2, os.cpu_count() or 1)
     bar = None
     if progress:

@@ -1,0 +1,98 @@
+"""Benchmark: GAAF-Dex inference latency at 448 and training throughput with/without the
+feature cache.
+
+``python benchmarks/model.py`` prints two tables (medians over repeated runs):
+
+1. backbone (embedded ViT-S/14) + heads, batch 1, 448×448: a plain eager fp32 baseline
+   next to our inference path (inference mode, bf16 autocast on the CPU), same run, same
+   weights. Target: at most half the baseline's time.
+2. training images/s over a small synthetic dataset, reading cached backbone features vs
+   running the frozen backbone every step (same heads, same precision: bf16 autocast unless
+   ``--fp32``). Target: the cache at least 10× faster.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import torch
+from timing import median_ms  # benchmarks/timing.py
+
+from gaafdex_core.data.synth.dataset import generate_dataset
+from gaafdex_core.model.backbone import load_backbone, normalise
+from gaafdex_core.model.heads import GAAFDexHeads, HeadsConfig
+from gaafdex_core.train import TrainConfig, prepare, train
+
+
+def inference_table(repeat: int) -> list[tuple[str, float]]:
+    backbone = load_backbone("dinov2_vits14")
+    heads = GAAFDexHeads(HeadsConfig()).eval()
+    img = torch.from_numpy(np.random.default_rng(0).integers(0, 255, (1, 448, 448, 3),
+                                                             dtype=np.uint8))
+    task = torch.tensor([1])
+
+    def eager_fp32() -> None:  # the plain baseline: autograd on, fp32
+        x = normalise(img)
+        heads.ego(backbone(x)["keys"], task)
+
+    def ours(autocast: bool) -> None:
+        with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16,
+                                                    enabled=autocast):
+            x = normalise(img)
+            heads.ego(backbone(x)["keys"], task)
+
+    base = median_ms(eager_fp32, repeat)
+    return [("plain eager fp32 (baseline)", base),
+            ("inference mode, fp32", median_ms(lambda: ours(False), repeat)),
+            ("inference mode, bf16 autocast", median_ms(lambda: ours(True), repeat))]
+
+
+def training_table(steps: int, width: int, bf16: bool) -> list[tuple[str, float]]:
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        generate_dataset(root / "data", per_pair=4, seed=0,
+                         pairs=[("press", "drill"), ("click", "mouse")], progress=False)
+        rows = []
+        for cached in (True, False):
+            cfg = TrainConfig(data=str(root / "data"), out=str(root / f"run{cached}"),
+                              epochs=1, batch_size=4, cache=str(root / "cache"),
+                              progress=False, use_feature_cache=cached, max_steps=steps,
+                              width=width, bf16=bf16)
+            prepare(cfg)  # the cache is filled once, outside the timing
+            entry = train(cfg)
+            rows.append(("with the feature cache" if cached else "backbone every step",
+                         entry["images_per_s"]))
+        return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=10)
+    parser.add_argument("--steps", type=int, default=8)
+    parser.add_argument("--width", type=int, default=TrainConfig.width,
+                        help="conv width of the heads")
+    parser.add_argument("--fp32", action="store_true", help="train without bf16 autocast")
+    args = parser.parse_args()
+    torch.manual_seed(0)
+    rows = inference_table(args.repeat)
+    base = rows[0][1]
+    print(f"{'inference, 448×448, batch 1 (CPU)':36s} {'median ms':>10s} {'× baseline':>11s}")
+    print("-" * 59)
+    for name, ms in rows:
+        print(f"{name:36s} {ms:10.1f} {ms / base:11.2f}")
+    train_rows = training_table(args.steps, args.width, not args.fp32)
+    print()
+    mode = "fp32" if args.fp32 else "bf16"
+    print(f"{f'training ({args.width} wide, {mode}), CPU':36s} {'images/s':>10s} "
+          f"{'speed-up':>11s}")
+    print("-" * 59)
+    slow = train_rows[1][1]
+    for name, ips in train_rows:
+        print(f"{name:36s} {ips:10.1f} {ips / slow:11.1f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,151 @@
+"""Evaluation on an FAH-layout test split: KLD/SIM/NSS of the fine and coarse maps, two
+baselines (a centred Gaussian prior and the coarse-only, LOCATE-style branch), gesture
+accuracy per task × tool, median inference latency, and a grid of overlays."""
+
+from __future__ import annotations
+
+import statistics
+import time
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from gaafdex_core.capture import read_color, write_image
+from gaafdex_core.data.fah import FAHDataset
+from gaafdex_core.errors import InputError
+from gaafdex_core.metrics import centred_gaussian, score_maps
+from gaafdex_core.model.heads import GAAFDexHeads, normalised_map
+from gaafdex_core.taxonomy import TASKS
+
+
+def read_gt(path: Path | None) -> np.ndarray:
+    """A GT heatmap PNG (0–255) as float in [0, 1]."""
+    if path is None:
+        raise InputError(None, "GT", "a GT heatmap path", None)
+    g = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if g is None:
+        raise InputError(path, "GT", "a readable grayscale PNG", "unreadable")
+    return g.astype(np.float64) / 255.0
+
+
+@torch.no_grad()
+def heads_maps(heads: GAAFDexHeads, keys: torch.Tensor, task: torch.Tensor, device: str,
+               batch: int = 32) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Fine maps, coarse maps (N×h×w, [0, 1]) and gesture probabilities (N×14)."""
+    fine, coarse, gesture = [], [], []
+    for s in range(0, len(keys), batch):
+        out = heads.ego(keys[s:s + batch].float().to(device), task[s:s + batch].to(device))
+        fine.append(normalised_map(out["fine_task_cam"]).cpu())
+        coarse.append(normalised_map(out["coarse_task_cam"]).cpu())
+        gesture.append(out["gesture_logits"].softmax(1).cpu())
+    return (torch.cat(fine).numpy(), torch.cat(coarse).numpy(), torch.cat(gesture).numpy())
+
+
+def upsample(maps: np.ndarray, shape_hw: tuple[int, int]) -> np.ndarray:
+    """h×w map(s) → H×W, bilinear."""
+    t = torch.from_numpy(np.asarray(maps, np.float32))
+    squeeze = t.ndim == 2
+    t = t[None, None] if squeeze else t[:, None]
+    up = F.interpolate(t, size=shape_hw, mode="bilinear", align_corners=False)[:, 0].numpy()
+    return up[0] if squeeze else up
+
+
+def _overlay(rgb: np.ndarray, heat: np.ndarray) -> np.ndarray:
+    from gaafdex_core.data.synth.dataset import heat_overlay
+
+    return heat_overlay(rgb, np.clip(heat, 0, 1))
+
+
+def evaluate(data: str | Path, checkpoint: str | Path | None = None, *, device: str = "cpu",
+             grid_png: str | Path | None = None, latency_runs: int = 10,
+             progress: bool = False) -> dict[str, Any]:
+    """Score a checkpoint (default: the demo one) on ``data``'s test split."""
+    from gaafdex_core.predict import Predictor
+
+    ds = FAHDataset.load(data, need_train=False)
+    predictor = Predictor(checkpoint, device=device)
+    from gaafdex_core.model.features import cached_features
+
+    feats = cached_features(predictor.backbone, predictor.backbone_id,
+                            [im.path for im in ds.test], size=predictor.image_size, views=1,
+                            cache_root=predictor.feature_cache, device=device,
+                            progress=progress, desc="test features")
+    task = torch.tensor([TASKS.index(im.task) for im in ds.test])
+    fine, coarse, gesture = heads_maps(predictor.heads, feats.keys[:, 0], task, device)
+    gts = [read_gt(im.gt_path) for im in ds.test]
+    prior = [centred_gaussian(g.shape) for g in gts]
+    result: dict[str, Any] = {
+        "checkpoint": predictor.checkpoint.name,
+        "images": len(ds.test),
+        "fine": score_maps(list(fine), gts),
+        "coarse_only_baseline": score_maps(list(coarse), gts),
+        "centred_prior_baseline": score_maps(prior, gts),
+    }
+    pred_g = gesture.argmax(1)
+    per_pair: dict[str, dict[str, float]] = {}
+    for im, p in zip(ds.test, pred_g, strict=True):
+        key = f"{im.task}/{im.tool}"
+        row = per_pair.setdefault(key, {"n": 0, "correct": 0})
+        row["n"] += 1
+        row["correct"] += int(p == im.gesture)
+    for row in per_pair.values():
+        row["accuracy"] = row["correct"] / row["n"]
+    result["gesture_accuracy"] = {
+        "overall": float(np.mean([p == im.gesture for im, p in zip(ds.test, pred_g,
+                                                                  strict=True)])),
+        "per_pair": dict(sorted(per_pair.items())),
+    }
+    # latency: one capture-sized image, backbone + heads, batch 1
+    img = read_color(ds.test[0].path)
+    times = []
+    for _ in range(latency_runs + 1):
+        t0 = time.perf_counter()
+        predictor.maps(img, ds.test[0].task)
+        times.append(time.perf_counter() - t0)
+    result["latency_ms_median"] = 1000 * statistics.median(times[1:])
+    result["device"] = device
+    if grid_png is not None:
+        rows, seen = [], set()
+        for i, im in enumerate(ds.test):
+            key = (im.task, im.tool)
+            if key in seen:
+                continue
+            seen.add(key)
+            rgb = cv2.resize(read_color(im.path), (320, 240))
+            g = cv2.resize(gts[i], (320, 240))
+            tiles = [rgb, _overlay(rgb, g), _overlay(rgb, upsample(fine[i], (240, 320))),
+                     _overlay(rgb, upsample(coarse[i], (240, 320)))]
+            row = np.concatenate(tiles, axis=1)
+            cv2.putText(row, f"{im.task} {im.tool}", (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.55,
+                        (255, 255, 255), 2, cv2.LINE_AA)
+            cv2.putText(row, f"{im.task} {im.tool}", (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.55,
+                        (20, 20, 20), 1, cv2.LINE_AA)
+            rows.append(row)
+        header = np.full((24, rows[0].shape[1], 3), 255, np.uint8)
+        for j, name in enumerate(("image", "GT", "fine (GAAF-Dex)", "coarse (LOCATE-style)")):
+            cv2.putText(header, name, (6 + 320 * j, 17), cv2.FONT_HERSHEY_SIMPLEX, 0.55,
+                        (20, 20, 20), 1, cv2.LINE_AA)
+        write_image(Path(grid_png), np.concatenate([header, *rows], axis=0))
+    return result
+
+
+def format_table(result: dict[str, Any]) -> str:
+    """The evaluation as a Markdown table, in the published table's form."""
+    lines = [f"Checkpoint: {result['checkpoint']} — {result['images']} test images, "
+             f"median latency {result['latency_ms_median']:.1f} ms ({result['device']})", "",
+             "| map | KLD ↓ | SIM ↑ | NSS ↑ |", "| --- | --- | --- | --- |"]
+    for key, name in (("fine", "GAAF-Dex fine map"),
+                      ("coarse_only_baseline", "coarse only (LOCATE-style)"),
+                      ("centred_prior_baseline", "centred Gaussian prior")):
+        s = result[key]
+        lines.append(f"| {name} | {s['KLD']:.3f} | {s['SIM']:.3f} | {s['NSS']:.3f} |")
+    ga = result["gesture_accuracy"]
+    lines += ["", f"Gesture accuracy: {100 * ga['overall']:.1f} % overall", "",
+              "| task / tool | images | gesture accuracy |", "| --- | --- | --- |"]
+    for pair, row in ga["per_pair"].items():
+        lines.append(f"| {pair} | {row['n']} | {100 * row['accuracy']:.1f} % |")
+    return "\n".join(lines)

@@ -1,0 +1,36 @@
+"""The GAAF-Dex losses: task cross-entropy, prototype cosine margin, concentration, gesture."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+ALPHA = 0.5  # cosine margin of the prototype loss
+LAMBDA_CONCENTRATION = 0.07
+
+
+def prototype_loss(embedding: torch.Tensor, prototype: torch.Tensor, alpha: float = ALPHA
+                   ) -> torch.Tensor:
+    """max(0, 1 − cos(embedding, prototype) − α), averaged: B×C, B×C → scalar."""
+    cos = F.cosine_similarity(embedding, prototype, dim=1)
+    return (1.0 - cos - alpha).clamp_min(0).mean()
+
+
+def concentration_loss(cam: torch.Tensor) -> torch.Tensor:
+    """Spatial spread of each map around its centroid (B×h×w → scalar), in grid cells²
+    divided by the grid area so it does not depend on the resolution."""
+    _, h, w = cam.shape
+    flat = cam.flatten(1)
+    flat = flat - flat.min(dim=1, keepdim=True).values
+    p = flat / (flat.sum(dim=1, keepdim=True) + 1e-12)
+    yy, xx = torch.meshgrid(torch.arange(h, dtype=cam.dtype, device=cam.device),
+                            torch.arange(w, dtype=cam.dtype, device=cam.device), indexing="ij")
+    xx, yy = xx.reshape(1, -1), yy.reshape(1, -1)
+    cx, cy = (p * xx).sum(1, keepdim=True), (p * yy).sum(1, keepdim=True)
+    var = (p * ((xx - cx) ** 2 + (yy - cy) ** 2)).sum(1)
+    return (var / (h * w)).mean()
+
+
+def task_ce(logits: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
+    """Cross-entropy of B×T task logits."""
+    return F.cross_entropy(logits, task)

@@ -1,0 +1,1 @@
+"""The GAAF-Dex model: backbone, heads and prototypes, features, checkpoints."""

@@ -1,0 +1,155 @@
+"""Checkpoints: the heads' tensors as safetensors plus a JSON config (never a pickle).
+
+``<stem>.safetensors`` holds the heads (fp32, or fp16 for a shipped checkpoint);
+``<stem>.json`` holds the architecture, its sizes, the backbone, the input size, the task
+order, the training state and metrics; ``<stem>.optim.safetensors`` (training only) the
+optimizer's moments.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from gaafdex_core.errors import InputError
+from gaafdex_core.model.heads import ARCHITECTURE, GAAFDexHeads, HeadsConfig
+from gaafdex_core.taxonomy import TASKS
+
+DEMO_CHECKPOINT = Path(__file__).resolve().parents[2] / "checkpoints" / "demo" / "gaafdex_demo"
+
+
+@dataclass
+class Checkpoint:
+    """A loaded checkpoint: the heads and what the JSON says about them."""
+
+    heads: GAAFDexHeads
+    backbone: str
+    image_size: int
+    meta: dict[str, Any] = field(default_factory=dict)
+    path: Path | None = None
+
+    @property
+    def name(self) -> str:
+        """A short name for people: the file stem and the epoch."""
+        stem = self.path.name if self.path else "checkpoint"
+        return f"{stem} (epoch {self.meta.get('epoch', '?')})"
+
+
+def stem_of(path: str | Path) -> Path:
+    """``run/best.safetensors`` or ``run/best.json`` or ``run/best`` → ``run/best``."""
+    p = Path(path)
+    for suffix in (".safetensors", ".json"):
+        if p.name.endswith(suffix):
+            return p.with_name(p.name[: -len(suffix)])
+    return p
+
+
+def save_checkpoint(stem: str | Path, heads: GAAFDexHeads, *, backbone: str, image_size: int,
+                    meta: dict[str, Any], optimizer: torch.optim.Optimizer | None = None,
+                    half: bool = False) -> Path:
+    """Write ``stem``'s files (each atomically)."""
+    from safetensors.torch import save_file
+
+    stem = stem_of(stem)
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    tensors = {k: (v.half() if half else v.float()).contiguous().cpu()
+               for k, v in heads.state_dict().items()}
+    _atomic(stem.with_suffix(".safetensors"), lambda p: save_file(tensors, str(p)))
+    config = {"architecture": ARCHITECTURE, "heads": heads.config.to_json(),
+              "backbone": backbone, "image_size": image_size, "tasks": list(TASKS),
+              "dtype": "float16" if half else "float32", **meta}
+    if optimizer is not None:
+        state, groups = _optimizer_tensors(optimizer)
+        _atomic(stem.with_suffix(".optim.safetensors"), lambda p: save_file(state, str(p)))
+        config["optimizer_param_groups"] = groups
+    _atomic(stem.with_suffix(".json"),
+            lambda p: p.write_text(json.dumps(config, indent=2) + "\n"))
+    return stem
+
+
+def _atomic(path: Path, write) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    write(tmp)
+    with open(tmp, "rb") as f:
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def _optimizer_tensors(optimizer: torch.optim.Optimizer) -> tuple[dict, list]:
+    sd = optimizer.state_dict()
+    tensors = {}
+    for pid, st in sd["state"].items():
+        for name, value in st.items():
+            t = value if torch.is_tensor(value) else torch.tensor(value)
+            tensors[f"{pid}.{name}"] = t.contiguous().cpu()
+    return tensors, sd["param_groups"]
+
+
+def load_optimizer_state(stem: str | Path, optimizer: torch.optim.Optimizer) -> None:
+    """Restore an optimizer saved by :func:`save_checkpoint`."""
+    from safetensors.torch import load_file
+
+    stem = stem_of(stem)
+    meta = json.loads(stem.with_suffix(".json").read_text())
+    tensors = load_file(str(stem.with_suffix(".optim.safetensors")))
+    state: dict[int, dict[str, torch.Tensor]] = {}
+    for key, value in tensors.items():
+        pid, name = key.split(".", 1)
+        state.setdefault(int(pid), {})[name] = value
+    optimizer.load_state_dict({"state": state, "param_groups": meta["optimizer_param_groups"]})
+
+
+def load_checkpoint(path: str | Path, *, device: str = "cpu") -> Checkpoint:
+    """Read and validate a checkpoint; a corrupt one, or one of another architecture, raises
+    :class:`InputError` naming the file and the field."""
+    from safetensors import SafetensorError
+    from safetensors.torch import load_file
+
+    stem = stem_of(path)
+    json_path, tensor_path = stem.with_suffix(".json"), stem.with_suffix(".safetensors")
+    for p in (json_path, tensor_path):
+        if not p.exists():
+            raise InputError(p, None, "an existing checkpoint file (.json + .safetensors)",
+                             "no such file")
+    try:
+        meta = json.loads(json_path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise InputError(json_path, None, "valid JSON", str(err)) from None
+    if not isinstance(meta, dict):
+        raise InputError(json_path, None, "a JSON object", type(meta).__name__)
+    if meta.get("architecture") != ARCHITECTURE:
+        raise InputError(json_path, "architecture", f"'{ARCHITECTURE}'", meta.get("architecture"))
+    if meta.get("tasks") != list(TASKS):
+        raise InputError(json_path, "tasks", f"the task order {list(TASKS)}", meta.get("tasks"))
+    try:
+        config = HeadsConfig(**meta["heads"])
+    except (KeyError, TypeError) as err:
+        raise InputError(json_path, "heads", "dim, width, num_tasks, num_gestures",
+                         str(err)) from None
+    for key in ("backbone", "image_size"):
+        if key not in meta:
+            raise InputError(json_path, key, "a value", "the field is missing")
+    try:
+        tensors = load_file(str(tensor_path))
+    except (SafetensorError, OSError, RuntimeError, ValueError) as err:
+        raise InputError(tensor_path, None, "a safetensors file", str(err)) from None
+    heads = GAAFDexHeads(config)
+    expected = heads.state_dict()
+    for key, want in expected.items():
+        if key not in tensors:
+            raise InputError(tensor_path, key, f"a tensor of shape {tuple(want.shape)}",
+                             "it is missing")
+        if tuple(tensors[key].shape) != tuple(want.shape):
+            raise InputError(tensor_path, key, f"shape {tuple(want.shape)}",
+                             tuple(tensors[key].shape))
+    extra = sorted(set(tensors) - set(expected))
+    if extra:
+        raise InputError(tensor_path, extra[0], "only the heads' tensors", "an unknown tensor")
+    heads.load_state_dict({k: v.float() for k, v in tensors.items()})
+    heads.to(device).eval()
+    return Checkpoint(heads, str(meta["backbone"]), int(meta["image_size"]), meta, stem)

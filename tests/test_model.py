@@ -1,0 +1,123 @@
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from gaafdex_core.cli import main
+from gaafdex_core.data.synth.dataset import generate_dataset
+from gaafdex_core.errors import InputError
+from gaafdex_core.model.checkpoint import load_checkpoint, save_checkpoint
+from gaafdex_core.model.heads import GAAFDexHeads, HeadsConfig, fine_prototype, kmeans, part_select
+from gaafdex_core.train import TrainConfig, train
+
+REPO = Path(__file__).resolve().parents[1]
+PAIRS = [("press", "drill"), ("hold", "drill"), ("click", "mouse"), ("open", "bottle")]
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """A tiny synthetic dataset and a feature cache of its own."""
+    root = tmp_path_factory.mktemp("tiny")
+    generate_dataset(root / "data", per_pair=2, seed=1, pairs=PAIRS, workers=1, progress=False)
+    return root
+
+
+def config(tiny, out, **kw):
+    base = dict(data=str(tiny / "data"), out=str(out), epochs=2, batch_size=4, views=2,
+                cache=str(tiny / "cache"), progress=False)
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+def test_kmeans_and_part_select():
+    g = torch.Generator().manual_seed(0)
+    centres = torch.eye(8)[:3] * 5
+    x = torch.cat([c + 0.05 * torch.randn(30, 8, generator=g) for c in centres])
+    _, labels = kmeans(x, 3, generator=g)
+    assert sorted(torch.bincount(labels).tolist()) == [30, 30, 30]
+    # PartSelect: the cluster whose similarity map matches the egocentric saliency wins
+    C, h, w = 8, 4, 4
+    exo = torch.zeros(1, C, h, w)
+    exo[0, :, :2, :] = centres[0].view(C, 1, 1)  # "hand"
+    exo[0, :, 2:, :2] = centres[1].view(C, 1, 1)  # "object part"
+    exo[0, :, 2:, 2:] = centres[2].view(C, 1, 1)  # "background"
+    ego = torch.zeros(C, h, w)
+    ego[:, :, :2] = centres[1].view(C, 1, 1)
+    ego[:, :, 2:] = centres[2].view(C, 1, 1)
+    sal = torch.zeros(h, w)
+    sal[:, :2] = 1.0  # the object is salient
+    proto = part_select(exo, torch.ones(1, h, w), ego, sal, k=3, top_frac=1.0, generator=g)
+    assert torch.nn.functional.cosine_similarity(proto, centres[1], dim=0) > 0.99
+    # the fine prototype: the mean feature around the fingertip
+    fp = fine_prototype(exo, torch.tensor([[0.5, 3.0]]), radius=0.8)
+    assert torch.allclose(fp, centres[1])
+    assert fine_prototype(exo, torch.tensor([[float("nan")] * 2]), 1.0) is None
+
+
+def test_training_writes_checkpoints_and_resumes_identically(tiny, tmp_path):
+    full = train(config(tiny, tmp_path / "full"))
+    for name in ("epoch_000", "epoch_001", "best"):
+        assert (tmp_path / "full" / f"{name}.safetensors").exists()
+        assert (tmp_path / "full" / f"{name}.json").exists()
+    log = [json.loads(x) for x in (tmp_path / "full" / "log.jsonl").read_text().splitlines()]
+    assert [e["epoch"] for e in log] == [0, 1]
+    assert "proto_coarse" in log[1]["losses"] and "proto_coarse" not in log[0]["losses"]
+    # stop after one epoch, then resume to two
+    train(config(tiny, tmp_path / "part", epochs=1))
+    resumed = train(config(tiny, tmp_path / "part"), resume=True)
+    a = load_file(str(tmp_path / "full" / "epoch_001.safetensors"))
+    b = load_file(str(tmp_path / "part" / "epoch_001.safetensors"))
+    a0 = load_file(str(tmp_path / "full" / "epoch_000.safetensors"))
+    b0 = load_file(str(tmp_path / "part" / "epoch_000.safetensors"))
+    print("E0", [k for k in a0 if not torch.equal(a0[k], b0[k])][:5])
+    print("E1", [(k, float((a[k]-b[k]).abs().max())) for k in a if not torch.equal(a[k], b[k])][:5])
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert resumed["test"] == full["test"]
+
+
+def test_ddp_two_gloo_processes(tiny, tmp_path):
+    train(config(tiny, tmp_path / "warm", epochs=1))  # fill the feature cache
+    env = dict(os.environ, GAAFDEX_CACHE=str(tiny / "cache"), OMP_NUM_THREADS="1")
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2",
+           "--master_port", "29531", "-m", "gaafdex_core.cli", "train", "--data",
+           str(tiny / "data"), "--out", str(tmp_path / "ddp"), "--epochs", "1",
+           "--batch-size", "2", "--cache", str(tiny / "cache"), "--quiet"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env, cwd=REPO)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    ck = load_checkpoint(tmp_path / "ddp" / "epoch_000")
+    assert ck.meta["epoch"] == 0 and np.isfinite(ck.meta["metrics"]["KLD"])
+
+
+def test_checkpoint_errors(tmp_path):
+    heads = GAAFDexHeads(HeadsConfig(width=32))
+    stem = save_checkpoint(tmp_path / "ok", heads, backbone="dinov2_vits14", image_size=224,
+                           meta={"epoch": 0}, half=True)
+    back = load_checkpoint(stem)
+    assert back.heads.config.width == 32
+    (tmp_path / "ok.safetensors").write_bytes(b"\x00" * 40)  # corrupt
+    with pytest.raises(InputError, match=r"ok.safetensors: expected a safetensors file"):
+        load_checkpoint(stem)
+    save_checkpoint(tmp_path / "other", heads, backbone="dinov2_vits14", image_size=224,
+                    meta={"epoch": 0})
+    meta = json.loads((tmp_path / "other.json").read_text())
+    meta["architecture"] = "some-other-net"
+    (tmp_path / "other.json").write_text(json.dumps(meta))
+    with pytest.raises(InputError, match="field 'architecture'"):
+        load_checkpoint(tmp_path / "other")
+    meta["architecture"] = "gaafdex-heads-v1"
+    meta["heads"]["width"] = 64  # tensors of another size
+    (tmp_path / "other.json").write_text(json.dumps(meta))
+    with pytest.raises(InputError, match=r"other.safetensors: field 'exo_branch.0.weight'"):
+        load_checkpoint(tmp_path / "other")
+
+
+def test_cli_train_errors(tmp_path, capsys):
+    assert main(["train", "--data", str(tmp_path / "nope"), "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "nope" in err[0]
