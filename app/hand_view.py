@@ -1,44 +1,52 @@
-"""The Inspire hand in a viser scene: a URDF posed by named joint values at a wrist pose."""
+"""The Inspire hand in a viser scene: a URDF posed by named joint values under a parent node."""
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from pathlib import Path
 
 import numpy as np
 import viser
 import yourdfpy
 from viser.extras import ViserUrdf
 
-from gaafdex_core.hand import InspireHand, load_hand
+from gaafdex_core.hand import InspireHand
 
 
-def _wxyz(R: np.ndarray) -> tuple[float, float, float, float]:
-    """A rotation matrix as a unit quaternion, wxyz (viser's order)."""
+def wxyz_position(T: np.ndarray) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """A 4×4 pose as viser's (wxyz quaternion, position)."""
     import viser.transforms as vtf
 
-    return tuple(float(x) for x in vtf.SO3.from_matrix(R).wxyz)
+    T = np.asarray(T, dtype=np.float64)
+    return (tuple(float(x) for x in vtf.SO3.from_matrix(T[:3, :3]).wxyz),
+            tuple(float(x) for x in T[:3, 3]))
+
+
+def pose_matrix(wxyz: tuple[float, ...], position: tuple[float, ...]) -> np.ndarray:
+    """Viser's (wxyz, position) as a 4×4 pose."""
+    import viser.transforms as vtf
+
+    T = np.eye(4)
+    T[:3, :3] = vtf.SO3(np.asarray(wxyz, dtype=np.float64)).as_matrix()
+    T[:3, 3] = position
+    return T
 
 
 class HandView:
-    """A posable hand under ``root`` in ``server``'s scene (composes viser's ViserUrdf).
+    """A posable hand under the scene node ``root`` (composes viser's ViserUrdf).
 
-    Any URDF with the Inspire joint names works, for example the real hand with its meshes.
+    ``hand`` is any URDF with the Inspire joint names, for example the real hand with its
+    meshes; the caller places ``root`` (here: the wrist's transform controls).
     """
 
-    def __init__(self, server: viser.ViserServer, urdf_path: str | Path | None = None, *,
-                 root: str = "/hand") -> None:
-        self.hand: InspireHand = load_hand(Path(urdf_path)) if urdf_path else load_hand()
-        urdf = yourdfpy.URDF.load(str(self.hand.urdf_path), load_meshes=True,
+    def __init__(self, target: viser.ViserServer | viser.ClientHandle, hand: InspireHand,
+                 *, root: str) -> None:
+        self.hand = hand
+        urdf = yourdfpy.URDF.load(str(hand.urdf_path), load_meshes=True,
                                   build_scene_graph=True)
-        self.frame = server.scene.add_frame(root, show_axes=False)
-        self.urdf = ViserUrdf(server, urdf, root_node_name=root)
+        self.urdf = ViserUrdf(target, urdf, root_node_name=root)
         self._names = tuple(self.urdf.get_actuated_joint_names())
 
-    def set_pose(self, joints: Mapping[str, float], T_world_hand: np.ndarray) -> None:
-        """Pose the fingers (6 named actuated values, radians) and place the hand's root."""
+    def set_joints(self, joints: Mapping[str, float]) -> None:
+        """Pose the fingers (6 named actuated values, radians; mimic joints follow)."""
         q = self.hand.check_actuated(joints)
         self.urdf.update_cfg(np.array([q[name] for name in self._names]))
-        T = np.asarray(T_world_hand, dtype=np.float64)
-        self.frame.wxyz = _wxyz(T[:3, :3])
-        self.frame.position = tuple(float(x) for x in T[:3, 3])

@@ -1,12 +1,8 @@
 #!/usr/bin/env bash
-# Sets everything up, then runs the main job on a bundled sample scene: the demo checkpoint
-# predicts the drill's press heatmap and gesture, post-processing turns them into a grasp,
-# written as JSON and drawn over the image in out/demo_prediction.png.
+# Sets everything up, then starts the review app on the bundled sample scenes with the demo
+# checkpoint: open the printed URL (http://127.0.0.1:8080) in a browser; Ctrl+C stops.
+# Records go to ./reviews; extra arguments go to gaafdex-review (see --help).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
-mkdir -p out
-.venv/bin/gaafdex gestures
-.venv/bin/gaafdex predict sample_scenes/drill_press_hold --task press \
-  --out out/demo_prediction.json --render out/demo_prediction.png
-echo "wrote out/demo_prediction.json and out/demo_prediction.png"
+exec .venv/bin/gaafdex-review "$@"

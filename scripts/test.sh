@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# Sets everything up, then runs the linter and the whole test suite.
+# Sets everything up (with Debian's chromium for the browser tests), then runs the linter
+# and the whole test suite.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/setup.sh
+bash scripts/setup.sh --browser
 if [ -z "${GAAFDEX_SHARED:-}" ] && [ -d ../shared/reference ]; then
   export GAAFDEX_SHARED=../shared
 fi

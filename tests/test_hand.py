@@ -176,7 +176,7 @@ def free_port() -> int:
 def test_urdf_loads_in_viser_urdf(which, request):
     import viser
 
-    from gaafdex_app.hand_view import HandView
+    from gaafdex_app.hand_view import HandView, pose_matrix, wxyz_position
 
     if which == "ours":
         path = DEFAULT_URDF
@@ -184,20 +184,22 @@ def test_urdf_loads_in_viser_urdf(which, request):
         path = request.getfixturevalue("shared") / "reference/inspire_hand/inspire_hand_right.urdf"
     server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
     try:
-        view = HandView(server, path, root="/hand")
+        view = HandView(server, load_hand(path), root="/hand")
         assert view._names == ACTUATED_JOINTS
         T = np.eye(4)
         T[:3, :3] = [[0, -1, 0], [1, 0, 0], [0, 0, 1]]
         T[:3, 3] = [0.1, 0.2, 0.3]
-        view.set_pose(default_gestures()[9].joints, T)
-        assert np.allclose(view.frame.position, [0.1, 0.2, 0.3])
-        assert np.allclose(view.frame.wxyz, [np.sqrt(0.5), 0, 0, np.sqrt(0.5)])
+        wxyz, pos = wxyz_position(T)
+        assert np.allclose(pos, [0.1, 0.2, 0.3])
+        assert np.allclose(wxyz, [np.sqrt(0.5), 0, 0, np.sqrt(0.5)])
+        assert np.allclose(pose_matrix(wxyz, pos), T)
+        view.set_joints(default_gestures()[9].joints)
         # ViserUrdf posed its joint frames: the index tip frame sits where our FK puts it
         urdf = view.urdf._urdf
         want = load_hand().tip_poses(default_gestures()[9].joints)["index"][:3, 3]
         got = urdf.get_transform("R_index_tip", "R_hand_base_link")[:3, 3]
         assert np.linalg.norm(got - want) < 1e-3
         with pytest.raises(InputError):
-            view.set_pose(dict(default_gestures()[9].joints, R_index_proximal_joint=9.0), T)
+            view.set_joints(dict(default_gestures()[9].joints, R_index_proximal_joint=9.0))
     finally:
         server.stop()

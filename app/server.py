@@ -1,0 +1,166 @@
+"""The review server and the ``gaafdex-review`` command: scenes, model, store, one view per tab.
+
+Bad input never stops the server once it runs: an unreadable capture is listed as such, a
+missing or broken checkpoint leaves the clouds viewable with the reason in the page, and a
+hand URDF that lacks an Inspire joint falls back to the bundled hand with a message.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import threading
+from collections.abc import Sequence
+from pathlib import Path
+
+import viser
+
+from gaafdex_app.view import ClientView
+from gaafdex_core.errors import InputError
+from gaafdex_core.hand.model import InspireHand, load_hand
+from gaafdex_core.records import ReviewStore, export
+from gaafdex_core.review import DEFAULT_MAX_POINTS, PredictionCache, scan_scenes
+
+REPO = Path(__file__).resolve().parents[1]
+SAMPLE_SCENES = REPO / "sample_scenes"
+LOOPBACK = ("127.0.0.1", "localhost", "::1")
+
+
+class ReviewApp:
+    """Everything one server shares between its tabs; each tab gets a :class:`ClientView`."""
+
+    def __init__(self, scenes: str | Path = SAMPLE_SCENES, *, checkpoint: str | Path | None = None,
+                 out: str | Path = "reviews", hand_urdf: str | Path | None = None,
+                 host: str = "127.0.0.1", port: int = 8080,
+                 max_points: int = DEFAULT_MAX_POINTS, operator: str = "operator",
+                 predictor: object | None = None, prefetch: bool = True,
+                 verbose: bool = True) -> None:
+        messages: list[str] = []
+        self.scenes = scan_scenes(Path(scenes))
+        for entry in self.scenes:
+            if entry.error:
+                messages.append(f"unreadable capture {entry.folder.name}: {entry.error}")
+        self.hand = self._load_hand(hand_urdf, messages)
+        self.store = ReviewStore(out)
+        if predictor is None:
+            predictor, why = self._load_predictor(checkpoint)
+            if why:
+                messages.append(why)
+        else:
+            why = None
+        self.predictions = PredictionCache(predictor, hand=self.hand, unavailable=why)
+        self.max_points = max_points
+        self.operator = operator
+        self.startup_message = "\n\n".join(f"⚠ {m}" for m in messages)
+        for m in messages:
+            print(f"gaafdex-review: warning: {m}", file=sys.stderr)
+        self.views: dict[int, ClientView] = {}
+        self._export_lock = threading.Lock()
+        self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
+        self.server.gui.configure_theme(control_width="large")
+        self.server.on_client_connect(self._connect)
+        self.server.on_client_disconnect(lambda c: self.views.pop(c.client_id, None))
+        if prefetch and predictor is not None:
+            threading.Thread(target=self._prefetch, daemon=True).start()
+
+    @staticmethod
+    def _load_hand(urdf: str | Path | None, messages: list[str]) -> InspireHand:
+        if urdf is None:
+            return load_hand()
+        try:
+            return load_hand(Path(urdf))
+        except InputError as err:
+            messages.append(f"{err}; showing the bundled Inspire hand instead")
+            return load_hand()
+
+    @staticmethod
+    def _load_predictor(checkpoint: str | Path | None) -> tuple[object | None, str | None]:
+        from gaafdex_core.predict import Predictor
+
+        try:
+            return Predictor(checkpoint), None
+        except InputError as err:
+            return None, f"no model ({err}): clouds are shown, proposals are not"
+
+    def _connect(self, client: viser.ClientHandle) -> None:
+        self.views[client.client_id] = ClientView(self, client)
+
+    def _prefetch(self) -> None:
+        """Compute every scene × task proposal in the background (first come, first cached)."""
+        from gaafdex_core.capture import load_capture_folder
+        from gaafdex_core.review import ReviewSession
+
+        pairs = ReviewSession(self.scenes, self.store, self.predictions, hand=self.hand).pairs()
+        for index, task in pairs:
+            try:
+                self.predictions.get(load_capture_folder(self.scenes[index].folder), task)
+            except InputError:
+                continue
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.server.get_host()}:{self.server.get_port()}"
+
+    def export(self) -> dict:
+        """Export the store (one export at a time); returns the paths and the row count."""
+        with self._export_lock:
+            paths = export(self.store)
+            import pyarrow.parquet as pq
+
+            paths["count"] = pq.read_metadata(paths["parquet"]).num_rows
+            return paths
+
+    def stop(self) -> None:
+        self.server.stop()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="gaafdex-review", description=(
+        "Review GAAF-Dex grasp proposals over RGB-D captures in the browser."))
+    p.add_argument("--scenes", default=str(SAMPLE_SCENES),
+                   help="a folder of capture folders (default: the bundled sample scenes)")
+    p.add_argument("--checkpoint", help="model checkpoint (default: the demo checkpoint)")
+    p.add_argument("--out", default="reviews", help="where records and exports go")
+    p.add_argument("--hand-urdf", help="another URDF with the Inspire joint names")
+    p.add_argument("--host", default="127.0.0.1")
+    p.add_argument("--port", type=int, default=8080)
+    p.add_argument("--allow-remote", action="store_true",
+                   help="needed to bind a host other than loopback (viser has no login)")
+    p.add_argument("--max-points", type=int, default=DEFAULT_MAX_POINTS,
+                   help="points drawn per cloud (the full cloud is kept for clicks)")
+    p.add_argument("--operator", default="operator", help="name written into the records")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``gaafdex-review`` until interrupted."""
+    args = build_parser().parse_args(argv)
+    if args.host not in LOOPBACK:
+        if not args.allow_remote:
+            print(f"gaafdex-review: error: --host {args.host} would let anyone on the network "
+                  "edit the records (viser has no authentication); add --allow-remote to do "
+                  "it anyway", file=sys.stderr)
+            return 2
+        print(f"gaafdex-review: WARNING: serving on {args.host}: viser has no "
+              "authentication, anyone who can reach this port can edit the records",
+              file=sys.stderr)
+    try:
+        app = ReviewApp(args.scenes, checkpoint=args.checkpoint, out=args.out,
+                        hand_urdf=args.hand_urdf, host=args.host, port=args.port,
+                        max_points=args.max_points, operator=args.operator)
+    except InputError as err:
+        print(f"gaafdex-review: error: {err}", file=sys.stderr)
+        return 2
+    print(f"gaafdex-review: serving {len(app.scenes)} scenes at {app.url} "
+          f"(records in {Path(args.out).resolve()}); Ctrl+C stops", flush=True)
+    try:
+        threading.Event().wait()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        app.stop()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

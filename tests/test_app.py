@@ -1,0 +1,65 @@
+"""The review server without a browser: start-up checks and bad input at start-up."""
+
+import shutil
+import socket
+from pathlib import Path
+
+import pytest
+
+from gaafdex_app.server import ReviewApp, main
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def scenes(tmp_path):
+    shutil.copytree(REPO / "sample_scenes" / "mouse_click", tmp_path / "scenes" / "mouse_click")
+    return tmp_path / "scenes"
+
+
+def test_another_host_needs_an_explicit_flag(capsys, scenes):
+    assert main(["--scenes", str(scenes), "--host", "0.0.0.0"]) == 2
+    err = capsys.readouterr().err
+    assert "--allow-remote" in err and "no authentication" in err
+
+
+def test_bad_scene_folder_is_a_clear_start_up_error(capsys, tmp_path):
+    assert main(["--scenes", str(tmp_path / "nowhere"), "--port", str(free_port())]) == 2
+    err = capsys.readouterr().err
+    assert "nowhere" in err and "--scenes" in err
+    (tmp_path / "empty").mkdir()
+    assert main(["--scenes", str(tmp_path / "empty"), "--port", str(free_port())]) == 2
+    assert "at least one capture folder" in capsys.readouterr().err
+
+
+def test_missing_checkpoint_keeps_serving_with_the_reason(scenes, tmp_path, capsys):
+    app = ReviewApp(scenes, checkpoint=tmp_path / "missing.json", out=tmp_path / "rev",
+                    port=free_port(), verbose=False)
+    try:
+        assert app.url.startswith("http://127.0.0.1:")
+        assert "missing" in app.startup_message and "no model" in app.startup_message
+        assert app.predictions.predictor is None
+        assert "missing" in capsys.readouterr().err
+    finally:
+        app.stop()
+
+
+def test_urdf_missing_a_joint_falls_back_to_the_bundled_hand(scenes, tmp_path):
+    urdf = (REPO / "urdf" / "inspire_hand_right.urdf").read_text()
+    bad = tmp_path / "hand.urdf"
+    bad.write_text(urdf.replace('name="R_thumb_proximal_yaw_joint"', 'name="R_thumb_yaw"'))
+    app = ReviewApp(scenes, out=tmp_path / "rev", hand_urdf=bad, port=free_port(),
+                    verbose=False, prefetch=False)
+    try:
+        assert "hand.urdf" in app.startup_message
+        assert "R_thumb_proximal_yaw_joint" in app.startup_message
+        assert "bundled Inspire hand" in app.startup_message
+        assert app.hand.urdf_path != bad
+    finally:
+        app.stop()

@@ -1,0 +1,248 @@
+"""The review session without a browser: edits, undo/reset, locking, resume, crash safety,
+picking, colours, export, and bad input."""
+
+import json
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from gaafdex_core.capture import load_capture_folder
+from gaafdex_core.errors import InputError
+from gaafdex_core.predict import Predictor
+from gaafdex_core.records import ConflictError, ReviewStore, export, record_id
+from gaafdex_core.review import (
+    PredictionCache,
+    ReviewSession,
+    SceneCloud,
+    blend_heat,
+    scan_scenes,
+)
+
+REPO = Path(__file__).resolve().parents[1]
+SCENES = ("drill_press_hold", "mouse_click")
+
+
+@pytest.fixture(scope="module")
+def predictions():
+    return PredictionCache(Predictor())
+
+
+@pytest.fixture
+def scenes(tmp_path):
+    root = tmp_path / "scenes"
+    for name in SCENES:
+        shutil.copytree(REPO / "sample_scenes" / name, root / name)
+    return root
+
+
+def session(scenes, out, predictions, operator="op"):
+    return ReviewSession(scan_scenes(scenes), ReviewStore(out), predictions, operator=operator)
+
+
+def saved(out, capture_id, task):
+    return json.loads((Path(out) / "records" / f"{record_id(capture_id, task)}.json").read_text())
+
+
+def test_open_edit_undo_reset(scenes, tmp_path, predictions):
+    s = session(scenes, tmp_path / "rev", predictions)
+    s.open_scene(0, "press")
+    assert s.task == "press" and s.state.heatmap_source == "model"
+    proposed = s.state.fields(s.capture)
+    start_gesture = s.state.gesture_id
+    other = 0 if start_gesture != 0 else 1
+    s.set_gesture(other)
+    assert s.state.gesture_id == other
+    # the wrist is re-solved: the functional fingertip sits on the contact
+    assert np.linalg.norm(s.fingertip_world() - s.contact_world()) < 1e-6
+    rec = saved(tmp_path / "rev", s.capture.capture_id, "press")
+    assert rec["status"] == "draft" and rec["grasp"]["gesture_id"] == other
+    assert rec["proposed"]["gesture_id"] == start_gesture
+    s.set_joint("R_index_proximal_joint", 0.9)
+    assert s.state.joints["R_index_proximal_joint"] == pytest.approx(0.9)
+    assert s.undo() and s.state.joints["R_index_proximal_joint"] != pytest.approx(0.9)
+    assert s.undo() and s.state.gesture_id == start_gesture
+    assert not s.undo()
+    assert s.state.fields(s.capture) == proposed
+    s.set_finger("middle")
+    s.reset()
+    assert s.state.fields(s.capture) == proposed and not s.is_modified()
+    assert s.undo() and s.state.finger == "middle"  # reset itself is undoable
+    with pytest.raises(InputError, match="Functional finger"):
+        s.set_finger("sixth")
+    with pytest.raises(InputError, match="R_index_proximal_joint"):
+        s.set_joint("R_index_proximal_joint", 5.0)
+
+
+def test_accept_reject_and_corrected_heatmap(scenes, tmp_path, predictions):
+    out = tmp_path / "rev"
+    s = session(scenes, out, predictions)
+    s.open_scene(0, "press")
+    rec = s.accept()
+    assert rec.status == "accepted" and rec.revision >= 1 and rec.heatmap_path is None
+    assert s.progress()[0] == 1
+    # a click moves the contact: a corrected heatmap centred on it, the hand re-solved
+    cloud = SceneCloud(s.capture, 20_000)
+    T = s.capture.T_world_camera
+    target = (s.capture.width // 2 + 40, s.capture.height // 2 + 30)
+    cand = np.flatnonzero((np.abs(cloud.pixels - target) <= 2).all(axis=1))
+    assert cand.size
+    p = cloud.points[cand[0]]
+    origin = T[:3, 3]
+    assert s.pick_contact(cloud, origin, p - origin)
+    u, v = s.state.contact_pixel
+    assert abs(u - cloud.pixels[cand[0]][0]) <= 3 and abs(v - cloud.pixels[cand[0]][1]) <= 3
+    assert np.unravel_index(np.argmax(s.state.heatmap), s.state.heatmap.shape) == (v, u)
+    assert np.linalg.norm(s.fingertip_world() - s.contact_world()) < 1e-6
+    rec = s.accept()
+    assert rec.status == "corrected" and rec.heatmap_path
+    png = out / rec.heatmap_path
+    assert png.exists()
+    s.open_scene(1, "click")
+    with pytest.raises(InputError, match="reason"):
+        s.reject("  ")
+    rec = s.reject("heatmap on the cable")
+    assert rec.status == "rejected" and rec.reject_reason == "heatmap on the cable"
+    assert s.next_unreviewed() is not None  # drill hold is still open
+    assert (s.scene_index, s.task) == (0, "hold")
+    s.skip()
+    done, total = s.progress()
+    assert done == total == 3 and s.next_unreviewed() is None
+
+
+def test_two_operators_never_overwrite_each_other(scenes, tmp_path, predictions):
+    out = tmp_path / "rev"
+    a = session(scenes, out, predictions, "alice")
+    b = session(scenes, out, predictions, "bob")
+    a.open_scene(0, "press")
+    b.open_scene(0, "press")
+    a.set_gesture(3)
+    with pytest.raises(ConflictError, match="alice"):
+        b.set_gesture(5)
+    rec = saved(out, a.capture.capture_id, "press")
+    assert rec["operator"] == "alice" and rec["grasp"]["gesture_id"] == 3
+    b.open_task("press")  # reload: bob now sees alice's change and can go on
+    assert b.state.gesture_id == 3
+    b.accept()
+    assert saved(out, b.capture.capture_id, "press")["operator"] == "bob"
+
+
+def test_resume_after_restart(scenes, tmp_path, predictions):
+    out = tmp_path / "rev"
+    s = session(scenes, out, predictions)
+    s.open_scene(0, "press")
+    s.set_finger("ring")
+    s.accept()
+    s.open_scene(0, "hold")
+    s.set_gesture(2)  # a draft, not finished
+    # "restart": new store and session objects over the same folder
+    t = session(scenes, out, predictions)
+    t.open_scene(0, "press")
+    assert t.status == "corrected" and t.state.finger == "ring" and t.revision >= 1
+    t.open_scene(0, "hold")
+    assert t.status == "draft" and t.state.gesture_id == 2
+    # a new tab starts at the first scene × task without a final record
+    assert session(scenes, out, predictions).next_unreviewed() == (0, "hold")
+    t.set_gesture(4)  # continues from the saved revision, no conflict
+    assert saved(out, t.capture.capture_id, "hold")["grasp"]["gesture_id"] == 4
+
+
+def test_a_crash_in_the_middle_of_a_save_loses_nothing(scenes, tmp_path, predictions,
+                                                      monkeypatch):
+    out = tmp_path / "rev"
+    s = session(scenes, out, predictions)
+    s.open_scene(0, "press")
+    s.set_gesture(3)
+    before = (out / "records" / "drill_press_hold__press.json").read_bytes()
+
+    def crash(*a, **k):
+        raise OSError("disk vanished")
+
+    monkeypatch.setattr(os, "replace", crash)  # dies after writing the temporary file
+    with pytest.raises(OSError, match="disk vanished"):
+        s.set_gesture(6)
+    monkeypatch.undo()
+    assert (out / "records" / "drill_press_hold__press.json").read_bytes() == before
+    assert not [p for p in (out / "records").iterdir() if p.name.startswith(".")]
+    t = session(scenes, out, predictions)
+    t.open_scene(0, "press")
+    assert t.state.gesture_id == 3
+
+
+def test_export_round_trip(scenes, tmp_path, predictions):
+    out = tmp_path / "rev"
+    s = session(scenes, out, predictions)
+    s.open_scene(0, "press")
+    s.set_gesture(3)
+    s.accept()
+    s.open_scene(1, "click")
+    s.reject("wrong part")
+    s.open_scene(0, "hold")
+    s.set_finger("middle")  # a draft: not exported
+    paths = export(ReviewStore(out))
+    table = pq.read_table(paths["parquet"]).to_pylist()
+    assert [r["record_id"] for r in table] == ["drill_press_hold__press", "mouse_click__click"]
+    row = table[0]
+    assert row["status"] == "corrected" and row["gesture_id"] == 3
+    assert row["proposed_gesture_id"] != 3 or row["proposed_functional_finger"]
+    rec = saved(out, "drill_press_hold", "press")
+    assert row["contact_camera"] == pytest.approx(rec["grasp"]["contact_camera"])
+    assert json.loads(row["joints_json"]) == pytest.approx(rec["grasp"]["joints"])
+    assert table[1]["reject_reason"] == "wrong part"
+    coco = json.loads(paths["coco"].read_text())
+    assert len(coco["annotations"]) == 2
+    assert coco["annotations"][0]["keypoints"][:2] == rec["grasp"]["fingertip_pixel"]
+
+
+def test_colours_and_picking(scenes):
+    cap = load_capture_folder(scenes / "drill_press_hold")
+    cloud = SceneCloud(cap, 5_000)
+    assert len(cloud.points) == len(cloud.pixels) == 5_000
+    full, _ = cloud.full_cloud()
+    assert len(full) > 5_000 == len(np.unique(cloud.pixels, axis=0))
+    heat = np.zeros((cap.height, cap.width), np.float32)
+    heat[:, : cap.width // 2] = 1.0
+    rgb = cloud.colors(heat, "RGB", 0.8)
+    assert np.array_equal(rgb, cap.color[cloud.pixels[:, 1], cloud.pixels[:, 0]])
+    over = cloud.colors(heat, "Heatmap over RGB", 0.5)
+    left = cloud.pixels[:, 0] < cap.width // 2
+    assert np.array_equal(over[~left], rgb[~left])  # cold points keep their colour
+    assert not np.array_equal(over[left], rgb[left])
+    only = cloud.colors(heat, "Heatmap only", 0.5)
+    assert (only[left] == only[left][0]).all()  # one hot colour (JET red end)
+    assert only[left][0][0] > 100 and only[left][0][2] < 50
+    with pytest.raises(InputError, match="colour mode"):
+        blend_heat(rgb, heat[0, : len(rgb)], "sepia", 1.0)
+    # a ray away from the cloud hits nothing; one through a displayed point hits its pixel
+    T = cap.T_world_camera
+    assert cloud.pick(T[:3, 3], -(cloud.points.mean(0) - T[:3, 3])) is None
+    for i in (100, 2_500, 4_900):
+        hit = cloud.pick(T[:3, 3], cloud.points[i] - T[:3, 3])
+        assert hit is not None
+        assert np.abs(np.subtract(hit, cloud.pixels[i])).max() <= 1
+
+
+def test_corrupt_capture_is_listed_and_others_work(scenes, tmp_path, predictions):
+    bad = scenes / "zz_broken"
+    shutil.copytree(scenes / "mouse_click", bad)
+    (bad / "depth.png").write_bytes(b"not a png")
+    entries = scan_scenes(scenes)
+    broken = next(e for e in entries if e.folder == bad)
+    assert broken.error and "depth.png" in broken.error
+    s = ReviewSession(entries, ReviewStore(tmp_path / "rev"), predictions)
+    with pytest.raises(InputError, match=r"depth\.png"):
+        s.open_scene(entries.index(broken))
+    s.open_scene(0, "press")
+    assert s.state is not None
+    assert all(i != entries.index(broken) for i, _ in s.pairs())
+
+
+def test_no_model_raises_a_clear_error_but_the_capture_opens(scenes, tmp_path):
+    cache = PredictionCache(None, unavailable="checkpoint missing.json: no such file")
+    s = session(scenes, tmp_path / "rev", cache)
+    with pytest.raises(InputError, match="no such file"):
+        s.open_scene(0, "press")
+    assert s.capture is not None and s.state is None
