@@ -1,6 +1,6 @@
 """Takes the app screenshots in docs/ with the real app and Debian's Chromium (headless).
 
-    .venv/bin/python scripts/app_screenshots.py   # the second needs ../shared (reference hand)
+.venv/bin/python scripts/app_screenshots.py   # the second needs ../shared (reference hand)
 """
 
 from __future__ import annotations
