@@ -218,7 +218,12 @@ def cmd_train(args: argparse.Namespace) -> int:
                       backbone_weights=args.backbone_weights, image_size=args.image_size,
                       epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
                       seed=args.seed, device=args.device, cache=args.cache,
-                      bf16=not args.fp32, width=args.width, progress=not args.quiet)
+                      bf16=not args.fp32, width=args.width, progress=not args.quiet,
+                      corrections=args.corrections, correction_weight=args.correction_weight,
+                      holdout_every=args.holdout_every)
+    if args.corrections and not args.init:
+        raise InputError(None, "--init", "the checkpoint to fine-tune (with --corrections)",
+                         "none")
     entry = train(cfg, resume=args.resume, init=args.init)
     if entry:
         m = entry["test"]
@@ -228,8 +233,25 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from gaafdex_core.evaluate import evaluate, format_table
+    from gaafdex_core.evaluate import (
+        evaluate,
+        evaluate_corrections,
+        format_corrections,
+        format_table,
+    )
 
+    if args.corrections:
+        result = evaluate_corrections(args.corrections, args.checkpoint, device=args.device,
+                                      holdout_every=args.holdout_every, part=args.part,
+                                      quiet=args.quiet)
+        if args.json:
+            from gaafdex_core.capture import write_json
+
+            write_json(Path(args.json), result)
+        print(format_corrections(result))
+        return 0
+    if not args.data:
+        raise InputError(None, "--data", "a dataset folder (or --corrections REVIEW_DIR)", "none")
     result = evaluate(args.data, args.checkpoint, device=args.device, grid_png=args.grid,
                       progress=not args.quiet)
     if args.json:
@@ -364,11 +386,21 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--fp32", action="store_true", help="no bf16 autocast for the heads")
     tr.add_argument("--resume", action="store_true", help="continue the run in --out")
     tr.add_argument("--init", help="start from this checkpoint's heads")
+    tr.add_argument("--corrections", metavar="REVIEW_DIR",
+                    help="fine-tune on a review export too (needs --init)")
+    tr.add_argument("--correction-weight", type=float, default=1.0,
+                    help="weight of the corrected-heatmap KLD and gesture losses")
+    tr.add_argument("--holdout-every", type=int, default=3,
+                    help="hold out every N-th correction per task × tool (0: none)")
     tr.add_argument("--quiet", action="store_true")
     tr.set_defaults(func=cmd_train)
 
     ev = sub.add_parser("evaluate", help="KLD/SIM/NSS, baselines, gesture accuracy, latency")
-    ev.add_argument("--data", required=True)
+    ev.add_argument("--data", help="an FAH-layout dataset (its test split)")
+    ev.add_argument("--corrections", metavar="REVIEW_DIR",
+                    help="score on a review export's held-out part instead")
+    ev.add_argument("--holdout-every", type=int, default=3)
+    ev.add_argument("--part", default="held-out", help="held-out | train | all")
     ev.add_argument("--checkpoint", help="default: the demo checkpoint")
     ev.add_argument("--device", default="cpu")
     ev.add_argument("--json", metavar="FILE", help="also write the result as JSON")

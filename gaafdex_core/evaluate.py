@@ -149,3 +149,41 @@ def format_table(result: dict[str, Any]) -> str:
     for pair, row in ga["per_pair"].items():
         lines.append(f"| {pair} | {row['n']} | {100 * row['accuracy']:.1f} % |")
     return "\n".join(lines)
+
+
+def evaluate_corrections(review_dir: str | Path, checkpoint: str | Path | None = None, *,
+                         device: str = "cpu", holdout_every: int = 3, part: str = "held-out",
+                         predictor=None, quiet: bool = False) -> dict[str, Any]:
+    """Score a checkpoint on operators' corrections: the fine map against each record's
+    heatmap (KLD/SIM/NSS) and the gesture against the record's gesture, on the export's
+    held-out part (``part`` "held-out"), its training part ("train") or all of it."""
+    from gaafdex_core.data.corrections import CorrectionSet
+    from gaafdex_core.predict import Predictor
+
+    full = CorrectionSet.load(review_dir, quiet=quiet)
+    train_part, held = full.split(holdout_every)
+    chosen = {"held-out": held, "train": train_part, "all": full}.get(part)
+    if chosen is None:
+        raise InputError(None, "--part", "held-out, train or all", part)
+    if not len(chosen):
+        raise InputError(full.root, part, "some accepted or corrected records", "none")
+    predictor = predictor or Predictor(checkpoint, device=device)
+    preds, gts, right = [], [], []
+    for i, s in enumerate(chosen.samples):
+        m = predictor.maps(chosen.image(i), s.task)
+        preds.append(m["fine"])
+        gts.append(chosen.heatmap(i))
+        right.append(int(np.argmax(m["gesture_scores"])) == s.gesture_id)
+    return {"checkpoint": predictor.checkpoint.name, "part": part, "records": len(chosen),
+            "fine": score_maps(preds, gts), "gesture_accuracy": float(np.mean(right))}
+
+
+def format_corrections(result: dict[str, Any]) -> str:
+    """A one-table summary of :func:`evaluate_corrections`."""
+    f = result["fine"]
+    return "\n".join([
+        f"Checkpoint: {result['checkpoint']} — {result['records']} corrected records "
+        f"({result['part']})", "",
+        "| KLD ↓ | SIM ↑ | NSS ↑ | gesture accuracy |", "| --- | --- | --- | --- |",
+        f"| {f['KLD']:.3f} | {f['SIM']:.3f} | {f['NSS']:.3f} | "
+        f"{100 * result['gesture_accuracy']:.1f} % |"])

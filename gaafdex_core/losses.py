@@ -34,3 +34,18 @@ def concentration_loss(cam: torch.Tensor) -> torch.Tensor:
 def task_ce(logits: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
     """Cross-entropy of B×T task logits."""
     return F.cross_entropy(logits, task)
+
+
+def heatmap_kld_loss(cam: torch.Tensor, target: torch.Tensor, eps: float = 1e-12
+                     ) -> torch.Tensor:
+    """The evaluation's own KLD (DESIGN.md §4) as a loss: each B×h×w map min–max normalised
+    and divided by its sum (P), each target divided by its sum (Q); Σ Q·log(Q/(P+ε)+ε),
+    averaged over the batch. Used on the fine branch with operators' corrected heatmaps."""
+    flat = cam.flatten(1)
+    lo = flat.min(dim=1, keepdim=True).values
+    hi = flat.max(dim=1, keepdim=True).values
+    p = (flat - lo) / (hi - lo + 1e-6)
+    p = p / (p.sum(dim=1, keepdim=True) + eps)
+    q = target.flatten(1).clamp_min(0)
+    q = q / (q.sum(dim=1, keepdim=True) + eps)
+    return (q * torch.log(q / (p + eps) + eps)).sum(1).mean()

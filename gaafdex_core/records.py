@@ -6,9 +6,13 @@ Folder layout of a review store::
 
     <out>/records/<capture_id>__<task>.json     the records (schema below)
     <out>/heatmaps/<task>/<tool>/<capture_id>.r<revision>.png  corrected heatmaps (0–255)
-    <out>/export/corrections.parquet            what Export writes
-    <out>/export/GT/<task>/<tool>/<capture_id>.png
+    <out>/export/corrections.parquet            what Export writes (one row per final record)
+    <out>/export/egocentric/<task>/<tool>/<capture_id>.png   the capture's image
+    <out>/export/GT/<task>/<tool>/<capture_id>.png           the record's heatmap (0–255)
     <out>/export/keypoints_coco.json
+
+Schema versions: 1 had no ``capture_path`` and kept a heatmap only when corrected; version-1
+records are read (and written back as version 2); other versions are refused by name.
 """
 
 from __future__ import annotations
@@ -25,7 +29,8 @@ import numpy as np
 from gaafdex_core.capture import atomic_write_bytes
 from gaafdex_core.errors import InputError
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+READABLE_VERSIONS = (1, 2)
 STATUSES = ("draft", "accepted", "corrected", "rejected", "skipped")
 FINAL_STATUSES = ("accepted", "corrected", "rejected", "skipped")
 
@@ -58,7 +63,9 @@ class CorrectionRecord:
     status: str
     grasp: GraspFields
     proposed: GraspFields
-    heatmap_path: str | None = None  # relative to the store; None = the model's own heatmap
+    heatmap_path: str | None = None  # relative to the store (None: not saved, a draft)
+    heatmap_source: str = "model"  # "model" (the proposal's heatmap) or "corrected"
+    capture_path: str | None = None  # the capture folder the record was made from
     reject_reason: str | None = None
     model: str | None = None
     checkpoint: str | None = None
@@ -78,10 +85,13 @@ class CorrectionRecord:
         if not isinstance(obj, dict):
             raise InputError(source, None, "a JSON object", type(obj).__name__)
         version = obj.get("schema_version")
-        if version != SCHEMA_VERSION:
-            raise InputError(source, "schema_version",
-                             f"schema version {SCHEMA_VERSION} (this version of gaafdex reads "
-                             "only that one)", version)
+        if version not in READABLE_VERSIONS:
+            readable = " or ".join(map(str, READABLE_VERSIONS))
+            raise InputError(source, "schema_version", f"a record of schema version {readable}"
+                             f" (this gaafdex writes {SCHEMA_VERSION})", version)
+        if version == 1:  # migrate: v1 kept a heatmap only when it was corrected
+            obj = dict(obj, schema_version=SCHEMA_VERSION,
+                       heatmap_source="corrected" if obj.get("heatmap_path") else "model")
         try:
             grasp = GraspFields(**obj["grasp"])
             proposed = GraspFields(**obj["proposed"])
@@ -188,6 +198,17 @@ class ReviewStore:
 COCO_KEYPOINTS = ["functional_fingertip", "contact"]
 
 
+def _capture_color(rec: CorrectionRecord) -> Path | None:
+    """The colour image of the record's capture folder, when it is still there."""
+    if not rec.capture_path:
+        return None
+    for name in ("color.png", "color.jpg"):
+        p = Path(rec.capture_path) / name
+        if p.exists():
+            return p
+    return None
+
+
 def export(store: ReviewStore, *, out: Path | None = None) -> dict[str, Path]:
     """Write the final records as Parquet (one row per record, flat columns), their
     heatmaps in the AGD20K layout, and COCO-keypoint JSON; returns the paths."""
@@ -210,14 +231,19 @@ def export(store: ReviewStore, *, out: Path | None = None) -> dict[str, Path]:
             row[f"{prefix}gesture_id"] = g.gesture_id
             row[f"{prefix}joints_json"] = json.dumps(g.joints)
             row[f"{prefix}T_world_hand"] = [x for r in g.T_world_hand for x in r]
+        sub = Path(rec.task) / (rec.tool or "unknown")
+        row["export_heatmap"] = row["export_image"] = None
         if rec.heatmap_path:
-            src = store.root / rec.heatmap_path
-            dst = out / "GT" / rec.task / (rec.tool or "unknown") / f"{rec.capture_id}.png"
+            dst = out / "GT" / sub / f"{rec.capture_id}.png"
             dst.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(src, dst)
+            shutil.copyfile(store.root / rec.heatmap_path, dst)
             row["export_heatmap"] = str(dst.relative_to(out))
-        else:
-            row["export_heatmap"] = None
+        color = _capture_color(rec)
+        if color is not None:
+            dst = out / "egocentric" / sub / f"{rec.capture_id}{color.suffix}"
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(color, dst)
+            row["export_image"] = str(dst.relative_to(out))
         rows.append(row)
         coco_images.append({"id": i, "file_name": f"{rec.capture_id}/color.png",
                             "capture_id": rec.capture_id})
@@ -227,7 +253,9 @@ def export(store: ReviewStore, *, out: Path | None = None) -> dict[str, Path]:
                                  "task": rec.task, "status": rec.status,
                                  "gesture_id": rec.grasp.gesture_id})
     table = (pa.Table.from_pylist(rows) if rows
-             else pa.table({"record_id": pa.array([], pa.string())}))
+             else pa.table({"record_id": pa.array([], pa.string()),
+                            "schema_version": pa.array([], pa.int64())}))
+    table = table.replace_schema_metadata({"gaafdex_schema_version": str(SCHEMA_VERSION)})
     parquet = out / "corrections.parquet"
     tmp = parquet.with_suffix(".tmp")
     pq.write_table(table, tmp)

@@ -280,7 +280,8 @@ class ReviewSession:
             self.revision = saved.revision
             self.status, self.reject_reason = saved.status, saved.reject_reason
             self._spent_before = saved.seconds_spent
-            self.state = self._state_from_fields(saved.grasp, saved.heatmap_path)
+            self.state = self._state_from_fields(saved.grasp, saved.heatmap_path,
+                                                 saved.heatmap_source)
         self._opened = time.monotonic()
 
     def _state_from_proposal(self) -> GraspState:
@@ -290,11 +291,12 @@ class ReviewSession:
                           tuple(p.contact_pixel), np.asarray(p.contact_camera),
                           np.asarray(p.T_world_hand), self.model_heatmap, "model")
 
-    def _state_from_fields(self, g: GraspFields, heatmap_path: str | None) -> GraspState:
+    def _state_from_fields(self, g: GraspFields, heatmap_path: str | None,
+                           heatmap_source: str) -> GraspState:
         import cv2
 
         heat, source = self.model_heatmap, "model"
-        if heatmap_path:
+        if heatmap_path and heatmap_source == "corrected":
             img = cv2.imread(str(self.store.root / heatmap_path), cv2.IMREAD_GRAYSCALE)
             if img is not None:
                 heat, source = img.astype(np.float32) / 255.0, "corrected"
@@ -433,8 +435,14 @@ class ReviewSession:
             reject_reason=self.reject_reason, model=self.proposal.model,
             checkpoint=self.proposal.model, operator=self.operator,
             seconds_spent=round(self._spent_before + time.monotonic() - self._opened, 2))
-        heat = self.state.heatmap if self.state.heatmap_source == "corrected" else None
-        saved = self.store.save(rec, expected_revision=self.revision, heatmap=heat)
+        rec.heatmap_source = self.state.heatmap_source
+        rec.capture_path = str(self.scene.folder.resolve())
+        # the heatmap goes with the record once it is corrected or the record is final, so an
+        # export holds the heatmap each record stands for (the model's, when accepted)
+        keep = self.state.heatmap_source == "corrected" or self.status in ("accepted",
+                                                                            "corrected")
+        saved = self.store.save(rec, expected_revision=self.revision,
+                                heatmap=self.state.heatmap if keep else None)
         self.revision = saved.revision
         return saved
 

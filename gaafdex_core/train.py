@@ -7,6 +7,13 @@ embedding to PartSelect's prototype and of the fine embedding to the fingertip p
 from epoch ``proto_from_epoch`` on; the concentration loss (λ) of both egocentric maps; the
 gesture cross-entropy.
 
+Fine-tuning from operators' corrections (``corrections``, a review export; with ``init``):
+each step also takes a batch of the export's accepted and corrected records (its held-out
+part left out) and adds, weighted by ``correction_weight``, the KLD loss of the fine task
+map to the corrected heatmap (pooled to the feature grid; :func:`heatmap_kld_loss`) and the
+gesture cross-entropy to the corrected gesture. The weakly supervised data keeps every
+other loss, which keeps the rest of the model from drifting.
+
 Reproducible: every epoch's shuffling and picks come from a generator seeded by (seed, epoch),
 so a run resumed from a checkpoint ends where an uninterrupted one does. Multi-process with
 ``torchrun`` (DistributedDataParallel, gloo on the CPU, NCCL on CUDA): each process takes
@@ -29,7 +36,7 @@ import torch.distributed as dist
 from gaafdex_core.data.fah import FAHDataset, FAHImage, read_landmarks
 from gaafdex_core.errors import InputError
 from gaafdex_core.funcfinger import FuncExtractConfig, func_extract
-from gaafdex_core.losses import concentration_loss, prototype_loss, task_ce
+from gaafdex_core.losses import concentration_loss, heatmap_kld_loss, prototype_loss, task_ce
 from gaafdex_core.model.backbone import cache_dir, load_backbone
 from gaafdex_core.model.checkpoint import (
     load_checkpoint,
@@ -70,6 +77,10 @@ class TrainConfig:
     progress: bool = True
     use_feature_cache: bool = True
     max_steps: int | None = None  # for benchmarks: stop an epoch after this many steps
+    corrections: str | None = None  # a review folder (or export) to fine-tune on
+    correction_weight: float = 1.0
+    correction_batch: int = 8
+    holdout_every: int = 3  # the corrections' held-out part (see data/corrections.py)
 
 
 @dataclass
@@ -87,6 +98,10 @@ class TrainData:
     ego_task: torch.Tensor
     ego_gesture: torch.Tensor
     partners: list[np.ndarray] = field(default_factory=list)  # exo candidates per ego image
+    corr_keys: torch.Tensor | None = None  # N×C×h×w corrections' features (view 0)
+    corr_task: torch.Tensor | None = None
+    corr_heat: torch.Tensor | None = None  # N×h×w corrected heatmaps on the feature grid
+    corr_gesture: torch.Tensor | None = None
 
 
 def _rank_world() -> tuple[int, int]:
@@ -155,7 +170,31 @@ def prepare(cfg: TrainConfig, backbone=None) -> tuple[TrainData, Any]:
             raise InputError(ds.root, f"exocentric/{im.task}",
                              "exocentric images for every egocentric task", "none")
         data.partners.append(np.asarray(cand))
+    if cfg.corrections:
+        _add_corrections(data, cfg, feats, cfg.image_size // backbone.patch_size)
     return data, backbone
+
+
+def _add_corrections(data: TrainData, cfg: TrainConfig, feats, grid: int) -> None:
+    """The export's training part: features, tasks, heatmaps pooled to the grid, gestures."""
+    import cv2
+
+    from gaafdex_core.data.corrections import CorrectionSet
+
+    train_part, held = CorrectionSet.load(cfg.corrections, quiet=not cfg.progress).split(
+        cfg.holdout_every)
+    if not len(train_part):
+        raise InputError(cfg.corrections, "records", "accepted or corrected records to train "
+                         "on (after the held-out part)", "none")
+    if cfg.progress:
+        print(f"corrections: {len(train_part)} for training, {len(held)} held out")
+    images = [FAHImage(s.image_path, s.task, s.tool or "unknown") for s in train_part.samples]
+    data.corr_keys = feats(images, 1, "correction features").keys[:, 0]
+    data.corr_task = torch.tensor([TASKS.index(s.task) for s in train_part.samples])
+    data.corr_heat = torch.from_numpy(np.stack([
+        cv2.resize(train_part.heatmap(i), (grid, grid), interpolation=cv2.INTER_AREA)
+        for i in range(len(train_part))])).float()
+    data.corr_gesture = torch.tensor([s.gesture_id for s in train_part.samples])
 
 
 def epoch_plan(data: TrainData, cfg: TrainConfig, epoch: int) -> dict[str, torch.Tensor]:
@@ -169,13 +208,24 @@ def epoch_plan(data: TrainData, cfg: TrainConfig, epoch: int) -> dict[str, torch
     exo_idx = torch.stack([torch.from_numpy(data.partners[i][
         (pick[i] * len(data.partners[i])).long().clamp_max(len(data.partners[i]) - 1).numpy()])
         for i in range(n)])
-    return {"order": order, "ego_view": ego_view, "exo_view": exo_view, "exo_idx": exo_idx,
+    plan = {"order": order, "ego_view": ego_view, "exo_view": exo_view, "exo_idx": exo_idx,
             "kmeans_seed": torch.randint(2**31 - 1, (1,), generator=g)}
+    if data.corr_keys is not None:
+        plan["corr_order"] = torch.randperm(len(data.corr_keys), generator=g)
+    return plan
+
+
+def correction_batch(plan: dict, step: int, size: int) -> torch.Tensor:
+    """The step's correction indices: consecutive slices of the epoch's order, wrapping."""
+    order = plan["corr_order"]
+    return order[(torch.arange(size) + step * size) % len(order)]
 
 
 def train_step(model, heads: GAAFDexHeads, data: TrainData, plan: dict, idx: torch.Tensor,
-               cfg: TrainConfig, epoch: int, grid: int, backbone=None) -> dict[str, torch.Tensor]:
-    """The losses of one batch of egocentric images ``idx``."""
+               cfg: TrainConfig, epoch: int, grid: int, backbone=None,
+               corr_idx: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    """The losses of one batch of egocentric images ``idx`` (and of corrections
+    ``corr_idx``)."""
     dev = cfg.device
     B, E = len(idx), cfg.num_exo
     task = data.ego_task[idx].to(dev)
@@ -233,6 +283,17 @@ def train_step(model, heads: GAAFDexHeads, data: TrainData, plan: dict, idx: tor
         if fine:
             losses["proto_fine"] = prototype_loss(ego["fine_emb"][fine_rows],
                                                   torch.stack(fine), cfg.alpha)
+    if corr_idx is not None:
+        assert data.corr_keys is not None and data.corr_task is not None
+        keys = data.corr_keys[corr_idx].float().to(dev).contiguous(
+            memory_format=torch.channels_last)
+        with torch.autocast(device_type, dtype=torch.bfloat16, enabled=cfg.bf16):
+            out = heads.ego(keys, data.corr_task[corr_idx].to(dev))
+        w = cfg.correction_weight
+        losses["corr_fine"] = w * heatmap_kld_loss(out["fine_task_cam"].float(),
+                                                   data.corr_heat[corr_idx].to(dev))
+        losses["corr_gesture"] = w * torch.nn.functional.cross_entropy(
+            out["gesture_logits"].float(), data.corr_gesture[corr_idx].to(dev))
     return losses
 
 
@@ -260,16 +321,21 @@ def train(cfg: TrainConfig, *, resume: bool = False, init: str | None = None
         if cfg.device.startswith("cuda"):
             cfg.device = f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}"
     rank, world = _rank_world()
+    if world > 1 and cfg.corrections:
+        raise InputError(cfg.corrections, "--corrections", "a single-process run (fine-tuning "
+                         "on corrections is small; run it without torchrun)", f"{world} processes")
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     data, backbone = prepare(cfg)
     grid = cfg.image_size // backbone.patch_size
     torch.manual_seed(cfg.seed)
+    init_ck = load_checkpoint(init, device=cfg.device) if init else None
+    if init_ck is not None:
+        cfg.width = init_ck.heads.config.width  # the heads keep the checkpoint's shape
     heads = GAAFDexHeads(HeadsConfig(dim=backbone.dim, width=cfg.width)).to(cfg.device)
     heads = heads.to(memory_format=torch.channels_last)  # ~20 % faster convs on a CPU
-    if init:
-        ck = load_checkpoint(init, device=cfg.device)
-        heads.load_state_dict(ck.heads.state_dict())
+    if init_ck is not None:
+        heads.load_state_dict(init_ck.heads.state_dict())
     opt = torch.optim.AdamW(heads.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     start, best = 0, float("inf")
     last_file = out / "last.json"
@@ -305,8 +371,11 @@ def train(cfg: TrainConfig, *, resume: bool = False, init: str | None = None
 
             bar = tqdm(total=len(mine), desc=f"epoch {epoch + 1}/{cfg.epochs}", unit="step")
         t_steps = time.perf_counter()
-        for idx in mine:
-            losses = train_step(model, heads, data, plan, idx, cfg, epoch, grid, backbone)
+        for step, idx in enumerate(mine):
+            cidx = (correction_batch(plan, step * world + rank, cfg.correction_batch)
+                    if data.corr_keys is not None else None)
+            losses = train_step(model, heads, data, plan, idx, cfg, epoch, grid, backbone,
+                                cidx)
             total = sum(losses.values())
             opt.zero_grad(set_to_none=True)
             total.backward()

@@ -82,7 +82,8 @@ def test_accept_reject_and_corrected_heatmap(scenes, tmp_path, predictions):
     s = session(scenes, out, predictions)
     s.open_scene(0, "press")
     rec = s.accept()
-    assert rec.status == "accepted" and rec.revision >= 1 and rec.heatmap_path is None
+    assert rec.status == "accepted" and rec.revision >= 1 and rec.heatmap_source == "model"
+    assert (out / rec.heatmap_path).exists()  # the model's heatmap, which it stands for
     assert s.progress()[0] == 1
     # a click moves the contact: a corrected heatmap centred on it, the hand re-solved
     cloud = SceneCloud(s.capture, 20_000)
@@ -98,7 +99,7 @@ def test_accept_reject_and_corrected_heatmap(scenes, tmp_path, predictions):
     assert np.unravel_index(np.argmax(s.state.heatmap), s.state.heatmap.shape) == (v, u)
     assert np.linalg.norm(s.fingertip_world() - s.contact_world()) < 1e-6
     rec = s.accept()
-    assert rec.status == "corrected" and rec.heatmap_path
+    assert rec.status == "corrected" and rec.heatmap_source == "corrected"
     png = out / rec.heatmap_path
     assert png.exists()
     s.open_scene(1, "click")

@@ -144,7 +144,9 @@ def test_accept_writes_a_record(first, app):
         what="the record"))
     assert rec["status"] == "accepted" and rec["task"] == view.session.task
     assert rec["capture_id"] == "drill_press_hold" and rec["tool"] == "drill"
-    assert rec["schema_version"] == 1 and rec["revision"] >= 1 and rec["utc_time"]
+    assert rec["schema_version"] == 2 and rec["revision"] >= 1 and rec["utc_time"]
+    assert rec["heatmap_source"] == "model" and rec["heatmap_path"]
+    assert Path(rec["capture_path"]).name == "drill_press_hold"
     assert rec["grasp"] == rec["proposed"]
     assert len(rec["grasp"]["joints"]) == 6 and len(rec["grasp"]["T_world_hand"]) == 4
     assert rec["model"].startswith("GAAF-Dex") and rec["operator"].startswith("operator")

@@ -201,19 +201,23 @@ def scene_id(tool: str, tasks: Sequence[str]) -> str:
 
 
 def generate_scenes(out: Path, *, seed: int = 0,
-                    scenes: Sequence[tuple[str, tuple[str, ...]]] = SCENES) -> list[Path]:
-    """Write RGB-D capture folders (DESIGN.md §4) with a ``gt_<task>.png`` per task."""
+                    scenes: Sequence[tuple[str, tuple[str, ...]]] = SCENES,
+                    repeats: int = 1) -> list[Path]:
+    """Write RGB-D capture folders (DESIGN.md §4) with a ``gt_<task>.png`` per task;
+    ``repeats`` > 1 renders each scene that many times (ids suffixed ``_00``, ``_01``, …)."""
     from gaafdex_core.data.synth.render_samples import render_scene
 
     out = Path(out)
     folders = []
     for i, (tool, tasks) in enumerate(scenes):
-        rng = np.random.default_rng([seed, _SPLIT_CODE["scene"], i])
-        capture, heatmaps = render_scene(tool, tasks, rng, scene_id(tool, tasks))
-        folder = save_capture(capture, out / capture.capture_id)
-        for task, heat in heatmaps.items():
-            write_png(folder / f"gt_{task}.png", np.round(heat * 255).astype(np.uint8))
-        folders.append(folder)
+        for k in range(repeats):
+            key = [seed, _SPLIT_CODE["scene"], i] + ([k] if repeats > 1 else [])
+            name = scene_id(tool, tasks) + (f"_{k:02d}" if repeats > 1 else "")
+            capture, heatmaps = render_scene(tool, tasks, np.random.default_rng(key), name)
+            folder = save_capture(capture, out / capture.capture_id)
+            for task, heat in heatmaps.items():
+                write_png(folder / f"gt_{task}.png", np.round(heat * 255).astype(np.uint8))
+            folders.append(folder)
     return folders
 
 

@@ -1,0 +1,23 @@
+"""Closing the loop on a small case: scripted corrections through the review session make
+the demo checkpoint better on held-out corrected scenes (benchmarks/retrain.py: full size)."""
+
+from gaafdex_core.scripted_review import retrain_check
+
+# the tools whose gestures the demo checkpoint gets wrong most (docs/model_eval.md)
+SCENES = [("kettle", ("click", "hold")), ("cup", ("hold",)), ("flashlight", ("click", "hold"))]
+WEAK = [("click", "kettle"), ("hold", "kettle"), ("hold", "cup"), ("click", "flashlight"),
+        ("hold", "flashlight")]
+
+
+def test_fine_tuning_on_corrections_improves_held_out_scenes(tmp_path):
+    r = retrain_check(tmp_path, weak_per_pair=3, eval_per_pair=2, scene_repeats=3,
+                      scenes=SCENES, weak_pairs=WEAK, epochs=2, workers=1, progress=False)
+    assert r["corrected"] >= 8 and r["gesture_fixed"] >= 4
+    before, after = r["before"]["held_out"], r["after"]["held_out"]
+    assert before["records"] == after["records"] >= 3
+    assert after["fine"]["KLD"] < before["fine"]["KLD"]
+    assert after["gesture_accuracy"] > before["gesture_accuracy"]
+    # and the original synthetic test split does not get worse by more than the margin
+    bt, at = r["before"]["test"], r["after"]["test"]
+    assert at["fine"]["KLD"] <= bt["fine"]["KLD"] + 0.1
+    assert at["gesture_accuracy"]["overall"] >= bt["gesture_accuracy"]["overall"] - 0.2
