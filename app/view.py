@@ -275,7 +275,8 @@ class ClientView:
             labels = self._scene_labels()
             current = next(lbl for lbl, i in self._label_to_index.items()
                            if i == s.scene_index)
-            self.scene_dd.options = labels
+            if tuple(labels) != tuple(self.scene_dd.options):  # a status changed
+                self.scene_dd.options = labels
             self.scene_dd.value = current
             if task_options:
                 self.task_dd.options = s.task_choices()

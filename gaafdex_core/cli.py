@@ -140,9 +140,33 @@ def cmd_gestures(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------------- propose
 
 
+def _write_proposal(args: argparse.Namespace, capture, heat, proposal, hand) -> None:
+    """What propose and predict share: --out JSON, --render PNG, and the stdout report."""
+    from gaafdex_core.grasp import proposal_json
+
+    if args.out:
+        proposal.save(Path(args.out))
+    if args.render:
+        from gaafdex_core.capture import write_png
+        from gaafdex_core.hand import load_hand
+        from gaafdex_core.render import proposal_overlay
+
+        write_png(Path(args.render), proposal_overlay(capture, heat, proposal,
+                                                      hand or load_hand()))
+    if args.json:
+        print(proposal_json(proposal))
+        return
+    c, T = proposal.contact_world, proposal.T_world_hand
+    p = f", p={max(proposal.gesture_scores):.2f}" if proposal.gesture_scores else ""
+    print(f"{proposal.capture_id} / {proposal.task}: gesture {proposal.gesture_id} "
+          f"({proposal.gesture_name}{p}), {proposal.functional_finger} fingertip at pixel "
+          f"{proposal.contact_pixel}, world ({c[0]:+.4f}, {c[1]:+.4f}, {c[2]:+.4f}) m; "
+          f"wrist at ({T[0][3]:+.4f}, {T[1][3]:+.4f}, {T[2][3]:+.4f}) m")
+
+
 def cmd_propose(args: argparse.Namespace) -> int:
     from gaafdex_core.capture import import_capture
-    from gaafdex_core.grasp import ContactParams, proposal_json, propose_grasp, read_heatmap
+    from gaafdex_core.grasp import ContactParams, propose_grasp, read_heatmap
     from gaafdex_core.hand import FINGERS, load_hand
     from gaafdex_core.taxonomy import check_gesture_id, check_task
 
@@ -157,22 +181,7 @@ def cmd_propose(args: argparse.Namespace) -> int:
     proposal = propose_grasp(capture, heat, args.task, gesture_id=args.gesture,
                              finger=args.finger, hand=hand,
                              params=ContactParams(top_n=args.top_n), source=args.heatmap)
-    if args.out:
-        proposal.save(Path(args.out))
-    if args.render:
-        from gaafdex_core.capture import write_png
-        from gaafdex_core.render import proposal_overlay
-
-        write_png(Path(args.render), proposal_overlay(capture, heat, proposal, hand))
-    if args.json:
-        print(proposal_json(proposal))
-    else:
-        c = proposal.contact_world
-        T = proposal.T_world_hand
-        print(f"{proposal.capture_id} / {proposal.task}: gesture {proposal.gesture_id} "
-              f"({proposal.gesture_name}), {proposal.functional_finger} fingertip at pixel "
-              f"{proposal.contact_pixel}, world ({c[0]:+.4f}, {c[1]:+.4f}, {c[2]:+.4f}) m; "
-              f"wrist at ({T[0][3]:+.4f}, {T[1][3]:+.4f}, {T[2][3]:+.4f}) m")
+    _write_proposal(args, capture, heat, proposal, hand)
     return 0
 
 
@@ -264,7 +273,6 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 def cmd_predict(args: argparse.Namespace) -> int:
     from gaafdex_core.capture import import_capture
-    from gaafdex_core.grasp import proposal_json
     from gaafdex_core.predict import Predictor
     from gaafdex_core.taxonomy import check_task
 
@@ -279,23 +287,7 @@ def cmd_predict(args: argparse.Namespace) -> int:
         from gaafdex_core.capture import write_png
 
         write_png(Path(args.heatmap_out), np.round(maps["fine"] * 255).astype("uint8"))
-    if args.out:
-        proposal.save(Path(args.out))
-    if args.render:
-        from gaafdex_core.capture import write_png
-        from gaafdex_core.hand import load_hand
-        from gaafdex_core.render import proposal_overlay
-
-        write_png(Path(args.render), proposal_overlay(capture, maps["fine"], proposal,
-                                                      load_hand()))
-    if args.json:
-        print(proposal_json(proposal))
-    else:
-        c = proposal.contact_world
-        print(f"{proposal.capture_id} / {proposal.task}: gesture {proposal.gesture_id} "
-              f"({proposal.gesture_name}, p={max(proposal.gesture_scores or [0]):.2f}), "
-              f"{proposal.functional_finger} fingertip at pixel {proposal.contact_pixel}, "
-              f"world ({c[0]:+.4f}, {c[1]:+.4f}, {c[2]:+.4f}) m")
+    _write_proposal(args, capture, maps["fine"], proposal, None)
     return 0
 
 

@@ -122,6 +122,7 @@ class ReviewStore:
         self.records_dir = self.root / "records"
         self.records_dir.mkdir(parents=True, exist_ok=True)
         self._lock_path = self.root / ".lock"
+        self._status: dict[str, tuple[tuple[int, int], str | None]] = {}  # id → (file, status)
 
     def path(self, rid: str) -> Path:
         return self.records_dir / f"{rid}.json"
@@ -136,6 +137,21 @@ class ReviewStore:
         except json.JSONDecodeError as err:
             raise InputError(p, None, "a correction record (JSON)", str(err)) from None
         return CorrectionRecord.from_json(obj, source=str(p))
+
+    def status(self, rid: str) -> str | None:
+        """A record's saved status (None without one): a stat per call, the file read only
+        when it changed, so panels can show every record's status at each edit."""
+        try:
+            st = self.path(rid).stat()
+        except FileNotFoundError:
+            return None
+        key = (st.st_ino, st.st_mtime_ns)  # each save renames a new file into place
+        cached = self._status.get(rid)
+        if cached is None or cached[0] != key:
+            rec = self.load(rid)
+            cached = (key, rec.status if rec else None)
+            self._status[rid] = cached
+        return cached[1]
 
     def all(self) -> list[CorrectionRecord]:
         """Every saved record, by id."""

@@ -461,8 +461,7 @@ class ReviewSession:
 
     def status_of(self, index: int, task: str) -> str:
         """The saved status of a scene × task ('unreviewed' when there is no record)."""
-        rec = self.store.load(record_id(self.scenes[index].capture_id, task))
-        return rec.status if rec else "unreviewed"
+        return self.store.status(record_id(self.scenes[index].capture_id, task)) or "unreviewed"
 
     def progress(self) -> tuple[int, int]:
         """(reviewed, total) over :meth:`pairs`."""

@@ -127,8 +127,11 @@ def test_two_operators_never_overwrite_each_other(scenes, tmp_path, predictions)
     assert rec["operator"] == "alice" and rec["grasp"]["gesture_id"] == 3
     b.open_task("press")  # reload: bob now sees alice's change and can go on
     assert b.state.gesture_id == 3
+    assert a.status_of(0, "press") == "draft"
     b.accept()
     assert saved(out, b.capture.capture_id, "press")["operator"] == "bob"
+    assert a.status_of(0, "press") == "corrected"  # alice's panel sees bob's save
+    assert a.progress()[0] == 1
 
 
 def test_resume_after_restart(scenes, tmp_path, predictions):

@@ -181,6 +181,29 @@ def test_a_second_browser_has_its_own_panel(first, browser, app):
     time.sleep(1)
     assert page1.get_by_role("combobox", name="Scene").input_value() == scene1
     assert page2.get_by_role("combobox", name="Scene").input_value().startswith("mouse_click")
-    choose(page2, "Gesture", view2.gesture_labels[0])
-    wait_until(lambda: view2.session.state.gesture_id == 0, what="gesture change")
-    assert view1.session.state.gesture_id != 0 or view1.session.scene_index == 0
+    gesture1 = view1.session.state.gesture_id
+    label1 = page1.get_by_role("combobox", name="Gesture").input_value()
+    other = next(g for g in view2.gesture_labels
+                 if not g.startswith(f"{view2.session.state.gesture_id} ·"))
+    choose(page2, "Gesture", other)
+    wait_until(lambda: view2.gesture_dd.value == other and view2.session.state.gesture_id
+               == int(other.split(" ")[0]), what="gesture change")
+    time.sleep(1)
+    assert view1.session.state.gesture_id == gesture1
+    assert page1.get_by_role("combobox", name="Gesture").input_value() == label1
+    assert page2.get_by_role("combobox", name="Gesture").input_value() == other
+
+
+def test_keyboard_shortcuts_accept_and_next(first, app):
+    page, view = first
+    wait_until(lambda: view.session.state is not None, what="an open record")
+    here = (view.session.scene_index, view.session.task)
+    rid = f"{view.session.capture.capture_id}__{view.session.task}"
+    page.get_by_text("GAAF-Dex review").click()  # focus the page, not the cloud
+    page.keyboard.press("Shift+A")
+    wait_until(lambda: app.store.status(rid) == "accepted", what="Shift+A accepting")
+    page.keyboard.press("Shift+N")
+    wait_until(lambda: (view.session.scene_index, view.session.task) != here,
+               what="Shift+N opening the next unreviewed")
+    assert app.store.status(f"{view.session.capture.capture_id}__{view.session.task}") in (
+        None, "draft")
