@@ -77,6 +77,20 @@ def test_open_edit_undo_reset(scenes, tmp_path, predictions):
         s.set_joint("R_index_proximal_joint", 5.0)
 
 
+def test_the_wrist_set_by_hand_overrides_the_solve(scenes, tmp_path, predictions):
+    s = session(scenes, tmp_path / "rev", predictions)
+    s.open_scene(0, "press")
+    T = s.state.T_world_hand.copy()
+    T[:3, 3] += [0.01, -0.02, 0.03]
+    s.set_wrist(T)
+    rec = saved(tmp_path / "rev", s.capture.capture_id, "press")
+    assert np.allclose(rec["grasp"]["T_world_hand"], T)
+    assert np.linalg.norm(s.fingertip_world() - s.contact_world()) == pytest.approx(
+        np.linalg.norm([0.01, -0.02, 0.03]), abs=1e-9)  # the tip moved with the wrist
+    assert s.accept().status == "corrected"
+    assert s.undo() and s.undo() and np.allclose(s.state.T_world_hand, s.proposal.T_world_hand)
+
+
 def test_accept_reject_and_corrected_heatmap(scenes, tmp_path, predictions):
     out = tmp_path / "rev"
     s = session(scenes, out, predictions)
