@@ -8,7 +8,8 @@ feature cache.
    weights. Target: at most half the baseline's time.
 2. training images/s over a small synthetic dataset, reading cached backbone features vs
    running the frozen backbone every step (same heads, same precision: bf16 autocast unless
-   ``--fp32``). Target: the cache at least 10× faster.
+   ``--fp32``), in the steady state (after a one-step warm-up of each path). Target: the
+   cache at least 10× faster.
 """
 
 from __future__ import annotations
@@ -50,19 +51,26 @@ def inference_table(repeat: int) -> list[tuple[str, float]]:
             ("inference mode, bf16 autocast", median_ms(lambda: ours(True), repeat))]
 
 
-def training_table(steps: int, width: int, bf16: bool) -> list[tuple[str, float]]:
+def training_table(steps: int, width: int, bf16: bool, batch: int = 4
+                   ) -> list[tuple[str, float]]:
+    """Steady-state training images/s (1 + 3 images per sample): a warm-up run of one step
+    first (first-call kernel set-up), then ``steps`` timed steps, for each path."""
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
-        generate_dataset(root / "data", per_pair=4, seed=0,
-                         pairs=[("press", "drill"), ("click", "mouse")], progress=False)
+        pairs = [("press", "drill"), ("click", "mouse")]
+        generate_dataset(root / "data", per_pair=-(-steps * batch // len(pairs)), seed=0,
+                         pairs=pairs, progress=False)
         rows = []
         for cached in (True, False):
-            cfg = TrainConfig(data=str(root / "data"), out=str(root / f"run{cached}"),
-                              epochs=1, batch_size=4, cache=str(root / "cache"),
-                              progress=False, use_feature_cache=cached, max_steps=steps,
-                              width=width, bf16=bf16)
-            prepare(cfg)  # the cache is filled once, outside the timing
-            entry = train(cfg)
+            def cfg(out: str, max_steps: int, cached: bool = cached) -> TrainConfig:
+                return TrainConfig(data=str(root / "data"), out=str(root / out), epochs=1,
+                                   batch_size=batch, cache=str(root / "cache"), progress=False,
+                                   use_feature_cache=cached, max_steps=max_steps,
+                                   width=width, bf16=bf16)
+
+            prepare(cfg("prep", steps))  # the cache is filled once, outside the timing
+            train(cfg(f"warm{cached}", 1))
+            entry = train(cfg(f"run{cached}", steps))
             rows.append(("with the feature cache" if cached else "backbone every step",
                          entry["images_per_s"]))
         return rows
