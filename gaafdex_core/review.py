@@ -113,12 +113,14 @@ class SceneCloud:
         return self._full
 
     def pick(self, origin: np.ndarray, direction: np.ndarray, *,
-             cone: float = 0.003, min_radius_m: float = 0.0015, layer_m: float = 0.01
-             ) -> tuple[int, int] | None:
-        """The pixel (u, v) of the cloud point a world-frame click ray hits: of the full
-        cloud's points within ``max(min_radius_m, cone × distance)`` of the ray, those within
-        ``layer_m`` of the nearest along it (the front surface), and of those the one
-        closest to the ray; None when the ray passes no point."""
+             cones: tuple[float, ...] = (0.002, 0.004, 0.008, 0.016),
+             min_radius_m: float = 0.0015, layer_m: float = 0.01) -> tuple[int, int] | None:
+        """The pixel (u, v) of the cloud point a world-frame click ray hits. Of the full
+        cloud's points within ``max(min_radius_m, cone × distance)`` of the ray, for the
+        narrowest cone of ``cones`` that holds any (dense clouds pick precisely, sparse or
+        holed ones still pick): those within ``layer_m`` of the nearest along the ray (the
+        front surface), and of those the one closest to the ray. None when even the widest
+        cone holds no point."""
         T = self.capture.T_world_camera
         o = T[:3, :3].T @ (np.asarray(origin, np.float64) - T[:3, 3])
         d = T[:3, :3].T @ np.asarray(direction, np.float64)
@@ -127,12 +129,14 @@ class SceneCloud:
         rel = points.astype(np.float64) - o
         t = rel @ d
         perp = np.linalg.norm(rel - t[:, None] * d, axis=1)
-        near = np.flatnonzero((t > 0) & (perp <= np.maximum(min_radius_m, cone * t)))
-        if near.size == 0:
-            return None
-        front = near[t[near] <= t[near].min() + layer_m]
-        best = front[np.argmin(perp[front])]
-        return int(pixels[best][0]), int(pixels[best][1])
+        ahead = t > 0
+        for cone in cones:
+            near = np.flatnonzero(ahead & (perp <= np.maximum(min_radius_m, cone * t)))
+            if near.size:
+                front = near[t[near] <= t[near].min() + layer_m]
+                best = front[np.argmin(perp[front])]
+                return int(pixels[best][0]), int(pixels[best][1])
+        return None
 
 
 @dataclass

@@ -207,3 +207,23 @@ def test_keyboard_shortcuts_accept_and_next(first, app):
                what="Shift+N opening the next unreviewed")
     assert app.store.status(f"{view.session.capture.capture_id}__{view.session.task}") in (
         None, "draft")
+
+
+def test_a_click_on_the_cloud_moves_the_contact(first, app):
+    page, view = first
+    wait_until(lambda: view.session.state is not None, what="an open record")
+    before = view.session.state.contact_pixel
+    rid = f"{view.session.capture.capture_id}__{view.session.task}"
+    time.sleep(2)
+    box = page.locator("canvas").first.bounding_box()
+    # the camera looks at the contact: a click beside the centre lands on the cloud nearby
+    page.mouse.click(box["x"] + box["width"] * 0.45, box["y"] + box["height"] * 0.55)
+    wait_until(lambda: view.session.state.contact_pixel != before
+               and view.session.state.heatmap_source == "corrected", what="the contact moving")
+    s = view.session
+    assert np.linalg.norm(s.fingertip_world() - s.contact_world()) < 1e-6  # the hand followed
+    assert np.allclose(view.contact.position, s.contact_world(), atol=1e-4)
+    rec = json.loads(wait_until(lambda: '"corrected"' in app.store.path(rid).read_text()
+                                and app.store.path(rid).read_text(), what="the saved click"))
+    assert rec["grasp"]["fingertip_pixel"] == list(s.state.contact_pixel)
+    assert rec["heatmap_path"] and (app.store.root / rec["heatmap_path"]).exists()
