@@ -70,10 +70,11 @@ def test_the_dataset_keeps_accepted_and_corrected(review, capsys):
 
 
 def test_round_trips_through_pandas_pyarrow_and_datasets(review, tmp_path, monkeypatch):
+    monkeypatch.setenv("HF_DATASETS_OFFLINE", "1")  # read at import: nothing from the hub
+    monkeypatch.setenv("HF_HOME", str(tmp_path / "hf_home"))
     import datasets
     import pandas as pd
 
-    monkeypatch.setenv("HF_DATASETS_OFFLINE", "1")
     path = review / "review/export/corrections.parquet"
     rows = pq.read_table(path).to_pylist()
     assert len(rows) == 4 and {r["status"] for r in rows} == {"accepted", "corrected",
