@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import functools
 import threading
-import time
 import traceback
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
@@ -70,7 +69,6 @@ class ClientView:
         self._lock = threading.RLock()
         self._syncing = False
         self._colour_key: tuple | None = None
-        self.timings: dict[str, float] = {}
         self._gestures = default_gestures()
         self._build_panel()
         self._build_scene_nodes()
@@ -188,7 +186,6 @@ class ClientView:
             self._after_open_scene()
 
     def _open(self, index: int, task: str | None = None) -> None:
-        t0 = time.perf_counter()
         try:
             self.session.open_scene(index, task)
         except InputError as err:
@@ -196,15 +193,12 @@ class ClientView:
                 self._after_open_scene()  # the capture is shown; the model failed
             self.notify("Cannot open the scene", str(err), color="red")
             return
-        finally:
-            self.timings["open"] = time.perf_counter() - t0
         self._after_open_scene()
 
     def _after_open_scene(self) -> None:
-        t0 = time.perf_counter()
         cap = self.session.capture
         assert cap is not None
-        self.cloud = SceneCloud.from_capture(cap, self.app.max_points)
+        self.cloud = SceneCloud(cap, self.app.max_points)
         scene = self.client.scene
         heat = self._heat()
         self._colour_key = ("RGB",) if self.color_dd.value == "RGB" else None
@@ -212,19 +206,14 @@ class ClientView:
             "/capture/cloud", self.cloud.points,
             self.cloud.colors(heat, self.color_dd.value, self.opacity.value),
             point_size=POINT_SIZE_M, point_shape="square")
-        wxyz, pos = wxyz_position(cap.T_world_camera)
-        intr = cap.intrinsics
-        fov = 2 * float(np.arctan2(intr.height / 2, intr.fy))
-        scene.add_camera_frustum("/capture/camera", fov=fov, aspect=intr.width / intr.height,
-                                 scale=FRUSTUM_SCALE_M, image=cap.color, format="jpeg",
-                                 jpeg_quality=85, wxyz=wxyz, position=pos,
+        scene.add_camera_frustum("/capture/camera", **self._frustum(), scale=FRUSTUM_SCALE_M,
+                                 image=cap.color, format="jpeg", jpeg_quality=85,
                                  thickness=0.001)
         self._draw_heat_overlay(heat)
         self.message.content = self.app.startup_message or ""
         self._sync_panel(task_options=True)
         self._draw_grasp()
         self._aim_camera()
-        self.timings["scene_draw"] = time.perf_counter() - t0
 
     def _heat(self) -> np.ndarray:
         s, cap = self.session.state, self.session.capture
@@ -243,12 +232,18 @@ class ClientView:
                                           small, "Heatmap only", 1.0),
                                np.round(np.clip(small, 0, 1) * 200)[..., None].astype(
                                    np.uint8)], axis=-1)
+        self.client.scene.add_camera_frustum(
+            "/capture/heat", **self._frustum(), scale=FRUSTUM_SCALE_M * 0.985, image=rgba,
+            format="png", thickness=0.0005)
+
+    def _frustum(self) -> dict[str, Any]:
+        """The capture camera's frustum: vertical field of view, aspect and pose."""
+        cap = self.session.capture
+        assert cap is not None
         intr = cap.intrinsics
         wxyz, pos = wxyz_position(cap.T_world_camera)
-        self.client.scene.add_camera_frustum(
-            "/capture/heat", fov=2 * float(np.arctan2(intr.height / 2, intr.fy)),
-            aspect=intr.width / intr.height, scale=FRUSTUM_SCALE_M * 0.985, image=rgba,
-            format="png", wxyz=wxyz, position=pos, thickness=0.0005)
+        return {"fov": 2 * float(np.arctan2(intr.height / 2, intr.fy)),
+                "aspect": intr.width / intr.height, "wxyz": wxyz, "position": pos}
 
     def _aim_camera(self) -> None:
         """Look at the contact from near the capture's camera, a little to the side and
@@ -358,14 +353,8 @@ class ClientView:
         task = self.task_dd.value
         if task == self.session.task or self.session.capture is None:
             return
-        t0 = time.perf_counter()
-        try:
-            self.session.open_task(task)
-        finally:
-            self.timings["task_open"] = time.perf_counter() - t0
-        t1 = time.perf_counter()
+        self.session.open_task(task)
         self._after_edit(heat_changed=True)
-        self.timings["task_draw"] = time.perf_counter() - t1
 
     @_guarded
     def on_gesture(self) -> None:
@@ -422,9 +411,7 @@ class ClientView:
     def on_accept(self) -> None:
         if self.session.state is None:
             return
-        t0 = time.perf_counter()
         rec = self.session.accept()
-        self.timings["accept_saved"] = time.perf_counter() - t0
         self.notify("Saved", f"{rec.record_id}: {rec.status}")
         self._after_edit()
 

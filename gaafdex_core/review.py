@@ -21,7 +21,6 @@ import numpy as np
 from gaafdex_core.capture import (
     RGBDCapture,
     backproject_pixels,
-    capture_info,
     load_capture_folder,
     point_cloud,
     transform_points,
@@ -94,11 +93,6 @@ class SceneCloud:
         self.points = transform_points(capture.T_world_camera, cam).astype(np.float32)
         self.rgb = capture.color[v, u]
         self._full: tuple[np.ndarray, np.ndarray] | None = None
-
-    @classmethod
-    def from_capture(cls, capture: RGBDCapture, max_points: int = DEFAULT_MAX_POINTS
-                     ) -> SceneCloud:
-        return cls(capture, max_points)
 
     def colors(self, heatmap: np.ndarray, mode: str, opacity: float) -> np.ndarray:
         """The displayed points' colours in a colour mode."""
@@ -483,11 +477,6 @@ class ReviewSession:
                 self.open_scene(i, t)
                 return i, t
         return None
-
-    def info(self) -> dict:
-        """A summary of the open scene for the panel."""
-        assert self.capture is not None
-        return capture_info(self.capture)
 
     # ------------------------------------------------------------------ what to draw
 
