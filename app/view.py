@@ -21,7 +21,8 @@ from gaafdex_core.errors import InputError
 from gaafdex_core.hand.gestures import default_gestures
 from gaafdex_core.hand.model import ACTUATED_JOINTS, FINGERS
 from gaafdex_core.records import ConflictError
-from gaafdex_core.review import COLOR_MODES, ReviewSession, SceneCloud, blend_heat
+from gaafdex_core.render import COLOR_MODES, heat_colormap
+from gaafdex_core.review import ReviewSession, SceneCloud
 
 if TYPE_CHECKING:
     from gaafdex_app.server import ReviewApp
@@ -228,10 +229,8 @@ class ClientView:
         assert cap is not None
         h = max(1, round(HEAT_OVERLAY_WIDTH * cap.height / cap.width))
         small = cv2.resize(heat, (HEAT_OVERLAY_WIDTH, h), interpolation=cv2.INTER_AREA)
-        rgba = np.concatenate([blend_heat(np.zeros((h, HEAT_OVERLAY_WIDTH, 3), np.uint8),
-                                          small, "Heatmap only", 1.0),
-                               np.round(np.clip(small, 0, 1) * 200)[..., None].astype(
-                                   np.uint8)], axis=-1)
+        alpha = np.round(np.clip(small, 0, 1) * 200).astype(np.uint8)[..., None]
+        rgba = np.concatenate([heat_colormap(small), alpha], axis=-1)
         self.client.scene.add_camera_frustum(
             "/capture/heat", **self._frustum(), scale=FRUSTUM_SCALE_M * 0.985, image=rgba,
             format="png", thickness=0.0005)

@@ -55,9 +55,9 @@ def upsample(maps: np.ndarray, shape_hw: tuple[int, int]) -> np.ndarray:
 
 
 def _overlay(rgb: np.ndarray, heat: np.ndarray) -> np.ndarray:
-    from gaafdex_core.data.synth.dataset import heat_overlay
+    from gaafdex_core.render import blend_heat
 
-    return heat_overlay(rgb, np.clip(heat, 0, 1))
+    return blend_heat(rgb, np.clip(heat, 0, 1), "Heatmap over RGB", 0.6)
 
 
 def evaluate(data: str | Path, checkpoint: str | Path | None = None, *, device: str = "cpu",

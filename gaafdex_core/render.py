@@ -2,7 +2,8 @@
 
 No GPU and no Vulkan: one ray per pixel through an OpenCV pinhole camera gives colour (per-part
 albedo, shaded), depth in metres (NaN where nothing is hit) and a part-index mask. Also the
-hand's URDF primitives as triangle meshes, posed by forward kinematics.
+hand's URDF primitives as triangle meshes, posed by forward kinematics, and the one way this
+project draws a heatmap over colours (:func:`blend_heat`: images, previews, point clouds).
 """
 
 from __future__ import annotations
@@ -14,9 +15,37 @@ from functools import lru_cache
 import numpy as np
 
 from gaafdex_core.capture import CameraIntrinsics
+from gaafdex_core.errors import InputError
 from gaafdex_core.hand.model import InspireHand
 
 TEXTURES = ("plain", "stripes", "checker", "speckle")
+
+
+COLOR_MODES = ("RGB", "Heatmap over RGB", "Heatmap only")
+
+
+def heat_colormap(values: np.ndarray) -> np.ndarray:
+    """Heat values in [0, 1] (any shape) as uint8 RGB (OpenCV's JET: blue → red)."""
+    import cv2
+
+    v = np.round(np.clip(np.nan_to_num(values), 0, 1) * 255).astype(np.uint8)
+    return cv2.applyColorMap(v.reshape(-1, 1), cv2.COLORMAP_JET)[:, 0, ::-1].reshape(
+        (*np.shape(values), 3))
+
+
+def blend_heat(rgb: np.ndarray, heat: np.ndarray, mode: str, opacity: float) -> np.ndarray:
+    """Colours (N×3 or H×W×3 uint8) in a colour mode of :data:`COLOR_MODES`; ``heat`` has
+    the leading shape of ``rgb``. Over RGB, each colour mixes in the heat colour by
+    ``opacity × heat`` so cold regions keep their own colour."""
+    if mode not in COLOR_MODES:
+        raise InputError(None, "colour mode", f"one of {', '.join(COLOR_MODES)}", mode)
+    if mode == "RGB":
+        return rgb
+    hc = heat_colormap(heat).astype(np.float32)
+    if mode == "Heatmap only":
+        return hc.astype(np.uint8)
+    a = (float(np.clip(opacity, 0, 1)) * np.clip(heat, 0, 1))[..., None]
+    return np.round(rgb.astype(np.float32) * (1 - a) + hc * a).astype(np.uint8)
 
 
 @dataclass(frozen=True)
@@ -259,10 +288,7 @@ def proposal_overlay(capture, heatmap: np.ndarray, proposal, hand: InspireHand,
     """
     import cv2
 
-    heat8 = np.round(np.clip(heatmap, 0, 1) * 255).astype(np.uint8)
-    jet = cv2.cvtColor(cv2.applyColorMap(heat8, cv2.COLORMAP_JET), cv2.COLOR_BGR2RGB)
-    a = (alpha * np.clip(heatmap, 0, 1))[..., None]
-    out = (capture.color * (1 - a) + jet * a).astype(np.uint8)
+    out = blend_heat(capture.color, heatmap, "Heatmap over RGB", alpha).copy()
     T_world_hand = np.asarray(proposal.T_world_hand)
     parts = hand_parts(hand, proposal.joints, T_world_hand)
     r = render(parts, capture.intrinsics, capture.T_world_camera)

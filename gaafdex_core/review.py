@@ -41,35 +41,11 @@ from gaafdex_core.records import (
     ReviewStore,
     record_id,
 )
+from gaafdex_core.render import blend_heat
 from gaafdex_core.taxonomy import TASKS, check_task, tasks_for_tool
 
 CORRECTED_HEAT_SIGMA_PX = 10.0
-COLOR_MODES = ("RGB", "Heatmap over RGB", "Heatmap only")
 DEFAULT_MAX_POINTS = 100_000
-
-
-def heat_colormap(values: np.ndarray) -> np.ndarray:
-    """Heat values in [0, 1] (any shape) as uint8 RGB (OpenCV's JET: blue → red)."""
-    import cv2
-
-    v = np.round(np.clip(np.nan_to_num(values), 0, 1) * 255).astype(np.uint8)
-    return cv2.applyColorMap(v.reshape(-1, 1), cv2.COLORMAP_JET)[:, 0, ::-1].reshape(
-        (*np.shape(values), 3))
-
-
-def blend_heat(rgb: np.ndarray, heat: np.ndarray, mode: str, opacity: float) -> np.ndarray:
-    """Colours (N×3 or H×W×3 uint8) in a colour mode of :data:`COLOR_MODES`; ``heat`` has
-    the leading shape of ``rgb``. Over RGB, each colour mixes in the heat colour by
-    ``opacity × heat`` so cold regions keep their own colour."""
-    if mode not in COLOR_MODES:
-        raise InputError(None, "colour mode", f"one of {', '.join(COLOR_MODES)}", mode)
-    if mode == "RGB":
-        return rgb
-    hc = heat_colormap(heat).astype(np.float32)
-    if mode == "Heatmap only":
-        return hc.astype(np.uint8)
-    a = (float(np.clip(opacity, 0, 1)) * np.clip(heat, 0, 1))[..., None]
-    return np.round(rgb.astype(np.float32) * (1 - a) + hc * a).astype(np.uint8)
 
 
 class SceneCloud:

@@ -14,11 +14,11 @@ from gaafdex_core.capture import load_capture_folder
 from gaafdex_core.errors import InputError
 from gaafdex_core.predict import Predictor
 from gaafdex_core.records import ConflictError, ReviewStore, export, record_id
+from gaafdex_core.render import blend_heat
 from gaafdex_core.review import (
     PredictionCache,
     ReviewSession,
     SceneCloud,
-    blend_heat,
     scan_scenes,
 )
 

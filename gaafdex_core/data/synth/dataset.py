@@ -30,6 +30,7 @@ import numpy as np
 from gaafdex_core.capture import save_capture, write_jpeg, write_json, write_png
 from gaafdex_core.data.synth.tools import SYNTH_PAIRS
 from gaafdex_core.errors import InputError
+from gaafdex_core.render import blend_heat
 
 SPLITS = ("exocentric", "egocentric", "test")
 _SPLIT_CODE = {"exocentric": 1, "egocentric": 2, "test": 3, "scene": 4}
@@ -240,14 +241,6 @@ def draw_landmarks(image: np.ndarray, landmarks_px: np.ndarray, *, highlight: in
     return out
 
 
-def heat_overlay(image: np.ndarray, heat: np.ndarray, alpha: float = 0.6) -> np.ndarray:
-    """A heatmap (H×W in [0, 1]) over an RGB image, jet-coloured, opacity growing with heat."""
-    jet = cv2.cvtColor(cv2.applyColorMap(np.round(heat * 255).astype(np.uint8),
-                                         cv2.COLORMAP_JET), cv2.COLOR_BGR2RGB)
-    a = alpha * heat[..., None]
-    return (image * (1 - a) + jet * a).astype(np.uint8)
-
-
 def _read_rgb(path: Path) -> np.ndarray:
     from gaafdex_core.capture import read_color
 
@@ -290,7 +283,7 @@ def preview_sheet(root: Path, *, tile: tuple[int, int] = (320, 240)) -> np.ndarr
                 gt = cv2.imread(str(seen / "testset" / "GT" / task / tool /
                                     f"{test[0].stem}.png"), cv2.IMREAD_GRAYSCALE)
                 if gt is not None:
-                    img = heat_overlay(img, gt.astype(np.float32) / 255.0)
+                    img = blend_heat(img, gt.astype(np.float32) / 255.0, "Heatmap over RGB", 0.6)
                 tiles.append(img)
             else:
                 tiles.append(np.zeros((h, w, 3), np.uint8))
