@@ -80,8 +80,10 @@ class ClientView:
 
     def _build_panel(self) -> None:
         gui = self.client.gui
+        version = self.app.predictions.checkpoint_version
         self.title = gui.add_markdown(
-            f"**GAAF-Dex review** · model: {self.app.predictions.model_name}")
+            f"**GAAF-Dex review** · model: {self.app.predictions.model_name}"
+            + (f" · `{version.rsplit(' ', 1)[-1]}`" if version else ""))
         self.message = gui.add_markdown(self.app.startup_message or "")
         self.scene_dd = gui.add_dropdown("Scene", self._scene_labels())
         self.task_dd = gui.add_dropdown("Task", ["hold"])

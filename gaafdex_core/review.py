@@ -179,6 +179,12 @@ class PredictionCache:
     def model_name(self) -> str:
         return self.predictor.name if self.predictor is not None else "no model"
 
+    @property
+    def checkpoint_version(self) -> str | None:
+        """The checkpoint's name and weights hash (None without a model)."""
+        ck = getattr(self.predictor, "checkpoint", None)
+        return ck.version if ck is not None else None
+
     def get(self, capture: RGBDCapture, task: str) -> tuple[GraspProposal, np.ndarray]:
         """The proposal and fine heatmap (computed once per capture × task)."""
         key = (capture.capture_id, task)
@@ -407,7 +413,7 @@ class ReviewSession:
             grasp=self.state.fields(self.capture),
             proposed=self._state_from_proposal().fields(self.capture),
             reject_reason=self.reject_reason, model=self.proposal.model,
-            checkpoint=self.proposal.model, operator=self.operator,
+            checkpoint=self.predictions.checkpoint_version, operator=self.operator,
             seconds_spent=round(self._spent_before + time.monotonic() - self._opened, 2))
         rec.heatmap_source = self.state.heatmap_source
         rec.capture_path = str(self.scene.folder.resolve())

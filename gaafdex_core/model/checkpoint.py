@@ -32,12 +32,18 @@ class Checkpoint:
     image_size: int
     meta: dict[str, Any] = field(default_factory=dict)
     path: Path | None = None
+    sha256: str | None = None  # of the .safetensors file: which weights exactly
 
     @property
     def name(self) -> str:
         """A short name for people: the file stem and the epoch."""
         stem = self.path.name if self.path else "checkpoint"
         return f"{stem} (epoch {self.meta.get('epoch', '?')})"
+
+    @property
+    def version(self) -> str:
+        """The name and the weights' hash, for records: ``gaafdex_demo (epoch 9) sha256:…``."""
+        return f"{self.name} sha256:{(self.sha256 or '?')[:12]}"
 
 
 def stem_of(path: str | Path) -> Path:
@@ -152,4 +158,7 @@ def load_checkpoint(path: str | Path, *, device: str = "cpu") -> Checkpoint:
         raise InputError(tensor_path, extra[0], "only the heads' tensors", "an unknown tensor")
     heads.load_state_dict({k: v.float() for k, v in tensors.items()})
     heads.to(device).eval()
-    return Checkpoint(heads, str(meta["backbone"]), int(meta["image_size"]), meta, stem)
+    import hashlib
+
+    digest = hashlib.sha256(tensor_path.read_bytes()).hexdigest()
+    return Checkpoint(heads, str(meta["backbone"]), int(meta["image_size"]), meta, stem, digest)

@@ -1,6 +1,7 @@
 """The review app in a real browser: Debian's Chromium driven by Playwright (software WebGL,
 so clouds are small and waits patient)."""
 
+import hashlib
 import json
 import shutil
 import socket
@@ -150,6 +151,8 @@ def test_accept_writes_a_record(first, app):
     assert rec["grasp"] == rec["proposed"]
     assert len(rec["grasp"]["joints"]) == 6 and len(rec["grasp"]["T_world_hand"]) == 4
     assert rec["model"].startswith("GAAF-Dex") and rec["operator"].startswith("operator")
+    weights = (REPO / "checkpoints/demo/gaafdex_demo.safetensors").read_bytes()
+    assert rec["checkpoint"].endswith(f"sha256:{hashlib.sha256(weights).hexdigest()[:12]}")
     page.get_by_text("Reviewed 1 / 3", exact=False).wait_for(timeout=10_000)
 
 
