@@ -39,7 +39,7 @@ cos = torch.nn.functional.cosine_similarity(k_gpu.flatten(1), k_cpu.flatten(1)).
 print(f"CPU vs CUDA keys cosine: {cos:.6f}"); assert cos > 0.999
 from gaafdex_core.data.synth.dataset import generate_dataset
 from gaafdex_core.train import TrainConfig, train
-generate_dataset(out / "data", per_pair=3, seed=0, pairs=[("press", "drill"), ("click", "mouse")], progress=False)
+generate_dataset(out / "data", per_pair=3, seed=0, pairs=[("press", "drill"), ("click", "mouse")], progress=False, workers=1)  # stdin: no spawn
 cfg = TrainConfig(data=str(out / "data"), out=str(out / "run"), epochs=2, batch_size=4, device="cuda", progress=False)
 t0 = time.perf_counter(); entry = train(cfg); wall = time.perf_counter() - t0
 print(f"train 2 epochs on cuda: {wall:.1f} s (features included), {entry['images_per_s']:.0f} images/s, test KLD {entry['test']['KLD']:.3f}")
