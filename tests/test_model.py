@@ -60,7 +60,17 @@ def test_kmeans_and_part_select():
     assert fine_prototype(exo, torch.tensor([[float("nan")] * 2]), 1.0) is None
 
 
-def test_training_writes_checkpoints_and_resumes_identically(tiny, tmp_path):
+@pytest.fixture
+def one_thread():
+    """One intra-op thread: parallel CPU reductions (oneDNN's weight gradients) may split
+    work by timing, which would make two identical runs differ in the last bit."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def test_training_writes_checkpoints_and_resumes_identically(tiny, tmp_path, one_thread):
     full = train(config(tiny, tmp_path / "full"))
     for name in ("epoch_000", "epoch_001", "best"):
         assert (tmp_path / "full" / f"{name}.safetensors").exists()
@@ -84,8 +94,14 @@ def test_training_writes_checkpoints_and_resumes_identically(tiny, tmp_path):
 def test_ddp_two_gloo_processes(tiny, tmp_path):
     train(config(tiny, tmp_path / "warm", epochs=1))  # fill the feature cache
     env = dict(os.environ, GAAFDEX_CACHE=str(tiny / "cache"), OMP_NUM_THREADS="1")
+    import socket
+
+    with socket.socket() as sock:  # a free port for the rendezvous
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2",
-           "--master_port", "29531", "-m", "gaafdex_core.cli", "train", "--data",
+           "--master_addr", "127.0.0.1", "--master_port", str(port),
+           "-m", "gaafdex_core.cli", "train", "--data",
            str(tiny / "data"), "--out", str(tmp_path / "ddp"), "--epochs", "1",
            "--batch-size", "2", "--cache", str(tiny / "cache"), "--quiet"]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env, cwd=REPO)
