@@ -87,13 +87,16 @@ class ReviewApp:
 
     def _prefetch(self) -> None:
         """Compute every scene × task proposal in the background (first come, first cached)."""
-        from gaafdex_core.capture import load_capture_folder
-        from gaafdex_core.review import ReviewSession
+        from itertools import groupby
 
-        pairs = ReviewSession(self.scenes, self.store, self.predictions, hand=self.hand).pairs()
-        for index, task in pairs:
+        from gaafdex_core.capture import load_capture_folder
+        from gaafdex_core.review import review_pairs
+
+        for index, pairs in groupby(review_pairs(self.scenes), key=lambda p: p[0]):
             try:
-                self.predictions.get(load_capture_folder(self.scenes[index].folder), task)
+                capture = load_capture_folder(self.scenes[index].folder)  # once per scene
+                for _, task in pairs:
+                    self.predictions.get(capture, task)
             except InputError:
                 continue
 

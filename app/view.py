@@ -20,7 +20,7 @@ from gaafdex_app.hand_view import HandView, pose_matrix, wxyz_position
 from gaafdex_core.errors import InputError
 from gaafdex_core.hand.gestures import default_gestures
 from gaafdex_core.hand.model import ACTUATED_JOINTS, FINGERS
-from gaafdex_core.records import ConflictError
+from gaafdex_core.records import FINAL_STATUSES, ConflictError
 from gaafdex_core.render import COLOR_MODES, heat_colormap
 from gaafdex_core.review import ReviewSession, SceneCloud
 
@@ -137,13 +137,15 @@ class ClientView:
     def _scene_labels(self) -> list[str]:
         labels = []
         self._label_to_index: dict[str, int] = {}
+        tasks_of: dict[int, list[str]] = {}
+        for i, t in self.session.pairs():
+            tasks_of.setdefault(i, []).append(t)
         for i, entry in enumerate(self.session.scenes):
             if entry.error:
                 label = f"{entry.capture_id} · unreadable"
             else:
-                tasks = [t for j, t in self.session.pairs() if j == i]
-                done = sum(self.session.status_of(i, t) not in ("unreviewed", "draft")
-                           for t in tasks)
+                tasks = tasks_of.get(i, [])
+                done = sum(self.session.status_of(i, t) in FINAL_STATUSES for t in tasks)
                 label = f"{entry.capture_id} · {done}/{len(tasks)} reviewed"
             labels.append(label)
             self._label_to_index[label] = i
@@ -452,9 +454,10 @@ class ClientView:
         if found is None:
             self.notify("All reviewed", "Every scene × task has a final record.")
             return
-        if found[0] == before and self.cloud is not None:
-            self._after_edit(heat_changed=True)
+        if found[0] == before and self.cloud is not None:  # same cloud, another task
             self._sync_panel(task_options=True)
+            self._draw_grasp()
+            self._recolour()
         else:
             self._after_open_scene()
 

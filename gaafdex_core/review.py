@@ -138,6 +138,16 @@ def scan_scenes(folder: Path) -> list[SceneEntry]:
     return out
 
 
+def review_pairs(scenes: list[SceneEntry]) -> list[tuple[int, str]]:
+    """Every (scene index, task) to review: each readable scene's own tasks (or its tool's,
+    or all six when it names neither)."""
+    out = []
+    for i, e in enumerate(scenes):
+        if not e.error:
+            out += [(i, t) for t in e.tasks or (tasks_for_tool(e.tool) if e.tool else TASKS)]
+    return out
+
+
 @dataclass
 class GraspState:
     """What the operator sees and edits for one scene × task."""
@@ -188,7 +198,10 @@ class PredictionCache:
     def get(self, capture: RGBDCapture, task: str) -> tuple[GraspProposal, np.ndarray]:
         """The proposal and fine heatmap (computed once per capture × task)."""
         key = (capture.capture_id, task)
-        with self._lock:
+        hit = self._cache.get(key)  # a cached answer never waits for a running inference
+        if hit is not None:
+            return hit
+        with self._lock:  # one inference at a time (the background prefetch, other tabs)
             if key not in self._cache:
                 if self.predictor is None:
                     raise InputError(None, "--checkpoint", "a model checkpoint",
@@ -429,15 +442,8 @@ class ReviewSession:
     # ------------------------------------------------------------------ progress
 
     def pairs(self) -> list[tuple[int, str]]:
-        """Every (scene index, task) to review: each readable scene's own tasks (or its
-        tool's, or all six when it names neither)."""
-        out = []
-        for i, e in enumerate(self.scenes):
-            if e.error:
-                continue
-            tasks = e.tasks or (tuple(tasks_for_tool(e.tool)) if e.tool else TASKS)
-            out += [(i, t) for t in tasks]
-        return out
+        """Every (scene index, task) to review (:func:`review_pairs`)."""
+        return review_pairs(self.scenes)
 
     def status_of(self, index: int, task: str) -> str:
         """The saved status of a scene × task ('unreviewed' when there is no record)."""

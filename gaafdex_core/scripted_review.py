@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 from gaafdex_core.capture import backproject_pixels
+from gaafdex_core.errors import InputError
 from gaafdex_core.records import ReviewStore
 from gaafdex_core.review import PredictionCache, ReviewSession, scan_scenes
 from gaafdex_core.taxonomy import gesture_for
@@ -39,8 +40,11 @@ class ScriptedResult:
 
 def read_scene_gt(folder: Path, task: str) -> np.ndarray:
     """A synthetic scene's ``gt_<task>.png`` as H×W in [0, 1]."""
-    g = cv2.imread(str(Path(folder) / f"gt_{task}.png"), cv2.IMREAD_GRAYSCALE)
-    assert g is not None, f"{folder}/gt_{task}.png: no synthetic ground truth"
+    path = Path(folder) / f"gt_{task}.png"
+    g = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if g is None:
+        raise InputError(path, None, "a synthetic scene's ground-truth heatmap (8-bit PNG)",
+                         "missing or unreadable")
     return g.astype(np.float32) / 255.0
 
 
