@@ -146,3 +146,15 @@ def test_fine_tune_and_evaluate_on_corrections(review, tmp_path, capsys):
     assert "2 corrected records (all)" in out and "| KLD" in out
     assert main(["evaluate", "--corrections", str(tmp_path / "nowhere")]) == 2
     assert "corrections.parquet" in capsys.readouterr().err
+
+
+def test_a_broken_export_is_a_clear_error(review, tmp_path):
+    out = tmp_path / "export"
+    shutil.copytree(review / "review/export", out)
+    (out / "egocentric/press/drill/drill_press_hold.png").unlink()  # an accepted record's
+    with pytest.raises(InputError, match="export_image"):
+        CorrectionSet.load(out, quiet=True)
+    (out / "corrections.parquet").write_bytes(b"PAR1 not really")
+    with pytest.raises(InputError, match="a Parquet file") as err:
+        CorrectionSet.load(out, quiet=True)
+    assert "corrections.parquet" in str(err.value)
