@@ -12,17 +12,19 @@ import sys
 import threading
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import viser
 
+from gaafdex_app.scenes import DEFAULT_MAX_POINTS, CaptureCache, review_pairs, scan_scenes
+from gaafdex_app.session import PredictionCache, ProposalModel
 from gaafdex_app.view import ClientView
+from gaafdex_core.assets import sample_scenes_dir
 from gaafdex_core.errors import InputError
-from gaafdex_core.hand.model import InspireHand, load_hand
+from gaafdex_core.hand import InspireHand, load_hand
 from gaafdex_core.records import ReviewStore, export
-from gaafdex_core.review import DEFAULT_MAX_POINTS, PredictionCache, scan_scenes
 
-REPO = Path(__file__).resolve().parents[1]
-SAMPLE_SCENES = REPO / "sample_scenes"
+SAMPLE_SCENES = sample_scenes_dir()
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 
 
@@ -33,7 +35,7 @@ class ReviewApp:
                  out: str | Path = "reviews", hand_urdf: str | Path | None = None,
                  host: str = "127.0.0.1", port: int = 8080,
                  max_points: int = DEFAULT_MAX_POINTS, operator: str = "operator",
-                 predictor: object | None = None, prefetch: bool = True,
+                 predictor: ProposalModel | None = None, prefetch: bool = True,
                  verbose: bool = True) -> None:
         messages: list[str] = []
         self.scenes = scan_scenes(Path(scenes))
@@ -49,6 +51,7 @@ class ReviewApp:
         else:
             why = None
         self.predictions = PredictionCache(predictor, hand=self.hand, unavailable=why)
+        self.captures = CaptureCache()
         self.max_points = max_points
         self.operator = operator
         self.startup_message = "\n\n".join(f"⚠ {m}" for m in messages)
@@ -74,7 +77,8 @@ class ReviewApp:
             return load_hand()
 
     @staticmethod
-    def _load_predictor(checkpoint: str | Path | None) -> tuple[object | None, str | None]:
+    def _load_predictor(checkpoint: str | Path | None
+                        ) -> tuple[ProposalModel | None, str | None]:
         from gaafdex_core.predict import Predictor
 
         try:
@@ -86,17 +90,11 @@ class ReviewApp:
         self.views[client.client_id] = ClientView(self, client)
 
     def _prefetch(self) -> None:
-        """Compute every scene × task proposal in the background (first come, first cached)."""
-        from itertools import groupby
-
-        from gaafdex_core.capture import load_capture_folder
-        from gaafdex_core.review import review_pairs
-
-        for index, pairs in groupby(review_pairs(self.scenes), key=lambda p: p[0]):
+        """Compute the first scene × task proposals in the background, as many as half the
+        proposal cache holds (each capture decoded once, through the shared cache)."""
+        for index, task in review_pairs(self.scenes)[: self.predictions.capacity // 2]:
             try:
-                capture = load_capture_folder(self.scenes[index].folder)  # once per scene
-                for _, task in pairs:
-                    self.predictions.get(capture, task)
+                self.predictions.get(self.captures.get(self.scenes[index]), task)
             except InputError:
                 continue
 
@@ -104,7 +102,7 @@ class ReviewApp:
     def url(self) -> str:
         return f"http://{self.server.get_host()}:{self.server.get_port()}"
 
-    def export(self) -> dict:
+    def export(self) -> dict[str, Any]:
         """Export the store (one export at a time); returns the paths and the row count."""
         with self._export_lock:
             paths = export(self.store)

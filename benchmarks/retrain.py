@@ -15,9 +15,68 @@ import argparse
 import json
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
-from gaafdex_core.scripted_review import retrain_check
+from gaafdex_app.scripted import scripted_review
+from gaafdex_app.session import PredictionCache
+from gaafdex_core.data.corrections import DEFAULT_HOLDOUT_EVERY
+from gaafdex_core.data.synth.dataset import SCENES, SYNTH_PAIRS, generate_dataset, generate_scenes
+from gaafdex_core.evaluate import evaluate, evaluate_corrections
+from gaafdex_core.io import read_json
+from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT
+from gaafdex_core.predict import Predictor
+from gaafdex_core.records import ReviewStore, export
+from gaafdex_core.train import TrainConfig, train
+
+
+def retrain_check(work: str | Path, *, weak_per_pair: int = 12, eval_per_pair: int = 4,
+                  scene_repeats: int = 6, scenes: Sequence[tuple[str, tuple[str, ...]]] | None
+                  = None, weak_pairs: Sequence[tuple[str, str]] | None = None,
+                  epochs: int = 4, lr: float = 2e-4, correction_weight: float = 1.0,
+                  holdout_every: int = DEFAULT_HOLDOUT_EVERY, seed: int = 0, workers: int | None = None,
+                  control: bool = False, progress: bool = True) -> dict[str, Any]:
+    """The whole loop, end to end, on synthetic data: the demo checkpoint's proposals over
+    fresh RGB-D scenes, a scripted operator correcting the wrong ones through the review
+    session, export, fine-tuning on the export's training part with weak data beside it,
+    and scores before and after on the export's held-out part (same tools, other scenes)
+    and on a synthetic test split the model was not tuned on. ``control`` also fine-tunes
+    the same way on the weak data alone ("control"), to tell the corrections' share of the
+    gain from that of more weak training."""
+    work = Path(work)
+    weak, test, scene_dir, review, run = (work / n for n in
+                                          ("weak", "test", "scenes", "review", "run"))
+    pairs = tuple(weak_pairs or SYNTH_PAIRS)
+    generate_dataset(weak, per_pair=weak_per_pair, seed=seed, pairs=pairs, workers=workers,
+                     progress=progress)
+    generate_dataset(test, per_pair=eval_per_pair, seed=seed + 777, pairs=pairs,
+                     splits=("test",), workers=workers, progress=progress)
+    generate_scenes(scene_dir, seed=seed + 1000, scenes=scenes or SCENES,
+                    repeats=scene_repeats)
+    before = Predictor(DEMO_CHECKPOINT)
+    operator = scripted_review(scene_dir, review, PredictionCache(before))
+    export(ReviewStore(review))
+    out: dict[str, Any] = {"scenes_seen": operator.seen, "corrected": len(operator.corrected),
+                           "gesture_fixed": operator.gesture_fixed,
+                           "contact_fixed": operator.contact_fixed}
+    out["before"] = {
+        "held_out": evaluate_corrections(review, predictor=before, holdout_every=holdout_every,
+                                         quiet=not progress),
+        "test": evaluate(test, DEMO_CHECKPOINT, latency_runs=1)}
+    for name, corrections in (("after", review), ("control", None))[: 2 if control else 1]:
+        folder = run if corrections else work / "run_control"
+        cfg = TrainConfig(data=str(weak), out=str(folder), epochs=epochs, lr=lr, seed=seed,
+                          corrections=str(corrections) if corrections else None,
+                          correction_weight=correction_weight, holdout_every=holdout_every,
+                          bf16=False, progress=progress)
+        train(cfg, init=str(DEMO_CHECKPOINT))
+        tuned = folder / read_json(folder / "last.json")["last"]
+        out[name] = {
+            "held_out": evaluate_corrections(review, tuned, holdout_every=holdout_every,
+                                             quiet=not progress),
+            "test": evaluate(test, tuned, latency_runs=1), "checkpoint": str(tuned)}
+    return out
 
 
 def main() -> None:

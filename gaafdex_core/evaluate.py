@@ -12,71 +12,36 @@ from typing import Any
 import cv2
 import numpy as np
 import torch
-import torch.nn.functional as F
 
-from gaafdex_core.capture import read_color, write_image
-from gaafdex_core.data.fah import FAHDataset
+from gaafdex_core.data.corrections import DEFAULT_HOLDOUT_EVERY, CorrectionSet
+from gaafdex_core.data.fah import FAHDataset, read_gt
 from gaafdex_core.errors import InputError
+from gaafdex_core.io import read_color, write_image
 from gaafdex_core.metrics import centred_gaussian, score_maps
-from gaafdex_core.model.heads import GAAFDexHeads, normalised_map
+from gaafdex_core.model.features import cached_features
+from gaafdex_core.model.inference import heads_maps, upsample
+from gaafdex_core.predict import Predictor
+from gaafdex_core.render import blend_heat
 from gaafdex_core.taxonomy import TASKS
 
 
-def read_gt(path: Path | None) -> np.ndarray:
-    """A GT heatmap PNG (0–255) as float in [0, 1]."""
-    if path is None:
-        raise InputError(None, "GT", "a GT heatmap path", None)
-    g = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-    if g is None:
-        raise InputError(path, "GT", "a readable grayscale PNG", "unreadable")
-    return g.astype(np.float64) / 255.0
-
-
-@torch.no_grad()
-def heads_maps(heads: GAAFDexHeads, keys: torch.Tensor, task: torch.Tensor, device: str,
-               batch: int = 32) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Fine maps, coarse maps (N×h×w, [0, 1]) and gesture probabilities (N×14)."""
-    fine, coarse, gesture = [], [], []
-    for s in range(0, len(keys), batch):
-        out = heads.ego(keys[s:s + batch].float().to(device), task[s:s + batch].to(device))
-        fine.append(normalised_map(out["fine_task_cam"]).cpu())
-        coarse.append(normalised_map(out["coarse_task_cam"]).cpu())
-        gesture.append(out["gesture_logits"].softmax(1).cpu())
-    return (torch.cat(fine).numpy(), torch.cat(coarse).numpy(), torch.cat(gesture).numpy())
-
-
-def upsample(maps: np.ndarray, shape_hw: tuple[int, int]) -> np.ndarray:
-    """h×w map(s) → H×W, bilinear."""
-    t = torch.from_numpy(np.asarray(maps, np.float32))
-    squeeze = t.ndim == 2
-    t = t[None, None] if squeeze else t[:, None]
-    up = F.interpolate(t, size=shape_hw, mode="bilinear", align_corners=False)[:, 0].numpy()
-    return up[0] if squeeze else up
-
-
 def _overlay(rgb: np.ndarray, heat: np.ndarray) -> np.ndarray:
-    from gaafdex_core.render import blend_heat
-
-    return blend_heat(rgb, np.clip(heat, 0, 1), "Heatmap over RGB", 0.6)
+    return blend_heat(rgb, np.clip(heat, 0, 1), "heat_over_rgb", 0.6)
 
 
 def evaluate(data: str | Path, checkpoint: str | Path | None = None, *, device: str = "cpu",
              grid_png: str | Path | None = None, latency_runs: int = 10,
              progress: bool = False) -> dict[str, Any]:
     """Score a checkpoint (default: the demo one) on ``data``'s test split."""
-    from gaafdex_core.predict import Predictor
-
     ds = FAHDataset.load(data, need_train=False)
     predictor = Predictor(checkpoint, device=device)
-    from gaafdex_core.model.features import cached_features
-
     feats = cached_features(predictor.backbone, predictor.backbone_id,
                             [im.path for im in ds.test], size=predictor.image_size, views=1,
                             cache_root=predictor.feature_cache, device=device,
                             progress=progress, desc="test features")
     task = torch.tensor([TASKS.index(im.task) for im in ds.test])
     fine, coarse, gesture = heads_maps(predictor.heads, feats.keys[:, 0], task, device)
-    gts = [read_gt(im.gt_path) for im in ds.test]
+    gts = [read_gt(im) for im in ds.test]
     prior = [centred_gaussian(g.shape) for g in gts]
     result: dict[str, Any] = {
         "checkpoint": predictor.checkpoint.name,
@@ -152,14 +117,12 @@ def format_table(result: dict[str, Any]) -> str:
 
 
 def evaluate_corrections(review_dir: str | Path, checkpoint: str | Path | None = None, *,
-                         device: str = "cpu", holdout_every: int = 3, part: str = "held-out",
-                         predictor=None, quiet: bool = False) -> dict[str, Any]:
+                         device: str = "cpu", holdout_every: int = DEFAULT_HOLDOUT_EVERY,
+                         part: str = "held-out", predictor: Predictor | None = None,
+                         quiet: bool = False) -> dict[str, Any]:
     """Score a checkpoint on operators' corrections: the fine map against each record's
     heatmap (KLD/SIM/NSS) and the gesture against the record's gesture, on the export's
     held-out part (``part`` "held-out"), its training part ("train") or all of it."""
-    from gaafdex_core.data.corrections import CorrectionSet
-    from gaafdex_core.predict import Predictor
-
     full = CorrectionSet.load(review_dir, quiet=quiet)
     train_part, held = full.split(holdout_every)
     chosen = {"held-out": held, "train": train_part, "all": full}.get(part)

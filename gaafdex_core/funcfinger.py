@@ -26,10 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-FINGER_IDS: dict[str, tuple[int, int, int, int]] = {
-    "thumb": (1, 2, 3, 4), "index": (5, 6, 7, 8), "middle": (9, 10, 11, 12),
-    "ring": (13, 14, 15, 16), "pinky": (17, 18, 19, 20),
-}
+from gaafdex_core.hand.landmarks import FINGER_LANDMARKS
+
 FOUR = ("index", "middle", "ring", "pinky")
 
 
@@ -60,7 +58,7 @@ def _angle(a: np.ndarray, b: np.ndarray) -> float:
 def finger_bends(landmarks: np.ndarray) -> dict[str, float]:
     """Bend angle (degrees, 0 = straight) of each finger from its own joints."""
     bends = {}
-    for finger, (a, b, c, d) in FINGER_IDS.items():
+    for finger, (a, b, c, d) in FINGER_LANDMARKS.items():
         bends[finger] = _angle(landmarks[b] - landmarks[a], landmarks[d] - landmarks[c])
     return bends
 
@@ -76,13 +74,13 @@ def func_extract(landmarks: np.ndarray | None,
     if not np.all(np.isfinite(lm)):
         return FunctionalFinger("index", None, "non-finite landmarks")
     scale = float(np.linalg.norm(lm.max(axis=0) - lm.min(axis=0)))
-    seg = [np.linalg.norm(lm[ids[i + 1]] - lm[ids[i]]) for ids in FINGER_IDS.values()
+    seg = [np.linalg.norm(lm[ids[i + 1]] - lm[ids[i]]) for ids in FINGER_LANDMARKS.values()
            for i in range(3)]
     if scale <= 1e-9 or min(seg) <= 1e-6 * scale:
         return FunctionalFinger("index", tuple(lm[8]), "degenerate landmarks")
 
     def answer(finger: str, reason: str) -> FunctionalFinger:
-        return FunctionalFinger(finger, tuple(float(x) for x in lm[FINGER_IDS[finger][3]]),
+        return FunctionalFinger(finger, tuple(float(x) for x in lm[FINGER_LANDMARKS[finger][3]]),
                                 reason)
 
     tau = config.tau_deg
@@ -91,7 +89,7 @@ def func_extract(landmarks: np.ndarray | None,
     if 0 < len(extended) < 4:
         return answer(extended[0], f"{extended[0]} extended, others bent")
     direction = {f: lm[ids[3]] - lm[ids[0] if f != "thumb" else ids[1]]
-                 for f, ids in FINGER_IDS.items()}
+                 for f, ids in FINGER_LANDMARKS.items()}
     thumb_apart = _angle(direction["thumb"], direction["index"]) > tau
     if bends["thumb"] < tau and thumb_apart:
         return answer("thumb", "thumb extended, not parallel to the index")

@@ -21,21 +21,27 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field
-from functools import lru_cache
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from gaafdex_core.capture import RGBDCapture, backproject_pixels, read_image_file
+from gaafdex_core.capture import RGBDCapture
 from gaafdex_core.errors import InputError
+from gaafdex_core.geometry import backproject_pixels, transform_point
 from gaafdex_core.hand.gestures import get_gesture
-from gaafdex_core.hand.model import ACTUATED_JOINTS, FINGERS, InspireHand, load_hand
-from gaafdex_core.hand.wrist import solve_wrist_pose
+from gaafdex_core.hand.model import ACTUATED_JOINTS, FINGERS, TIP_LINKS, InspireHand, load_hand
+from gaafdex_core.hand.surface import hand_surface_points
+from gaafdex_core.hand.wrist import orientation_candidates, solve_wrist_pose
+from gaafdex_core.io import read_json, write_json
 from gaafdex_core.taxonomy import check_gesture_id, check_task, gesture_for
 
-SCHEMA_VERSION = 1
+#: The proposal file's schema: 2 nests the grasp (:class:`Grasp`) under ``grasp``.
+SCHEMA_VERSION = 2
+#: The corrected heatmap an operator's new contact gets: a Gaussian of this σ around it.
+CORRECTED_HEAT_SIGMA_PX = 10.0
+HAND_SAMPLES = 300  # surface points of the hand tested against the depth
 
 
 @dataclass(frozen=True)
@@ -60,110 +66,156 @@ class Contact:
     rejected_pixels: np.ndarray  # M×2 of the top-N pixels dropped (background, outliers)
 
 
+def _finite(obj: Mapping[str, Any], key: str, shape: tuple[int, ...], source: str | None
+            ) -> np.ndarray:
+    try:
+        arr = np.asarray(obj[key], dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(source, key, f"numbers of shape {shape}", obj[key]) from None
+    if arr.shape != shape or not np.all(np.isfinite(arr)):
+        raise InputError(source, key, f"finite numbers of shape {shape}", obj[key])
+    return arr
+
+
+GRASP_FIELDS = ("contact_pixel", "contact_camera", "contact_world", "functional_finger",
+                "gesture_id", "joints", "T_world_hand")
+
+
+@dataclass(frozen=True, eq=False)
+class Grasp:
+    """One grasp, the same value from proposal to record to export: where the functional
+    fingertip touches (``contact_pixel`` (u, v), ``contact_camera`` / ``contact_world``, 3-D,
+    metres), which finger, the gesture and its 6 actuated joint values (radians, by name),
+    and the wrist pose ``T_world_hand`` (maps ``R_hand_base_link`` points into the world)."""
+
+    contact_pixel: tuple[int, int]
+    contact_camera: np.ndarray
+    contact_world: np.ndarray
+    functional_finger: str
+    gesture_id: int
+    joints: Mapping[str, float]
+    T_world_hand: np.ndarray
+
+    def to_json(self) -> dict[str, Any]:
+        """A JSON-ready dict (arrays as lists, joints in the URDF's actuated order)."""
+        return {"contact_pixel": [int(self.contact_pixel[0]), int(self.contact_pixel[1])],
+                "contact_camera": [float(x) for x in self.contact_camera],
+                "contact_world": [float(x) for x in self.contact_world],
+                "functional_finger": self.functional_finger,
+                "gesture_id": int(self.gesture_id),
+                "joints": {n: float(self.joints[n]) for n in ACTUATED_JOINTS},
+                "T_world_hand": np.asarray(self.T_world_hand, dtype=np.float64).tolist()}
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Grasp) and self.to_json() == other.to_json()
+
+    __hash__ = None  # type: ignore[assignment]
+
+    @classmethod
+    def from_json(cls, obj: Any, *, source: str | None = None, field_name: str = "grasp"
+                  ) -> Grasp:
+        """Read and validate :meth:`to_json`'s form; a bad field is an :class:`InputError`
+        naming ``field_name.field``."""
+        if not isinstance(obj, Mapping):
+            raise InputError(source, field_name, "a JSON object", type(obj).__name__)
+        missing = [f for f in GRASP_FIELDS if f not in obj]
+        if missing:
+            raise InputError(source, f"{field_name}.{missing[0]}", "a value",
+                             "the field is missing")
+        try:
+            pixel = _finite(obj, "contact_pixel", (2,), source)
+            if np.any(pixel != np.round(pixel)) or np.any(pixel < 0):
+                raise InputError(source, "contact_pixel", "two non-negative integers (u, v)",
+                                 obj["contact_pixel"])
+            check_gesture_id(obj["gesture_id"], source=source, field="gesture_id")
+            if obj["functional_finger"] not in FINGERS:
+                raise InputError(source, "functional_finger", f"one of {', '.join(FINGERS)}",
+                                 obj["functional_finger"])
+            if not isinstance(obj["joints"], Mapping):
+                raise InputError(source, "joints", "a mapping of joint name to radians",
+                                 obj["joints"])
+            joints = load_hand().check_actuated(obj["joints"], source=source)
+            return cls((int(pixel[0]), int(pixel[1])),
+                       _finite(obj, "contact_camera", (3,), source),
+                       _finite(obj, "contact_world", (3,), source),
+                       str(obj["functional_finger"]), int(obj["gesture_id"]), joints,
+                       _finite(obj, "T_world_hand", (4, 4), source))
+        except InputError as err:
+            raise InputError(source, f"{field_name}.{err.field}", err.expected, err.got
+                             ) from None
+
+    def fingertip_world(self, hand: InspireHand) -> np.ndarray:
+        """Where the posed hand's functional fingertip is, world frame (on the contact
+        unless the wrist was moved by hand)."""
+        tip = hand.link_poses(self.joints)[TIP_LINKS[self.functional_finger]][:3, 3]
+        return transform_point(self.T_world_hand, tip)
+
+
 @dataclass
 class GraspProposal:
-    """A complete grasp proposal for one capture and task (all frames named in the fields).
+    """A complete grasp proposal for one capture and task: the :class:`Grasp` and what it
+    came from (surface normals, the heatmap pixels used, the gesture scores, the model).
 
-    ``T_world_hand`` / ``T_camera_hand`` map hand-frame points (``R_hand_base_link``) into the
-    world / camera frame; ``joints`` are the 6 actuated joint values in radians, by name.
+    ``T_camera_hand`` maps hand-frame points (``R_hand_base_link``) into the camera frame.
     """
 
     capture_id: str
     task: str
     tool: str | None
-    gesture_id: int
+    grasp: Grasp
     gesture_name: str
-    functional_finger: str
-    joints: dict[str, float]
-    contact_pixel: tuple[int, int]
-    contact_camera: list[float]
-    contact_world: list[float]
     normal_camera: list[float]
     normal_world: list[float]
     T_camera_hand: list[list[float]]
-    T_world_hand: list[list[float]]
     top_pixels: list[list[int]]
     gesture_scores: list[float] | None = None
     model: str | None = None
-    extra: dict[str, Any] = field(default_factory=dict)
     schema_version: int = SCHEMA_VERSION
 
     def to_json(self) -> dict[str, Any]:
-        """A JSON-ready dict (every array as nested lists)."""
-        out = asdict(self)
-        out["contact_pixel"] = list(self.contact_pixel)
-        return out
+        """A JSON-ready dict."""
+        return {"schema_version": self.schema_version, "capture_id": self.capture_id,
+                "task": self.task, "tool": self.tool, "grasp": self.grasp.to_json(),
+                "gesture_name": self.gesture_name, "normal_camera": list(self.normal_camera),
+                "normal_world": list(self.normal_world),
+                "T_camera_hand": [list(r) for r in self.T_camera_hand],
+                "top_pixels": [list(p) for p in self.top_pixels],
+                "gesture_scores": self.gesture_scores, "model": self.model}
 
     @classmethod
-    def from_json(cls, obj: Mapping[str, Any], *, source: str | None = None) -> GraspProposal:
+    def from_json(cls, obj: Any, *, source: str | None = None) -> GraspProposal:
         """Read a proposal back from :meth:`to_json`'s form, validating every field."""
         if not isinstance(obj, Mapping):
             raise InputError(source, None, "a JSON object", type(obj).__name__)
-        version = obj.get("schema_version")
-        if version != SCHEMA_VERSION:
-            raise InputError(source, "schema_version", f"{SCHEMA_VERSION}", version)
-        names = set(cls.__dataclass_fields__)
-        required = ("capture_id", "task", "gesture_id", "gesture_name", "functional_finger",
-                    "joints", "contact_pixel", "contact_camera", "contact_world",
-                    "normal_camera", "normal_world", "T_camera_hand", "T_world_hand",
-                    "top_pixels")
-        missing = [f for f in required if f not in obj]
-        if missing:
-            raise InputError(source, missing[0], "a value", "the field is missing")
+        if obj.get("schema_version") != SCHEMA_VERSION:
+            raise InputError(source, "schema_version", f"{SCHEMA_VERSION}",
+                             obj.get("schema_version"))
+        for key in ("capture_id", "task", "grasp", "gesture_name", "normal_camera",
+                    "normal_world", "T_camera_hand", "top_pixels"):
+            if key not in obj:
+                raise InputError(source, key, "a value", "the field is missing")
         check_task(obj["task"], source=source)
-        check_gesture_id(obj["gesture_id"], source=source, field="gesture_id")
-        if obj["functional_finger"] not in FINGERS:
-            raise InputError(source, "functional_finger", f"one of {', '.join(FINGERS)}",
-                             obj["functional_finger"])
-        load_hand().check_actuated(obj["joints"], source=source)
-        for key, shape in (("contact_camera", (3,)), ("contact_world", (3,)),
-                           ("normal_camera", (3,)), ("normal_world", (3,)),
-                           ("T_camera_hand", (4, 4)), ("T_world_hand", (4, 4)),
-                           ("contact_pixel", (2,))):
-            try:
-                arr = np.asarray(obj[key], dtype=np.float64)
-            except (TypeError, ValueError):
-                raise InputError(source, key, f"numbers of shape {shape}", obj[key]) from None
-            if arr.shape != shape or not np.all(np.isfinite(arr)):
-                raise InputError(source, key, f"finite numbers of shape {shape}", obj[key])
-        kwargs = {k: obj[k] for k in names if k in obj}
-        kwargs["contact_pixel"] = tuple(int(x) for x in obj["contact_pixel"])
-        return cls(**kwargs)
+        grasp = Grasp.from_json(obj["grasp"], source=source)
+        for key, shape in (("normal_camera", (3,)), ("normal_world", (3,)),
+                           ("T_camera_hand", (4, 4))):
+            _finite(obj, key, shape, source)
+        return cls(str(obj["capture_id"]), obj["task"], obj.get("tool"), grasp,
+                   str(obj["gesture_name"]), list(obj["normal_camera"]),
+                   list(obj["normal_world"]), [list(r) for r in obj["T_camera_hand"]],
+                   [list(p) for p in obj["top_pixels"]], obj.get("gesture_scores"),
+                   obj.get("model"))
 
     def save(self, path: str | Path) -> None:
         """Write the proposal as JSON (atomically)."""
-        from gaafdex_core.capture import write_json
-
         write_json(Path(path), self.to_json())
 
     @classmethod
     def load(cls, path: str | Path) -> GraspProposal:
         """Read a proposal JSON file."""
-        from gaafdex_core.capture import read_json
-
         return cls.from_json(read_json(Path(path)), source=str(path))
 
 
-# ---------------------------------------------------------------------------- heatmaps
-
-
-def read_heatmap(path: str | Path, *, size: tuple[int, int] | None = None) -> np.ndarray:
-    """A grayscale heatmap image (8 or 16 bit; AGD20K: 0–255) as float32 H×W in [0, 1].
-
-    ``size`` (width, height), when given, is the capture size the heatmap must match.
-    """
-    import cv2
-
-    path = Path(path)
-    image = read_image_file(path, field_name="heatmap", flags=cv2.IMREAD_UNCHANGED)
-    if image.ndim == 3:
-        image = cv2.cvtColor(image[:, :, :3], cv2.COLOR_BGR2GRAY)
-    scale = 65535.0 if image.dtype == np.uint16 else 255.0
-    heat = image.astype(np.float32) / np.float32(scale)
-    if size is not None and (heat.shape[1], heat.shape[0]) != tuple(size):
-        raise InputError(path, "heatmap", f"the capture's size {size[0]}×{size[1]} (W×H)",
-                         f"{heat.shape[1]}×{heat.shape[0]}")
-    return heat
+# ---------------------------------------------------------------------------- contact
 
 
 def check_heatmap(heatmap: np.ndarray, capture: RGBDCapture, *, source: str | None = None
@@ -172,16 +224,12 @@ def check_heatmap(heatmap: np.ndarray, capture: RGBDCapture, *, source: str | No
     heat = np.asarray(heatmap, dtype=np.float32)
     if heat.shape != (capture.height, capture.width):
         raise InputError(source, "heatmap", f"the capture's size {capture.width}×"
-                         f"{capture.height} (W×H)",
-                         f"shape {heat.shape}")
+                         f"{capture.height} (W×H)", f"shape {heat.shape}")
     if not np.all(np.isfinite(heat)):
         raise InputError(source, "heatmap", "finite values in [0, 1]", "NaN or infinite values")
     if not float(heat.max()) > 0.0:
         raise InputError(source, "heatmap", "some positive heat", "an all-zero heatmap")
     return heat
-
-
-# ---------------------------------------------------------------------------- contact
 
 
 def _layers(z: np.ndarray, gap_m: float, gap_rel: float) -> np.ndarray:
@@ -288,11 +336,9 @@ def choose_hand_orientation(capture: RGBDCapture, hand: InspireHand,
     behind the observed depth (a hand under the table or through the tool), then by how far
     they depart from the rule; the lowest score wins.
     """
-    from gaafdex_core.hand.wrist import orientation_candidates
-
     Rs, prior = orientation_candidates(hand, joints, finger, normal_camera,
                                        contact_camera / np.linalg.norm(contact_camera))
-    pts = _hand_sample_points(hand, joints)
+    pts = hand_surface_points(hand, joints, HAND_SAMPLES)
     tip = hand.link_poses(joints)[f"R_{finger}_tip"][:3, 3]
     t = contact_camera[None] - Rs @ tip
     pts_cam = np.swapaxes(Rs @ pts.T, 1, 2) + t[:, None, :]
@@ -300,20 +346,7 @@ def choose_hand_orientation(capture: RGBDCapture, hand: InspireHand,
     return Rs[int(np.argmin(100.0 * hidden + prior))]
 
 
-@lru_cache(maxsize=64)
-def _hand_points_cached(urdf: str, joints_key: tuple[tuple[str, float], ...]) -> np.ndarray:
-    from gaafdex_core.render import hand_parts, surface_samples
-
-    return surface_samples(hand_parts(load_hand(Path(urdf)), dict(joints_key)), 300)
-
-
-def _hand_sample_points(hand: InspireHand, joints: Mapping[str, float]) -> np.ndarray:
-    """300 points spread over the hand's surface, hand frame (cached per pose)."""
-    key = tuple(sorted((k, round(float(v), 6)) for k, v in joints.items()))
-    return _hand_points_cached(str(hand.urdf_path), key)
-
-
-# ---------------------------------------------------------------------------- proposal
+# ---------------------------------------------------------------------------- the grasp
 
 
 def resolve_gesture(task: str, tool: str | None, gesture_id: int | None,
@@ -329,6 +362,53 @@ def resolve_gesture(task: str, tool: str | None, gesture_id: int | None,
         raise InputError(source, "gesture", f"a gesture id ({task} {tool} is not one of FAH's "
                          "task–tool pairs)", None)
     return gid
+
+
+def grasp_at_pixel(capture: RGBDCapture, pixel: tuple[int, int], *, gesture_id: int,
+                   finger: str, joints: Mapping[str, float], hand: InspireHand,
+                   point_camera: np.ndarray | None = None,
+                   normal_camera: np.ndarray | None = None,
+                   R_world_hand: np.ndarray | None = None,
+                   source: str | None = None) -> Grasp:
+    """The grasp whose ``finger`` tip touches the capture at ``pixel`` (u, v) in a hand pose.
+
+    What :func:`propose_grasp` ends with and every edit of an operator calls: the contact
+    point is the pixel's back-projected depth (or ``point_camera``); the hand orientation
+    ``R_world_hand`` when given (an edit that keeps the hand's orientation), else the rule
+    of :func:`choose_hand_orientation` at the surface normal (``normal_camera``, else
+    :func:`surface_normal`); then the wrist that puts the tip on the contact.
+    """
+    if finger not in FINGERS:
+        raise InputError(source, "finger", f"one of {', '.join(FINGERS)}", finger)
+    q = hand.check_actuated(joints, source=source)
+    u, v = int(pixel[0]), int(pixel[1])
+    if not (0 <= u < capture.width and 0 <= v < capture.height):
+        raise InputError(source, "contact pixel", f"a pixel inside the {capture.width}×"
+                         f"{capture.height} image", (u, v))
+    if point_camera is None:
+        if not np.isfinite(capture.depth_m[v, u]):
+            raise InputError(source or capture.source, "depth", "valid depth at the contact "
+                             "pixel", f"no depth at ({u}, {v})")
+        point_camera = backproject_pixels(capture.depth_m, np.array([u]), np.array([v]),
+                                          capture.intrinsics)[0]
+    p_cam = np.asarray(point_camera, dtype=np.float64)
+    T_wc = capture.T_world_camera
+    if R_world_hand is None:
+        n = surface_normal(capture, (u, v), p_cam) if normal_camera is None else normal_camera
+        R_world_hand = T_wc[:3, :3] @ choose_hand_orientation(capture, hand, q, finger, p_cam,
+                                                              np.asarray(n))
+    p_world = transform_point(T_wc, p_cam)
+    T_world_hand = solve_wrist_pose(hand, q, finger, p_world, R_world_hand)
+    return Grasp((u, v), p_cam, p_world, finger, int(gesture_id), q, T_world_hand)
+
+
+def corrected_heatmap(shape_hw: tuple[int, int], pixel: tuple[int, int], *,
+                      sigma_px: float = CORRECTED_HEAT_SIGMA_PX) -> np.ndarray:
+    """The heatmap of an operator's contact: H×W float32, a Gaussian peaking (1) at it."""
+    h, w = shape_hw
+    yy, xx = np.mgrid[0:h, 0:w]
+    u, v = pixel
+    return np.exp(-((xx - u) ** 2 + (yy - v) ** 2) / (2 * sigma_px ** 2)).astype(np.float32)
 
 
 def propose_grasp(
@@ -357,30 +437,19 @@ def propose_grasp(
     gid = resolve_gesture(task, capture.tool, gesture_id, source=source)
     gesture = get_gesture(gid)
     finger = finger or gesture.functional_finger
-    if finger not in FINGERS:
-        raise InputError(source, "finger", f"one of {', '.join(FINGERS)}", finger)
     q = hand.check_actuated(joints if joints is not None else gesture.joints, source=source)
     contact = robust_contact(capture, heatmap, params, source=source)
+    grasp = grasp_at_pixel(capture, contact.pixel, gesture_id=gid, finger=finger, joints=q,
+                           hand=hand, point_camera=contact.point_camera,
+                           normal_camera=contact.normal_camera, R_world_hand=R_world_hand,
+                           source=source)
     T_wc = capture.T_world_camera
-    R_wc = T_wc[:3, :3]
-    p_world = R_wc @ contact.point_camera + T_wc[:3, 3]
-    n_world = R_wc @ contact.normal_camera
-    if R_world_hand is None:
-        R_world_hand = R_wc @ choose_hand_orientation(capture, hand, q, finger,
-                                                      contact.point_camera,
-                                                      contact.normal_camera)
-    T_world_hand = solve_wrist_pose(hand, q, finger, p_world, R_world_hand)
-    T_camera_hand = np.linalg.inv(T_wc) @ T_world_hand
     return GraspProposal(
-        capture_id=capture.capture_id, task=task, tool=capture.tool, gesture_id=gid,
-        gesture_name=gesture.name, functional_finger=finger,
-        joints={name: float(q[name]) for name in ACTUATED_JOINTS},
-        contact_pixel=contact.pixel, contact_camera=contact.point_camera.tolist(),
-        contact_world=p_world.tolist(), normal_camera=contact.normal_camera.tolist(),
-        normal_world=n_world.tolist(), T_camera_hand=T_camera_hand.tolist(),
-        T_world_hand=T_world_hand.tolist(), top_pixels=contact.used_pixels.tolist(),
-        gesture_scores=gesture_scores, model=model,
-    )
+        capture_id=capture.capture_id, task=task, tool=capture.tool, grasp=grasp,
+        gesture_name=gesture.name, normal_camera=contact.normal_camera.tolist(),
+        normal_world=(T_wc[:3, :3] @ contact.normal_camera).tolist(),
+        T_camera_hand=(np.linalg.inv(T_wc) @ grasp.T_world_hand).tolist(),
+        top_pixels=contact.used_pixels.tolist(), gesture_scores=gesture_scores, model=model)
 
 
 def proposal_json(proposal: GraspProposal) -> str:

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from gaafdex_core.capture import read_color, write_json
 from gaafdex_core.errors import InputError
+from gaafdex_core.io import read_color, write_json
 
 MEDIAPIPE_VERSION = "0.10.14"
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from gaafdex_core.capture import RGBDCapture
 from gaafdex_core.errors import InputError
@@ -13,15 +12,13 @@ from gaafdex_core.grasp import GraspProposal, propose_grasp
 from gaafdex_core.hand.model import InspireHand
 from gaafdex_core.model.backbone import cache_dir, load_backbone
 from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT, load_checkpoint
-from gaafdex_core.model.features import backbone_outputs, view_image
-from gaafdex_core.model.heads import normalised_map
-from gaafdex_core.taxonomy import TASKS, check_task
+from gaafdex_core.model.inference import image_maps
 
 
 class Predictor:
-    """GAAF-Dex inference. ``checkpoint`` defaults to the demo checkpoint in the repository;
-    ``backbone_weights`` is needed for a checkpoint trained on DINO ViT-S/16; ``autocast``
-    runs the backbone in bf16 (a third of the fp32 time on this CPU, benchmarks/model.py)."""
+    """GAAF-Dex inference. ``checkpoint`` defaults to the demo checkpoint; ``backbone_weights``
+    is needed for a checkpoint trained on DINO ViT-S/16; ``autocast`` runs the backbone in
+    bf16 (its speed: docs/model.md)."""
 
     def __init__(self, checkpoint: str | Path | None = None, *, device: str = "cpu",
                  backbone_weights: str | Path | None = None, autocast: bool = True) -> None:
@@ -42,22 +39,15 @@ class Predictor:
         """Model name and version, for people and correction records."""
         return f"GAAF-Dex {self.checkpoint.backbone} · {self.checkpoint.name}"
 
-    @torch.no_grad()
+    @property
+    def version(self) -> str:
+        """The checkpoint's name and weights hash (what records store)."""
+        return self.checkpoint.version
+
     def maps(self, rgb: np.ndarray, task: str) -> dict[str, np.ndarray]:
         """Fine and coarse heatmaps (H×W in [0, 1], the image's size) and gesture scores."""
-        from gaafdex_core.evaluate import upsample
-
-        check_task(task)
-        keys, _ = backbone_outputs(self.backbone, [view_image(rgb, self.image_size, 0)],
-                                   self.device, autocast=self.autocast)
-        t = torch.tensor([TASKS.index(task)], device=self.device)
-        out = self.heads.ego(keys, t)
-        h, w = rgb.shape[:2]
-        fine = normalised_map(out["fine_task_cam"])[0].cpu().numpy()
-        coarse = normalised_map(out["coarse_task_cam"])[0].cpu().numpy()
-        return {"fine": np.clip(upsample(fine, (h, w)), 0, 1),
-                "coarse": np.clip(upsample(coarse, (h, w)), 0, 1),
-                "gesture_scores": out["gesture_logits"].softmax(1)[0].cpu().numpy()}
+        return image_maps(self.backbone, self.heads, rgb, task, image_size=self.image_size,
+                          device=self.device, autocast=self.autocast)
 
     def predict(self, capture: RGBDCapture, task: str, *, hand: InspireHand | None = None
                 ) -> tuple[GraspProposal, dict[str, np.ndarray]]:

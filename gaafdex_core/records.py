@@ -11,14 +11,19 @@ Folder layout of a review store::
     <out>/export/GT/<task>/<tool>/<capture_id>.png           the record's heatmap (0–255)
     <out>/export/keypoints_coco.json
 
-Schema versions: 1 had no ``capture_path`` and kept a heatmap only when corrected; version-1
-records are read (and written back as version 2); other versions are refused by name.
+The grasp a record holds, and what the model proposed, are :class:`~gaafdex_core.grasp.Grasp`
+values with the same field names in the record, the Parquet columns (``proposed_`` before
+the proposal's) and the proposal file.
+
+Schema versions: 1 had no ``capture_path`` and kept a heatmap only when corrected; 2 called
+the contact pixel ``fingertip_pixel``. Versions 1 and 2 are read (and written back as 3);
+other versions are refused by name.
 """
 
 from __future__ import annotations
 
 import json
-import os
+import shutil
 from dataclasses import asdict, dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -26,30 +31,19 @@ from typing import Any
 
 import numpy as np
 
-from gaafdex_core.capture import atomic_write_bytes
+from gaafdex_core.capture.folder import find_color
 from gaafdex_core.errors import InputError
+from gaafdex_core.grasp import Grasp
+from gaafdex_core.io import atomic_write, read_json, write_heatmap, write_json
 
-SCHEMA_VERSION = 2
-READABLE_VERSIONS = (1, 2)
+SCHEMA_VERSION = 3
+READABLE_VERSIONS = (1, 2, 3)
 STATUSES = ("draft", "accepted", "corrected", "rejected", "skipped")
 FINAL_STATUSES = ("accepted", "corrected", "rejected", "skipped")
 
 
 class ConflictError(RuntimeError):
     """Someone else saved the record since it was read (a stale revision)."""
-
-
-@dataclass
-class GraspFields:
-    """The grasp a record holds (what the model proposed, or the operator's correction)."""
-
-    fingertip_pixel: list[int]
-    contact_camera: list[float]
-    contact_world: list[float]
-    functional_finger: str
-    gesture_id: int
-    joints: dict[str, float]
-    T_world_hand: list[list[float]]
 
 
 @dataclass
@@ -61,8 +55,8 @@ class CorrectionRecord:
     task: str
     tool: str | None
     status: str
-    grasp: GraspFields
-    proposed: GraspFields
+    grasp: Grasp
+    proposed: Grasp
     heatmap_path: str | None = None  # relative to the store (None: not saved, a draft)
     heatmap_source: str = "model"  # "model" (the proposal's heatmap) or "corrected"
     capture_path: str | None = None  # the capture folder the record was made from
@@ -77,7 +71,8 @@ class CorrectionRecord:
 
     def to_json(self) -> dict[str, Any]:
         """A JSON-ready dict."""
-        return asdict(self)
+        out = {k: v for k, v in asdict(self).items() if k not in ("grasp", "proposed")}
+        return {**out, "grasp": self.grasp.to_json(), "proposed": self.proposed.to_json()}
 
     @classmethod
     def from_json(cls, obj: Any, *, source: str | None = None) -> CorrectionRecord:
@@ -89,19 +84,35 @@ class CorrectionRecord:
             readable = " or ".join(map(str, READABLE_VERSIONS))
             raise InputError(source, "schema_version", f"a record of schema version {readable}"
                              f" (this gaafdex writes {SCHEMA_VERSION})", version)
-        if version == 1:  # migrate: v1 kept a heatmap only when it was corrected
-            obj = dict(obj, schema_version=SCHEMA_VERSION,
-                       heatmap_source="corrected" if obj.get("heatmap_path") else "model")
+        obj = _migrate(obj, version)
+        for key in ("grasp", "proposed"):
+            if key not in obj:
+                raise InputError(source, key, "a grasp", "the field is missing")
+        grasp = Grasp.from_json(obj["grasp"], source=source, field_name="grasp")
+        proposed = Grasp.from_json(obj["proposed"], source=source, field_name="proposed")
         try:
-            grasp = GraspFields(**obj["grasp"])
-            proposed = GraspFields(**obj["proposed"])
             rest = {k: v for k, v in obj.items() if k not in ("grasp", "proposed")}
             rec = cls(grasp=grasp, proposed=proposed, **rest)
-        except (KeyError, TypeError) as err:
+        except TypeError as err:
             raise InputError(source, None, "the correction-record fields", str(err)) from None
         if rec.status not in STATUSES:
             raise InputError(source, "status", f"one of {', '.join(STATUSES)}", rec.status)
         return rec
+
+
+def _migrate(obj: dict[str, Any], version: int) -> dict[str, Any]:
+    """A record of an older readable schema in the current one."""
+    if version == SCHEMA_VERSION:
+        return obj
+    obj = dict(obj, schema_version=SCHEMA_VERSION)
+    if version == 1:  # v1 kept a heatmap only when it was corrected
+        obj["heatmap_source"] = "corrected" if obj.get("heatmap_path") else "model"
+    for key in ("grasp", "proposed"):  # v1, v2: the contact pixel was "fingertip_pixel"
+        if isinstance(obj.get(key), dict) and "fingertip_pixel" in obj[key]:
+            g = dict(obj[key])
+            g["contact_pixel"] = g.pop("fingertip_pixel")
+            obj[key] = g
+    return obj
 
 
 def record_id(capture_id: str, task: str) -> str:
@@ -132,11 +143,7 @@ class ReviewStore:
         p = self.path(rid)
         if not p.exists():
             return None
-        try:
-            obj = json.loads(p.read_text())
-        except json.JSONDecodeError as err:
-            raise InputError(p, None, "a correction record (JSON)", str(err)) from None
-        return CorrectionRecord.from_json(obj, source=str(p))
+        return CorrectionRecord.from_json(read_json(p), source=str(p))
 
     def status(self, rid: str) -> str | None:
         """A record's saved status (None without one): a stat per call, the file read only
@@ -184,8 +191,7 @@ class ReviewStore:
                 record.utc_time = utc_now()
                 if heatmap is not None:
                     record.heatmap_path = self._save_heatmap(record, heatmap)
-                atomic_write_bytes(self.path(record.record_id),
-                              (json.dumps(record.to_json(), indent=2) + "\n").encode())
+                write_json(self.path(record.record_id), record.to_json())
                 return record
             finally:
                 fcntl.flock(lock, fcntl.LOCK_UN)
@@ -194,42 +200,55 @@ class ReviewStore:
         """Write a corrected heatmap as a PNG named by the record's revision (so the previous
         revision's file stays valid until the new record replaces it); returns its path
         relative to the store."""
-        import cv2
-
         rel = Path("heatmaps") / record.task / (record.tool or "unknown") / \
             f"{record.capture_id}.r{record.revision}.png"
-        ok, buf = cv2.imencode(".png", np.round(np.clip(heatmap, 0, 1) * 255).astype(np.uint8))
-        assert ok, "PNG encoding failed"
-        atomic_write_bytes(self.root / rel, buf.tobytes())
+        write_heatmap(self.root / rel, heatmap)
         keep = {rel.name, f"{record.capture_id}.r{record.revision - 1}.png"}
-        for stale in (self.root / rel.parent).glob(f"{record.capture_id}.r*.png"):
-            if stale.name not in keep:  # older than the record now on disk names
-                stale.unlink(missing_ok=True)
+        prefix = f"{record.capture_id}.r"
+        for stale in (self.root / rel.parent).iterdir():
+            revision = stale.name[len(prefix):].removesuffix(".png")
+            if stale.name.startswith(prefix) and revision.isdigit() and stale.name not in keep:
+                stale.unlink(missing_ok=True)  # older than the record now on disk names
         return str(rel)
 
 
 # ---------------------------------------------------------------------------- export
 
 
-COCO_KEYPOINTS = ["functional_fingertip", "contact"]
+COCO_KEYPOINTS = ["functional_fingertip"]
 
 
 def _capture_color(rec: CorrectionRecord) -> Path | None:
     """The colour image of the record's capture folder, when it is still there."""
     if not rec.capture_path:
         return None
-    for name in ("color.png", "color.jpg"):
-        p = Path(rec.capture_path) / name
-        if p.exists():
-            return p
-    return None
+    try:
+        return find_color(Path(rec.capture_path))
+    except InputError:
+        return None
+
+
+def _copy(src: Path, dst: Path) -> None:
+    atomic_write(dst, lambda tmp: shutil.copyfile(src, tmp))
+
+
+def _grasp_columns(g: Grasp, prefix: str) -> dict[str, Any]:
+    """A grasp as flat Parquet columns named like its fields (joints as JSON text, the 4×4
+    wrist pose as 16 row-major numbers)."""
+    j = g.to_json()
+    return {f"{prefix}contact_pixel": j["contact_pixel"],
+            f"{prefix}contact_camera": j["contact_camera"],
+            f"{prefix}contact_world": j["contact_world"],
+            f"{prefix}functional_finger": j["functional_finger"],
+            f"{prefix}gesture_id": j["gesture_id"],
+            f"{prefix}joints_json": json.dumps(j["joints"]),
+            f"{prefix}T_world_hand": [x for r in j["T_world_hand"] for x in r]}
 
 
 def export(store: ReviewStore, *, out: Path | None = None) -> dict[str, Path]:
-    """Write the final records as Parquet (one row per record, flat columns), their
-    heatmaps in the AGD20K layout, and COCO-keypoint JSON; returns the paths."""
-    import shutil
-
+    """Write the final records as Parquet (one row per record, flat columns), their images
+    and heatmaps in the AGD20K layout, and COCO-keypoint JSON (the functional fingertip of
+    each record whose image is exported); returns the paths."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -237,50 +256,38 @@ def export(store: ReviewStore, *, out: Path | None = None) -> dict[str, Path]:
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     coco_images, coco_annotations = [], []
-    for i, rec in enumerate(r for r in store.all() if r.status in FINAL_STATUSES):
+    for rec in (r for r in store.all() if r.status in FINAL_STATUSES):
         row = {k: v for k, v in rec.to_json().items() if k not in ("grasp", "proposed")}
-        for prefix, g in (("", rec.grasp), ("proposed_", rec.proposed)):
-            row[f"{prefix}fingertip_u"], row[f"{prefix}fingertip_v"] = g.fingertip_pixel
-            row[f"{prefix}contact_camera"] = g.contact_camera
-            row[f"{prefix}contact_world"] = g.contact_world
-            row[f"{prefix}functional_finger"] = g.functional_finger
-            row[f"{prefix}gesture_id"] = g.gesture_id
-            row[f"{prefix}joints_json"] = json.dumps(g.joints)
-            row[f"{prefix}T_world_hand"] = [x for r in g.T_world_hand for x in r]
+        row.update(_grasp_columns(rec.grasp, ""))
+        row.update(_grasp_columns(rec.proposed, "proposed_"))
         sub = Path(rec.task) / (rec.tool or "unknown")
         row["export_heatmap"] = row["export_image"] = None
         if rec.heatmap_path:
             dst = out / "GT" / sub / f"{rec.capture_id}.png"
-            dst.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(store.root / rec.heatmap_path, dst)
+            _copy(store.root / rec.heatmap_path, dst)
             row["export_heatmap"] = str(dst.relative_to(out))
         color = _capture_color(rec)
         if color is not None:
             dst = out / "egocentric" / sub / f"{rec.capture_id}{color.suffix}"
-            dst.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(color, dst)
+            _copy(color, dst)
             row["export_image"] = str(dst.relative_to(out))
+            n = len(coco_images)
+            coco_images.append({"id": n, "file_name": row["export_image"],
+                                "capture_id": rec.capture_id, "record_id": rec.record_id})
+            u, v = rec.grasp.contact_pixel
+            coco_annotations.append({"id": n, "image_id": n, "category_id": 1,
+                                     "keypoints": [u, v, 2], "num_keypoints": 1,
+                                     "task": rec.task, "status": rec.status,
+                                     "gesture_id": rec.grasp.gesture_id})
         rows.append(row)
-        coco_images.append({"id": i, "file_name": f"{rec.capture_id}/color.png",
-                            "capture_id": rec.capture_id})
-        u, v = rec.grasp.fingertip_pixel
-        coco_annotations.append({"id": i, "image_id": i, "category_id": 1,
-                                 "keypoints": [u, v, 2, u, v, 2], "num_keypoints": 2,
-                                 "task": rec.task, "status": rec.status,
-                                 "gesture_id": rec.grasp.gesture_id})
     table = (pa.Table.from_pylist(rows) if rows
              else pa.table({"record_id": pa.array([], pa.string()),
                             "schema_version": pa.array([], pa.int64())}))
     table = table.replace_schema_metadata({"gaafdex_schema_version": str(SCHEMA_VERSION)})
-    parquet = out / "corrections.parquet"
-    tmp = parquet.with_suffix(".tmp")
-    pq.write_table(table, tmp)
-    os.replace(tmp, parquet)
+    parquet = atomic_write(out / "corrections.parquet", lambda tmp: pq.write_table(table, tmp))
     coco = {"info": {"description": "GAAF-Dex corrected grasps", "date_created": utc_now()},
             "images": coco_images, "annotations": coco_annotations,
             "categories": [{"id": 1, "name": "hand", "keypoints": COCO_KEYPOINTS,
-                            "skeleton": [[1, 2]]}]}
-    coco_path = out / "keypoints_coco.json"
-    atomic_write_bytes(coco_path, (json.dumps(coco, indent=2) + "\n").encode())
+                            "skeleton": []}]}
+    coco_path = write_json(out / "keypoints_coco.json", coco)
     return {"parquet": parquet, "coco": coco_path, "root": out}
-

@@ -1,27 +1,34 @@
-"""A CPU renderer for triangle meshes: Open3D's RaycastingScene, Lambert + ambient shading.
+"""A CPU renderer for triangle meshes (Open3D's RaycastingScene, Lambert + ambient shading),
+and the one way this project draws a heatmap over colours (:func:`blend_heat`).
 
 No GPU and no Vulkan: one ray per pixel through an OpenCV pinhole camera gives colour (per-part
 albedo, shaded), depth in metres (NaN where nothing is hit) and a part-index mask. Also the
-hand's URDF primitives as triangle meshes, posed by forward kinematics, and the one way this
-project draws a heatmap over colours (:func:`blend_heat`: images, previews, point clouds).
+gesture contact sheet and a proposal drawn over its capture's image.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass
 from functools import lru_cache
+from typing import TYPE_CHECKING, Literal, get_args
 
 import numpy as np
 
-from gaafdex_core.capture import CameraIntrinsics
+from gaafdex_core.capture import CameraIntrinsics, RGBDCapture
 from gaafdex_core.errors import InputError
 from gaafdex_core.hand.model import InspireHand
+from gaafdex_core.hand.surface import hand_parts
+from gaafdex_core.meshes import MeshPart
 
-TEXTURES = ("plain", "stripes", "checker", "speckle")
+if TYPE_CHECKING:
+    from gaafdex_core.grasp import GraspProposal
+    from gaafdex_core.hand.gestures import Gesture
 
-
-COLOR_MODES = ("RGB", "Heatmap over RGB", "Heatmap only")
+#: How colours show a heatmap: the image's own colours, the heat blended over them, or the
+#: heat alone.
+ColorMode = Literal["rgb", "heat_over_rgb", "heat"]
+COLOR_MODES: tuple[ColorMode, ...] = get_args(ColorMode)
 
 
 def heat_colormap(values: np.ndarray) -> np.ndarray:
@@ -33,64 +40,20 @@ def heat_colormap(values: np.ndarray) -> np.ndarray:
         (*np.shape(values), 3))
 
 
-def blend_heat(rgb: np.ndarray, heat: np.ndarray, mode: str, opacity: float) -> np.ndarray:
+def blend_heat(rgb: np.ndarray, heat: np.ndarray, mode: ColorMode, opacity: float
+               ) -> np.ndarray:
     """Colours (N×3 or H×W×3 uint8) in a colour mode of :data:`COLOR_MODES`; ``heat`` has
     the leading shape of ``rgb``. Over RGB, each colour mixes in the heat colour by
     ``opacity × heat`` so cold regions keep their own colour."""
     if mode not in COLOR_MODES:
         raise InputError(None, "colour mode", f"one of {', '.join(COLOR_MODES)}", mode)
-    if mode == "RGB":
+    if mode == "rgb":
         return rgb
     hc = heat_colormap(heat).astype(np.float32)
-    if mode == "Heatmap only":
+    if mode == "heat":
         return hc.astype(np.uint8)
     a = (float(np.clip(opacity, 0, 1)) * np.clip(heat, 0, 1))[..., None]
     return np.round(rgb.astype(np.float32) * (1 - a) + hc * a).astype(np.uint8)
-
-
-@dataclass(frozen=True)
-class Texture:
-    """A procedural texture: albedo × (1 − strength · pattern(p / scale)), where p is the hit
-    point in the part's own frame (``T_part_frame`` maps the mesh's frame into it), so the
-    pattern sticks to the part as it moves.
-    """
-
-    kind: str = "plain"
-    scale: float = 0.01
-    strength: float = 0.3
-    T_part_frame: np.ndarray = field(default_factory=lambda: np.eye(4))
-
-    def pattern(self, p_frame: np.ndarray) -> np.ndarray:
-        """Pattern values in [0, 1] at N×3 points given in the mesh's frame."""
-        p = (p_frame @ self.T_part_frame[:3, :3].T + self.T_part_frame[:3, 3]) / self.scale
-        if self.kind == "stripes":
-            return 0.5 + 0.5 * np.sin(2 * np.pi * p[:, 0])
-        if self.kind == "checker":
-            return (np.floor(p).astype(np.int64).sum(axis=1) % 2).astype(np.float64)
-        if self.kind == "speckle":
-            cell = np.floor(p * 2).astype(np.int64)
-            h = (cell[:, 0] * 73856093) ^ (cell[:, 1] * 19349663) ^ (cell[:, 2] * 83492791)
-            return ((h % 1009) / 1008.0) ** 2
-        return np.zeros(len(p))
-
-
-@dataclass
-class MeshPart:
-    """A triangle mesh with one albedo: ``vertices`` V×3 metres, ``triangles`` F×3 int."""
-
-    name: str
-    vertices: np.ndarray
-    triangles: np.ndarray
-    rgb: tuple[float, float, float]
-    texture: Texture | None = None
-
-    def transformed(self, T: np.ndarray) -> MeshPart:
-        """The same part with its vertices mapped through the 4×4 transform ``T``."""
-        v = self.vertices @ T[:3, :3].T + T[:3, 3]
-        tex = self.texture
-        if tex is not None:
-            tex = Texture(tex.kind, tex.scale, tex.strength, tex.T_part_frame @ np.linalg.inv(T))
-        return MeshPart(self.name, v, self.triangles, self.rgb, tex)
 
 
 @dataclass
@@ -105,59 +68,6 @@ class Render:
     part: np.ndarray
     normal: np.ndarray
     points_world: np.ndarray
-
-
-def primitive_mesh(kind: str, size: Sequence[float], *, resolution: int = 20
-                   ) -> tuple[np.ndarray, np.ndarray]:
-    """Vertices and triangles of a primitive centred at its origin (cylinder, torus along z)."""
-    import open3d as o3d
-
-    if kind == "box":
-        sx, sy, sz = size
-        mesh = o3d.geometry.TriangleMesh.create_box(sx, sy, sz)
-        mesh.translate((-sx / 2, -sy / 2, -sz / 2))
-    elif kind == "cylinder":
-        radius, length = size
-        mesh = o3d.geometry.TriangleMesh.create_cylinder(radius, length, resolution=resolution)
-    elif kind == "sphere":
-        mesh = o3d.geometry.TriangleMesh.create_sphere(size[0], resolution=resolution // 2)
-    elif kind == "torus":
-        major, minor = size
-        mesh = o3d.geometry.TriangleMesh.create_torus(major, minor, radial_resolution=2 *
-                                                      resolution, tubular_resolution=resolution
-                                                      // 2)
-    else:
-        raise ValueError(f"primitive kind should be box, cylinder, sphere or torus, got {kind!r}")
-    return np.asarray(mesh.vertices), np.asarray(mesh.triangles)
-
-
-def hand_parts(hand: InspireHand, joints: Mapping[str, float],
-               T_frame_hand: np.ndarray | None = None) -> list[MeshPart]:
-    """The hand's primitive visuals as meshes posed at ``joints`` (mesh visuals are skipped)."""
-    poses = hand.link_poses(joints)
-    T0 = np.eye(4) if T_frame_hand is None else T_frame_hand
-    parts = []
-    for vis in hand.visuals():
-        if vis.kind == "mesh":
-            continue
-        v, f = primitive_mesh(vis.kind, vis.size)
-        T = T0 @ poses[vis.link] @ vis.origin
-        parts.append(MeshPart(vis.link, v, f, vis.rgba[:3]).transformed(T))
-    return parts
-
-
-def surface_samples(parts: Sequence[MeshPart], count: int, *, seed: int = 0) -> np.ndarray:
-    """About ``count`` points spread over the parts' surfaces by area (deterministic)."""
-    tris = np.concatenate([p.vertices[p.triangles] for p in parts])  # F×3×3
-    area = 0.5 * np.linalg.norm(np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]),
-                                axis=1)
-    rng = np.random.default_rng(seed)
-    pick = rng.choice(len(tris), size=count, p=area / area.sum())
-    a, b = rng.uniform(size=(2, count))
-    flip = a + b > 1
-    a[flip], b[flip] = 1 - a[flip], 1 - b[flip]
-    t = tris[pick]
-    return t[:, 0] + a[:, None] * (t[:, 1] - t[:, 0]) + b[:, None] * (t[:, 2] - t[:, 0])
 
 
 def look_at(eye: Sequence[float], target: Sequence[float],
@@ -246,7 +156,7 @@ def render(parts: Sequence[MeshPart], intrinsics: CameraIntrinsics, T_world_came
                   points.astype(np.float32))
 
 
-def gesture_contact_sheet(hand: InspireHand, gestures: Sequence, *, tile: int = 240,
+def gesture_contact_sheet(hand: InspireHand, gestures: Sequence[Gesture], *, tile: int = 240,
                           columns: int = 5) -> np.ndarray:
     """One image of every gesture (id, name, functional finger), each seen from two sides.
 
@@ -279,7 +189,8 @@ def gesture_contact_sheet(hand: InspireHand, gestures: Sequence, *, tile: int = 
     return sheet
 
 
-def proposal_overlay(capture, heatmap: np.ndarray, proposal, hand: InspireHand,
+def proposal_overlay(capture: RGBDCapture, heatmap: np.ndarray, proposal: GraspProposal,
+                     hand: InspireHand,
                      *, alpha: float = 0.45) -> np.ndarray:
     """The capture's image with the heatmap, the contact and the posed hand drawn over it.
 
@@ -288,14 +199,14 @@ def proposal_overlay(capture, heatmap: np.ndarray, proposal, hand: InspireHand,
     """
     import cv2
 
-    out = blend_heat(capture.color, heatmap, "Heatmap over RGB", alpha).copy()
-    T_world_hand = np.asarray(proposal.T_world_hand)
-    parts = hand_parts(hand, proposal.joints, T_world_hand)
+    out = blend_heat(capture.color, heatmap, "heat_over_rgb", alpha).copy()
+    g = proposal.grasp
+    parts = hand_parts(hand, g.joints, np.asarray(g.T_world_hand))
     r = render(parts, capture.intrinsics, capture.T_world_camera)
     scene_depth = np.nan_to_num(capture.depth_m, nan=np.inf)
     visible = np.isfinite(r.depth_m) & (r.depth_m < scene_depth + 0.003)
     out[visible] = (0.25 * out[visible] + 0.75 * r.color[visible]).astype(np.uint8)
-    u, v = proposal.contact_pixel
+    u, v = g.contact_pixel
     cv2.circle(out, (int(u), int(v)), 6, (255, 255, 255), 2, cv2.LINE_AA)
     cv2.circle(out, (int(u), int(v)), 2, (255, 0, 255), -1, cv2.LINE_AA)
     return out

@@ -25,7 +25,7 @@ from __future__ import annotations
 import json
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -33,54 +33,24 @@ import numpy as np
 import torch
 import torch.distributed as dist
 
-from gaafdex_core.data.fah import FAHDataset, FAHImage, read_landmarks
+from gaafdex_core.data.corrections import CorrectionSet
+from gaafdex_core.data.fah import FAHDataset, FAHImage, read_gt, read_landmarks
 from gaafdex_core.errors import InputError
 from gaafdex_core.funcfinger import FuncExtractConfig, func_extract
+from gaafdex_core.io import read_color, write_json
 from gaafdex_core.losses import concentration_loss, heatmap_kld_loss, prototype_loss, task_ce
-from gaafdex_core.model.backbone import cache_dir, load_backbone
+from gaafdex_core.metrics import score_maps
+from gaafdex_core.model.backbone import ViT, cache_dir, load_backbone
 from gaafdex_core.model.checkpoint import (
     load_checkpoint,
     load_optimizer_state,
     save_checkpoint,
 )
+from gaafdex_core.model.config import TrainConfig
 from gaafdex_core.model.features import FeatureSet, cached_features, view_points
 from gaafdex_core.model.heads import GAAFDexHeads, HeadsConfig, fine_prototype, part_select
+from gaafdex_core.model.inference import heads_maps
 from gaafdex_core.taxonomy import TASKS
-
-
-@dataclass
-class TrainConfig:
-    """Everything a training run depends on (written into each checkpoint)."""
-
-    data: str
-    out: str
-    backbone: str = "dinov2_vits14"
-    backbone_weights: str | None = None
-    image_size: int = 224
-    epochs: int = 8
-    batch_size: int = 8
-    lr: float = 5e-4
-    weight_decay: float = 1e-4
-    num_exo: int = 3
-    views: int = 2
-    seed: int = 0
-    device: str = "cpu"
-    alpha: float = 0.5
-    lam: float = 0.07
-    proto_from_epoch: int = 1
-    kmeans_k: int = 3
-    tau_deg: float = 30.0
-    roi_radius_frac: float = 0.06
-    width: int = 128
-    bf16: bool = True  # bf16 autocast for the heads (fp32 weights), ~3× faster on a CPU
-    cache: str | None = None
-    progress: bool = True
-    use_feature_cache: bool = True
-    max_steps: int | None = None  # for benchmarks: stop an epoch after this many steps
-    corrections: str | None = None  # a review folder (or export) to fine-tune on
-    correction_weight: float = 1.0
-    correction_batch: int = 8
-    holdout_every: int = 3  # the corrections' held-out part (see data/corrections.py)
 
 
 @dataclass
@@ -111,8 +81,6 @@ def _rank_world() -> tuple[int, int]:
 
 
 def _tips(exo: list[FAHImage], cfg: TrainConfig, patch: int) -> torch.Tensor:
-    import cv2
-
     out = torch.full((len(exo), cfg.views, 2), float("nan"))
     fx = FuncExtractConfig(tau_deg=cfg.tau_deg, roi_radius_frac=cfg.roi_radius_frac)
     for i, im in enumerate(exo):
@@ -122,7 +90,7 @@ def _tips(exo: list[FAHImage], cfg: TrainConfig, patch: int) -> torch.Tensor:
         ff = func_extract(lm, fx)
         if ff.tip is None:
             continue
-        h, w = cv2.imread(str(im.path), cv2.IMREAD_GRAYSCALE).shape[:2]
+        h, w = read_color(im.path).shape[:2]
         wh = (w, h)
         for v in range(cfg.views):
             out[i, v] = torch.from_numpy(view_points(np.array(ff.tip[:2]), wh, cfg.image_size,
@@ -130,7 +98,7 @@ def _tips(exo: list[FAHImage], cfg: TrainConfig, patch: int) -> torch.Tensor:
     return out
 
 
-def prepare(cfg: TrainConfig, backbone=None) -> tuple[TrainData, Any]:
+def prepare(cfg: TrainConfig, backbone: ViT | None = None) -> tuple[TrainData, ViT]:
     """Scan the dataset and compute (or read) the backbone features of every view."""
     ds = FAHDataset.load(cfg.data)
     backbone = backbone or load_backbone(cfg.backbone, cfg.backbone_weights).to(cfg.device)
@@ -179,8 +147,6 @@ def _add_corrections(data: TrainData, cfg: TrainConfig, feats, grid: int) -> Non
     """The export's training part: features, tasks, heatmaps pooled to the grid, gestures."""
     import cv2
 
-    from gaafdex_core.data.corrections import CorrectionSet
-
     train_part, held = CorrectionSet.load(cfg.corrections, quiet=not cfg.progress).split(
         cfg.holdout_every)
     if not len(train_part):
@@ -221,30 +187,30 @@ def correction_batch(plan: dict, step: int, size: int) -> torch.Tensor:
     return order[(torch.arange(size) + step * size) % len(order)]
 
 
-def train_step(model, heads: GAAFDexHeads, data: TrainData, plan: dict, idx: torch.Tensor,
-               cfg: TrainConfig, epoch: int, grid: int, backbone=None,
-               corr_idx: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+def batch_features(data: TrainData, plan: dict, idx: torch.Tensor
+                   ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """A batch's cached backbone outputs: egocentric keys and saliency (B×C×h×w, B×h×w) in
+    the epoch's views, and its exocentric partners' keys ((B·E)×C×h×w)."""
+    ev = plan["ego_view"][idx]
+    xi, xv = plan["exo_idx"][idx], plan["exo_view"][idx]
+    return (data.ego_feats.keys[idx, ev].float(), data.ego_feats.saliency[idx, ev].float(),
+            data.exo_feats.keys[xi.reshape(-1), xv.reshape(-1)].float())
+
+
+def train_step(model: torch.nn.Module, heads: GAAFDexHeads, data: TrainData, plan: dict,
+               idx: torch.Tensor, cfg: TrainConfig, epoch: int, grid: int,
+               corr_idx: torch.Tensor | None = None,
+               features: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None
+               ) -> dict[str, torch.Tensor]:
     """The losses of one batch of egocentric images ``idx`` (and of corrections
-    ``corr_idx``)."""
+    ``corr_idx``); ``features`` are the batch's :func:`batch_features` (read from the cache
+    when not given)."""
     dev = cfg.device
     B, E = len(idx), cfg.num_exo
     task = data.ego_task[idx].to(dev)
-    ev = plan["ego_view"][idx]
     xi, xv = plan["exo_idx"][idx], plan["exo_view"][idx]
-    if cfg.use_feature_cache or backbone is None:
-        ego_keys = data.ego_feats.keys[idx, ev].float().to(dev)
-        ego_sal = data.ego_feats.saliency[idx, ev].float().to(dev)
-        exo_keys = data.exo_feats.keys[xi.reshape(-1), xv.reshape(-1)].float().to(dev)
-    else:  # the uncached path, for the benchmark: run the frozen backbone every step
-        from gaafdex_core.capture import read_color
-        from gaafdex_core.model.features import backbone_outputs, view_image
-
-        ego_imgs = [view_image(read_color(data.ego[int(i)].path), cfg.image_size, int(v))
-                    for i, v in zip(idx, ev, strict=True)]
-        exo_imgs = [view_image(read_color(data.exo[int(i)].path), cfg.image_size, int(v))
-                    for i, v in zip(xi.reshape(-1), xv.reshape(-1), strict=True)]
-        ego_keys, ego_sal = backbone_outputs(backbone, ego_imgs, dev, autocast=cfg.bf16)
-        exo_keys, _ = backbone_outputs(backbone, exo_imgs, dev, autocast=cfg.bf16)
+    ego_keys, ego_sal, exo_keys = (t.to(dev) for t in (features or batch_features(data, plan,
+                                                                                   idx)))
     device_type = "cuda" if dev.startswith("cuda") else "cpu"
     ego_keys = ego_keys.contiguous(memory_format=torch.channels_last)
     exo_keys = exo_keys.contiguous(memory_format=torch.channels_last)
@@ -297,15 +263,22 @@ def train_step(model, heads: GAAFDexHeads, data: TrainData, plan: dict, idx: tor
     return losses
 
 
+def apply_step(opt: torch.optim.Optimizer, losses: dict[str, torch.Tensor]
+               ) -> dict[str, float]:
+    """One optimiser step on the sum of ``losses``; returns each loss and the total."""
+    total = sum(losses.values(), torch.zeros(()))
+    opt.zero_grad(set_to_none=True)
+    total.backward()
+    opt.step()
+    return {**{k: float(v.detach()) for k, v in losses.items()}, "total": float(total.detach())}
+
+
 def evaluate_heads(heads: GAAFDexHeads, data: TrainData, cfg: TrainConfig
                    ) -> dict[str, float]:
     """Fine-map KLD/SIM/NSS and gesture accuracy on the test split (during training)."""
-    from gaafdex_core.evaluate import heads_maps, read_gt
-    from gaafdex_core.metrics import score_maps
-
     task = torch.tensor([TASKS.index(im.task) for im in data.test])
     fine, _, gesture = heads_maps(heads, data.test_feats.keys[:, 0], task, cfg.device)
-    gts = [read_gt(im.gt_path) for im in data.test]
+    gts = [read_gt(im) for im in data.test]
     scores = score_maps(list(fine), gts)
     want = np.array([im.gesture for im in data.test])
     scores["gesture_acc"] = float(np.mean(gesture.argmax(1) == want))
@@ -314,12 +287,14 @@ def evaluate_heads(heads: GAAFDexHeads, data: TrainData, cfg: TrainConfig
 
 def train(cfg: TrainConfig, *, resume: bool = False, init: str | None = None
           ) -> dict[str, Any]:
-    """Run (or resume) training; returns the last epoch's log entry."""
+    """Run (or resume) training; returns the last epoch's log entry. ``cfg`` is not changed:
+    the run's own settings (the device of this process, the width of ``init``'s heads) are
+    a copy of it, which the checkpoints record."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
     if world > 1 and not dist.is_initialized():
         dist.init_process_group("nccl" if cfg.device.startswith("cuda") else "gloo")
         if cfg.device.startswith("cuda"):
-            cfg.device = f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}"
+            cfg = replace(cfg, device=f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}")
     rank, world = _rank_world()
     if world > 1 and cfg.corrections:
         raise InputError(cfg.corrections, "--corrections", "a single-process run (fine-tuning "
@@ -330,8 +305,8 @@ def train(cfg: TrainConfig, *, resume: bool = False, init: str | None = None
     grid = cfg.image_size // backbone.patch_size
     torch.manual_seed(cfg.seed)
     init_ck = load_checkpoint(init, device=cfg.device) if init else None
-    if init_ck is not None:
-        cfg.width = init_ck.heads.config.width  # the heads keep the checkpoint's shape
+    if init_ck is not None:  # the heads keep the checkpoint's shape
+        cfg = replace(cfg, width=init_ck.heads.config.width)
     heads = GAAFDexHeads(HeadsConfig(dim=backbone.dim, width=cfg.width)).to(cfg.device)
     heads = heads.to(memory_format=torch.channels_last)  # ~20 % faster convs on a CPU
     if init_ck is not None:
@@ -361,8 +336,6 @@ def train(cfg: TrainConfig, *, resume: bool = False, init: str | None = None
         batches = [order[i:i + cfg.batch_size] for i in range(0, len(order), cfg.batch_size)]
         batches = batches[: len(batches) - len(batches) % world] if world > 1 else batches
         mine = batches[rank::world]
-        if cfg.max_steps is not None:
-            mine = mine[: cfg.max_steps]
         heads.train()
         sums: dict[str, float] = {}
         bar = None
@@ -374,18 +347,13 @@ def train(cfg: TrainConfig, *, resume: bool = False, init: str | None = None
         for step, idx in enumerate(mine):
             cidx = (correction_batch(plan, step * world + rank, cfg.correction_batch)
                     if data.corr_keys is not None else None)
-            losses = train_step(model, heads, data, plan, idx, cfg, epoch, grid, backbone,
-                                cidx)
-            total = sum(losses.values())
-            opt.zero_grad(set_to_none=True)
-            total.backward()
-            opt.step()
-            for k, v in losses.items():
-                sums[k] = sums.get(k, 0.0) + float(v.detach())
-            sums["total"] = sums.get("total", 0.0) + float(total.detach())
+            losses = train_step(model, heads, data, plan, idx, cfg, epoch, grid, cidx)
+            values = apply_step(opt, losses)
+            for k, v in values.items():
+                sums[k] = sums.get(k, 0.0) + v
             if bar is not None:
                 bar.update()
-                bar.set_postfix(loss=f"{float(total):.3f}")
+                bar.set_postfix(loss=f"{values['total']:.3f}")
         step_time = time.perf_counter() - t_steps
         if bar is not None:
             bar.close()
@@ -404,7 +372,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, init: str | None = None
             if metrics["KLD"] <= best:
                 save_checkpoint(out / "best", heads, backbone=cfg.backbone,
                                 image_size=cfg.image_size, meta=meta)
-            (out / "last.json").write_text(json.dumps({"last": stem.name}) + "\n")
+            write_json(out / "last.json", {"last": stem.name})
             with open(out / "log.jsonl", "a") as f:
                 f.write(json.dumps(entry) + "\n")
             if cfg.progress:

@@ -11,15 +11,16 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import cv2
 import numpy as np
 
-from gaafdex_core.capture import read_color
 from gaafdex_core.errors import InputError
+from gaafdex_core.io import read_color, read_heatmap
 from gaafdex_core.records import SCHEMA_VERSION
 from gaafdex_core.taxonomy import check_task
 
 USED_STATUSES = ("accepted", "corrected")
+#: Every N-th record per task × tool is held out for evaluation (see :meth:`CorrectionSet.split`).
+DEFAULT_HOLDOUT_EVERY = 3
 
 
 @dataclass(frozen=True)
@@ -109,13 +110,10 @@ class CorrectionSet:
 
     def heatmap(self, i: int) -> np.ndarray:
         """The corrected (or accepted) heatmap, H×W in [0, 1]."""
-        p = self.samples[i].heatmap_path
-        g = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
-        if g is None:
-            raise InputError(p, None, "a grayscale heatmap PNG", "unreadable")
-        return g.astype(np.float32) / 255.0
+        return read_heatmap(self.samples[i].heatmap_path)
 
-    def split(self, holdout_every: int = 3) -> tuple[CorrectionSet, CorrectionSet]:
+    def split(self, holdout_every: int = DEFAULT_HOLDOUT_EVERY
+              ) -> tuple[CorrectionSet, CorrectionSet]:
         """(train, held-out): per task × tool, every ``holdout_every``-th record by capture
         id is held out; ``holdout_every`` 0 holds nothing out."""
         train, held = [], []

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from gaafdex_core.errors import InputError
+from gaafdex_core.io import read_heatmap
 from gaafdex_core.taxonomy import TASKS, TOOLS, gesture_for
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
@@ -34,6 +35,13 @@ class FAHImage:
         """The published gesture id of the image's task–tool pair (−1 when FAH has none)."""
         gid = gesture_for(self.task, self.tool)
         return -1 if gid is None else gid
+
+
+def read_gt(image: FAHImage) -> np.ndarray:
+    """A test image's GT heatmap (AGD20K: 0–255 grayscale) as H×W float32 in [0, 1]."""
+    if image.gt_path is None:
+        raise InputError(image.path, "GT", "a test image with a GT heatmap", "none")
+    return read_heatmap(image.gt_path)
 
 
 def read_landmarks(path: Path | None) -> np.ndarray | None:

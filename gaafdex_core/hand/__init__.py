@@ -13,6 +13,7 @@ from gaafdex_core.hand.model import (
     load_hand,
     open_hand,
 )
+from gaafdex_core.hand.surface import hand_parts, hand_surface_points
 from gaafdex_core.hand.wrist import hand_orientation_from_surface, solve_wrist_pose
 
 __all__ = [
@@ -29,6 +30,8 @@ __all__ = [
     "from_controller",
     "get_gesture",
     "hand_orientation_from_surface",
+    "hand_parts",
+    "hand_surface_points",
     "load_gestures",
     "load_hand",
     "open_hand",

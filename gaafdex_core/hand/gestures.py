@@ -9,11 +9,12 @@ from typing import Any
 
 import yaml
 
+from gaafdex_core.assets import urdf_dir
 from gaafdex_core.errors import InputError
 from gaafdex_core.hand.model import ACTUATED_JOINTS, FINGERS, InspireHand, load_hand
 from gaafdex_core.taxonomy import NUM_GESTURES, PAIR_GESTURE, check_gesture_id
 
-DEFAULT_GESTURES = Path(__file__).resolve().parents[2] / "urdf" / "inspire_gestures.yaml"
+DEFAULT_GESTURES = urdf_dir() / "inspire_gestures.yaml"
 
 
 @dataclass(frozen=True)

@@ -26,6 +26,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from gaafdex_core.geometry import transform_points
 from gaafdex_core.hand.model import InspireHand
 
 NUM_LANDMARKS = 21
@@ -55,5 +56,5 @@ def hand_landmarks(hand: InspireHand, joints: Mapping[str, float],
         pts[tip] = poses[f"R_{finger}_tip"][:3, 3]
         pts[dip] = pts[pip] + DIP_FRACTION * (pts[tip] - pts[pip])
     if T_frame_hand is not None:
-        pts = pts @ T_frame_hand[:3, :3].T + T_frame_hand[:3, 3]
+        pts = transform_points(T_frame_hand, pts)
     return pts

@@ -14,7 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
+from gaafdex_core.assets import urdf_dir
 from gaafdex_core.errors import InputError
+from gaafdex_core.geometry import axis_angle_matrix
 
 ROOT_LINK = "R_hand_base_link"
 FINGERS: tuple[str, ...] = ("thumb", "index", "middle", "ring", "pinky")
@@ -36,7 +38,7 @@ FINGER_JOINT: dict[str, str] = {
 }
 TIP_LINKS: dict[str, str] = {finger: f"R_{finger}_tip" for finger in FINGERS}
 
-DEFAULT_URDF = Path(__file__).resolve().parents[2] / "urdf" / "inspire_hand_right.urdf"
+DEFAULT_URDF = urdf_dir() / "inspire_hand_right.urdf"
 
 
 @dataclass(frozen=True)
@@ -64,17 +66,6 @@ class Visual:
     origin: np.ndarray  # 4×4, T_link_shape
     rgba: tuple[float, float, float, float]
     mesh_path: str | None = None
-
-
-def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
-    x, y, z = axis
-    c, s = np.cos(angle), np.sin(angle)
-    C = 1.0 - c
-    return np.array([
-        [c + x * x * C, x * y * C - z * s, x * z * C + y * s],
-        [y * x * C + z * s, c + y * y * C, y * z * C - x * s],
-        [z * x * C - y * s, z * y * C + x * s, c + z * z * C],
-    ])
 
 
 class InspireHand:
@@ -202,7 +193,7 @@ class InspireHand:
             T = poses[j.parent] @ j.origin
             if j.kind in ("revolute", "continuous"):
                 M = np.eye(4)
-                M[:3, :3] = _axis_angle(j.axis, full[j.name])
+                M[:3, :3] = axis_angle_matrix(j.axis, full[j.name])
                 T = T @ M
             elif j.kind == "prismatic":
                 M = np.eye(4)

@@ -31,10 +31,11 @@ import torch.nn.functional as F
 from torch import nn
 
 from gaafdex_core.errors import InputError
+from gaafdex_core.io import atomic_write
+from gaafdex_core.model.config import BACKBONES
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
-BACKBONES = ("dinov2_vits14", "dino_vits16")
 
 
 class Block(nn.Module):
@@ -310,10 +311,8 @@ def load_dinov2_vits14(onnx_path: str | Path | None = None) -> ViT:
     state = {k: torch.from_numpy(np.array(v, dtype=np.float32)) for k, v in
              _onnx_weights(path).items()}
     _load_checked(model, state, path)
-    cached.parent.mkdir(parents=True, exist_ok=True)
-    tmp = cached.with_suffix(".tmp")
-    save_file({k: v.contiguous() for k, v in model.state_dict().items()}, str(tmp))
-    os.replace(tmp, cached)
+    tensors = {k: v.contiguous() for k, v in model.state_dict().items()}
+    atomic_write(cached, lambda tmp: save_file(tensors, str(tmp)))
     return model
 
 

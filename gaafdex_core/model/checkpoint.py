@@ -9,18 +9,19 @@ optimizer's moments.
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from gaafdex_core.assets import demo_checkpoint
 from gaafdex_core.errors import InputError
+from gaafdex_core.io import atomic_write, write_json
 from gaafdex_core.model.heads import ARCHITECTURE, GAAFDexHeads, HeadsConfig
 from gaafdex_core.taxonomy import TASKS
 
-DEMO_CHECKPOINT = Path(__file__).resolve().parents[2] / "checkpoints" / "demo" / "gaafdex_demo"
+DEMO_CHECKPOINT = demo_checkpoint()
 
 
 @dataclass
@@ -65,25 +66,17 @@ def save_checkpoint(stem: str | Path, heads: GAAFDexHeads, *, backbone: str, ima
     stem.parent.mkdir(parents=True, exist_ok=True)
     tensors = {k: (v.half() if half else v.float()).contiguous().cpu()
                for k, v in heads.state_dict().items()}
-    _atomic(stem.with_suffix(".safetensors"), lambda p: save_file(tensors, str(p)))
+    atomic_write(stem.with_suffix(".safetensors"), lambda p: save_file(tensors, str(p)))
     config = {"architecture": ARCHITECTURE, "heads": heads.config.to_json(),
               "backbone": backbone, "image_size": image_size, "tasks": list(TASKS),
               "dtype": "float16" if half else "float32", **meta}
     if optimizer is not None:
         state, groups = _optimizer_tensors(optimizer)
-        _atomic(stem.with_suffix(".optim.safetensors"), lambda p: save_file(state, str(p)))
+        atomic_write(stem.with_suffix(".optim.safetensors"),
+                     lambda p: save_file(state, str(p)))
         config["optimizer_param_groups"] = groups
-    _atomic(stem.with_suffix(".json"),
-            lambda p: p.write_text(json.dumps(config, indent=2) + "\n"))
+    write_json(stem.with_suffix(".json"), config)
     return stem
-
-
-def _atomic(path: Path, write) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    write(tmp)
-    with open(tmp, "rb") as f:
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def _optimizer_tensors(optimizer: torch.optim.Optimizer) -> tuple[dict, list]:

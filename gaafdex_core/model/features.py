@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,7 +18,7 @@ import cv2
 import numpy as np
 import torch
 
-from gaafdex_core.capture import read_color
+from gaafdex_core.io import atomic_write, read_color
 from gaafdex_core.model.backbone import ViT, normalise
 
 VIEWS = ("plain", "flip")
@@ -117,9 +116,6 @@ def cached_features(backbone: ViT, backbone_id: str, paths: Sequence[Path], *, s
             path.unlink(missing_ok=True)
     feats = extract_features(backbone, paths, size=size, views=views, device=device,
                              progress=progress, desc=desc)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(f".{os.getpid()}.tmp")
-    save_file({"keys": feats.keys.contiguous(), "saliency": feats.saliency.contiguous()},
-              str(tmp))
-    os.replace(tmp, path)
+    tensors = {"keys": feats.keys.contiguous(), "saliency": feats.saliency.contiguous()}
+    atomic_write(path, lambda tmp: save_file(tensors, str(tmp)))
     return feats

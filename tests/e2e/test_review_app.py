@@ -16,7 +16,12 @@ CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
         "--disable-background-networking", "--disable-component-update", "--disable-sync",
         "--use-angle=swiftshader"]
-REPO = Path(__file__).resolve().parents[2]
+from gaafdex_core.assets import sample_scenes_dir
+from gaafdex_core.hand import DEFAULT_URDF
+from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT
+
+SAMPLE_SCENES = sample_scenes_dir()
+REPO = Path(__file__).resolve().parents[1]
 
 pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists(),
                                 reason="Debian's chromium is not installed (scripts/test.sh "
@@ -46,12 +51,12 @@ def app(tmp_path_factory):
     root = tmp_path_factory.mktemp("app")
     scenes = root / "scenes"
     for name in ("drill_press_hold", "mouse_click"):
-        shutil.copytree(REPO / "sample_scenes" / name, scenes / name)
+        shutil.copytree(SAMPLE_SCENES / name, scenes / name)
     broken = scenes / "zz_broken"
     shutil.copytree(scenes / "mouse_click", broken)
     (broken / "color.png").write_bytes(b"\x89PNG truncated")
     # a hand URDF that lacks a joint: the app says so and shows the bundled hand
-    urdf = (REPO / "urdf" / "inspire_hand_right.urdf").read_text()
+    urdf = DEFAULT_URDF.read_text()
     bad_urdf = root / "bad_hand.urdf"
     bad_urdf.write_text(urdf.replace('name="R_pinky_proximal_joint"', 'name="R_pinky_joint_x"'))
     app = ReviewApp(scenes, out=root / "reviews", hand_urdf=bad_urdf, port=free_port(),
@@ -151,7 +156,7 @@ def test_accept_writes_a_record(first, app):
     assert rec["grasp"] == rec["proposed"]
     assert len(rec["grasp"]["joints"]) == 6 and len(rec["grasp"]["T_world_hand"]) == 4
     assert rec["model"].startswith("GAAF-Dex") and rec["operator"].startswith("operator")
-    weights = (REPO / "checkpoints/demo/gaafdex_demo.safetensors").read_bytes()
+    weights = (DEMO_CHECKPOINT.with_suffix(".safetensors")).read_bytes()
     assert rec["checkpoint"].endswith(f"sha256:{hashlib.sha256(weights).hexdigest()[:12]}")
     page.get_by_text("Reviewed 1 / 3", exact=False).wait_for(timeout=10_000)
 

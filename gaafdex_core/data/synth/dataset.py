@@ -27,9 +27,12 @@ from typing import Any
 import cv2
 import numpy as np
 
-from gaafdex_core.capture import save_capture, write_jpeg, write_json, write_png
+from gaafdex_core.capture import save_capture
+from gaafdex_core.data.fah import EGO_DIR, EXO_DIR, GT_DIR, TEST_DIR
 from gaafdex_core.data.synth.tools import SYNTH_PAIRS
 from gaafdex_core.errors import InputError
+from gaafdex_core.geometry import project_points, transform_point
+from gaafdex_core.io import read_color, read_heatmap, write_heatmap, write_image, write_json
 from gaafdex_core.render import blend_heat
 
 SPLITS = ("exocentric", "egocentric", "test")
@@ -103,8 +106,7 @@ def landmarks_record(sample: Any) -> dict[str, Any]:
     """The ``<stem>.landmarks.json`` content of an exocentric sample."""
     p = sample.placement
     T_cw = np.linalg.inv(sample.T_world_camera)
-    contact_cam = T_cw[:3, :3] @ p.contact_world + T_cw[:3, 3]
-    from gaafdex_core.capture import project_points
+    contact_cam = transform_point(T_cw, p.contact_world)
 
     contact_px = project_points(contact_cam[None], sample.intrinsics)[0]
     return {
@@ -126,23 +128,22 @@ def write_item(root: Path, seed: int, item: Item) -> Item:
     """Render one item and write its files under ``root``."""
     from gaafdex_core.data.synth.render_samples import render_ego, render_exo
 
-    seen = root / "Seen"
     rng = item.rng(seed)
     if item.split == "exocentric":
         sample = render_exo(item.tool, item.task, rng)
-        folder = seen / "trainset" / "exocentric" / item.task / item.tool
-        write_jpeg(folder / f"{item.stem}.jpg", sample.image, quality=JPEG_QUALITY)
+        folder = root / EXO_DIR / item.task / item.tool
+        write_image(folder / f"{item.stem}.jpg", sample.image, quality=JPEG_QUALITY)
         write_json(folder / f"{item.stem}.landmarks.json", landmarks_record(sample))
     elif item.split == "egocentric":
         ego = render_ego(item.tool, rng)
-        write_jpeg(seen / "trainset" / "egocentric" / item.task / item.tool /
-                   f"{item.stem}.jpg", ego.image, quality=JPEG_QUALITY)
+        write_image(root / EGO_DIR / item.task / item.tool / f"{item.stem}.jpg", ego.image,
+                    quality=JPEG_QUALITY)
     else:
         ego = render_ego(item.tool, rng, task=item.task)
-        write_jpeg(seen / "testset" / "egocentric" / item.task / item.tool /
-                   f"{item.stem}.jpg", ego.image, quality=JPEG_QUALITY)
-        gt = np.round(ego.heatmaps[item.task] * 255).astype(np.uint8)
-        write_png(seen / "testset" / "GT" / item.task / item.tool / f"{item.stem}.png", gt)
+        write_image(root / TEST_DIR / item.task / item.tool / f"{item.stem}.jpg", ego.image,
+                    quality=JPEG_QUALITY)
+        write_heatmap(root / GT_DIR / item.task / item.tool / f"{item.stem}.png",
+                      ego.heatmaps[item.task])
     return item
 
 
@@ -217,7 +218,7 @@ def generate_scenes(out: Path, *, seed: int = 0,
             capture, heatmaps = render_scene(tool, tasks, np.random.default_rng(key), name)
             folder = save_capture(capture, out / capture.capture_id)
             for task, heat in heatmaps.items():
-                write_png(folder / f"gt_{task}.png", np.round(heat * 255).astype(np.uint8))
+                write_heatmap(folder / f"gt_{task}.png", heat)
             folders.append(folder)
     return folders
 
@@ -241,12 +242,6 @@ def draw_landmarks(image: np.ndarray, landmarks_px: np.ndarray, *, highlight: in
     return out
 
 
-def _read_rgb(path: Path) -> np.ndarray:
-    from gaafdex_core.capture import read_color
-
-    return read_color(path)
-
-
 def preview_sheet(root: Path, *, tile: tuple[int, int] = (320, 240)) -> np.ndarray:
     """A contact sheet of a dataset: per pair, an exocentric image with its landmarks, an
     egocentric image, and a test image with its GT heatmap over it.
@@ -254,10 +249,9 @@ def preview_sheet(root: Path, *, tile: tuple[int, int] = (320, 240)) -> np.ndarr
     from gaafdex_core.hand.landmarks import FINGER_LANDMARKS
 
     root = Path(root)
-    seen = root / "Seen"
-    exo_root = seen / "trainset" / "exocentric"
+    exo_root = root / EXO_DIR
     if not exo_root.is_dir():
-        raise InputError(root, "Seen/trainset/exocentric", "an FAH-layout dataset folder",
+        raise InputError(root, EXO_DIR, "an FAH-layout dataset folder",
                          "no such folder")
     rows = []
     w, h = tile
@@ -267,7 +261,7 @@ def preview_sheet(root: Path, *, tile: tuple[int, int] = (320, 240)) -> np.ndarr
             tiles = []
             exo = sorted(tool_dir.glob("*.jpg"))
             if exo:
-                img = _read_rgb(exo[0])
+                img = read_color(exo[0])
                 lm_path = exo[0].with_suffix(".landmarks.json")
                 if lm_path.exists():
                     rec = json.loads(lm_path.read_text())
@@ -275,15 +269,14 @@ def preview_sheet(root: Path, *, tile: tuple[int, int] = (320, 240)) -> np.ndarr
                     hl = FINGER_LANDMARKS[finger][3] if finger in FINGER_LANDMARKS else None
                     img = draw_landmarks(img, rec["landmarks_px"], highlight=hl)
                 tiles.append(img)
-            ego = sorted((seen / "trainset" / "egocentric" / task / tool).glob("*.jpg"))
-            tiles.append(_read_rgb(ego[0]) if ego else np.zeros((h, w, 3), np.uint8))
-            test = sorted((seen / "testset" / "egocentric" / task / tool).glob("*.jpg"))
+            ego = sorted((root / EGO_DIR / task / tool).glob("*.jpg"))
+            tiles.append(read_color(ego[0]) if ego else np.zeros((h, w, 3), np.uint8))
+            test = sorted((root / TEST_DIR / task / tool).glob("*.jpg"))
             if test:
-                img = _read_rgb(test[0])
-                gt = cv2.imread(str(seen / "testset" / "GT" / task / tool /
-                                    f"{test[0].stem}.png"), cv2.IMREAD_GRAYSCALE)
-                if gt is not None:
-                    img = blend_heat(img, gt.astype(np.float32) / 255.0, "Heatmap over RGB", 0.6)
+                img = read_color(test[0])
+                gt_path = root / GT_DIR / task / tool / f"{test[0].stem}.png"
+                if gt_path.exists():
+                    img = blend_heat(img, read_heatmap(gt_path), "heat_over_rgb", 0.6)
                 tiles.append(img)
             else:
                 tiles.append(np.zeros((h, w, 3), np.uint8))

@@ -13,22 +13,17 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from gaafdex_core.capture import CameraIntrinsics, RGBDCapture, project_points
+from gaafdex_core.capture import CameraIntrinsics, RGBDCapture
 from gaafdex_core.data.synth.shapes import Part, Tool, pose, rotation_rpy
 from gaafdex_core.data.synth.tools import make_tool
+from gaafdex_core.geometry import project_points, transform_point, transform_points
 from gaafdex_core.hand.gestures import get_gesture
 from gaafdex_core.hand.landmarks import FINGER_LANDMARKS, hand_landmarks
 from gaafdex_core.hand.model import InspireHand, load_hand
+from gaafdex_core.hand.surface import hand_parts
 from gaafdex_core.hand.wrist import hand_orientation_from_surface
-from gaafdex_core.render import (
-    MeshPart,
-    Render,
-    Texture,
-    hand_parts,
-    look_at,
-    render,
-    surface_samples,
-)
+from gaafdex_core.meshes import MeshPart, Texture, primitive_mesh, surface_samples
+from gaafdex_core.render import Render, look_at, render
 from gaafdex_core.taxonomy import gesture_for
 
 WIDTH, HEIGHT = 640, 480
@@ -45,8 +40,6 @@ def d435_intrinsics(rng: np.random.Generator) -> CameraIntrinsics:
 
 def table_mesh(rng: np.random.Generator) -> MeshPart:
     """A large table top (its upper face at z = 0) with a random finish."""
-    from gaafdex_core.render import primitive_mesh
-
     v, f = primitive_mesh("box", (TABLE_SIZE_M, TABLE_SIZE_M, 0.04))
     hue_pick = rng.integers(3)
     rgb = [(0.55, 0.40, 0.27), (0.75, 0.75, 0.72), (0.25, 0.27, 0.30)][int(hue_pick)]
@@ -58,8 +51,6 @@ def table_mesh(rng: np.random.Generator) -> MeshPart:
 
 def room_meshes(rng: np.random.Generator) -> list[MeshPart]:
     """A floor 0.75 m below the table top and four walls 1.6 m away, in random colours."""
-    from gaafdex_core.render import primitive_mesh
-
     out = []
     v, f = primitive_mesh("box", (8.0, 8.0, 0.05))
     floor = tuple(float(c) for c in rng.uniform(0.2, 0.6, 3))
@@ -157,14 +148,10 @@ def place_tool(tool: Tool, rng: np.random.Generator) -> np.ndarray:
                 (rng.normal(0, 0.01), rng.normal(0, 0.01), 0.0))
 
 
-def _world(T: np.ndarray, p: np.ndarray) -> np.ndarray:
-    return T[:3, :3] @ p + T[:3, 3]
-
-
 def _region_world(tool: Tool, task: str, T_world_tool: np.ndarray
                   ) -> tuple[np.ndarray, np.ndarray]:
     r = tool.regions[task]
-    return _world(T_world_tool, r.anchor), T_world_tool[:3, :3] @ r.normal
+    return transform_point(T_world_tool, r.anchor), T_world_tool[:3, :3] @ r.normal
 
 
 def _tool_render(tool: Tool, T_world_tool: np.ndarray, intr: CameraIntrinsics,
@@ -200,7 +187,7 @@ class HandPlacement:
     standoff_m: float  # how far the hand was pushed out along the normal
 
 
-def hand_surface_points(hand: InspireHand, joints: dict[str, float], *, count: int = 3000
+def hand_contact_points(hand: InspireHand, joints: dict[str, float], *, count: int = 3000
                         ) -> np.ndarray:
     """Points on the hand's surface, hand frame: every mesh vertex and ``count`` more spread
     over the surface by area (so a flat palm face is covered too).
@@ -261,7 +248,7 @@ def place_hand(tool: Tool, task: str, T_world_tool: np.ndarray, rng: np.random.G
     assert gid is not None, f"{task} {tool.name} is not an FAH pair"
     joints = get_gesture(gid).joints
     finger = tool.regions[task].finger
-    pts_hand = hand_surface_points(hand, joints)
+    pts_hand = hand_contact_points(hand, joints)
     coarse = pts_hand[:: max(1, len(pts_hand) // 900)]
     tip = hand.link_poses(joints)[f"R_{finger}_tip"][:3, 3]
     press = hand.closing_direction(joints, finger)
@@ -270,14 +257,14 @@ def place_hand(tool: Tool, task: str, T_world_tool: np.ndarray, rng: np.random.G
     def penetration(R: np.ndarray, t: np.ndarray, pts: np.ndarray) -> np.ndarray:
         """Deepest penetration per candidate: R K×3×3, t K×3 → K."""
         pw = np.einsum("kij,nj->kni", R, pts) + t[:, None, :]
-        pt = pw @ T_tool_world[:3, :3].T + T_tool_world[:3, 3]
+        pt = transform_points(T_tool_world, pw)
         inside = tool.penetration(pt.reshape(-1, 3)).reshape(len(R), -1).max(axis=1)
         return np.maximum(inside, np.maximum(0.0, -pw[..., 2].min(axis=1)))
 
     best: HandPlacement | None = None
     for _ in range(attempts):
         p_tool, n_tool = _surface_sample(tool, task, rng)
-        contact, normal = _world(T_world_tool, p_tool), T_world_tool[:3, :3] @ n_tool
+        contact, normal = transform_point(T_world_tool, p_tool), T_world_tool[:3, :3] @ n_tool
         t1 = np.cross(normal, [0.3, 0.5, 0.8])
         t1 /= np.linalg.norm(t1)
         t2 = np.cross(normal, t1)
@@ -346,14 +333,14 @@ def render_exo(tool_name: str, task: str, rng: np.random.Generator,
     placement = place_hand(tool, task, T_wt, rng, hand)
     intr = d435_intrinsics(rng)
     centre, radius = tool.bounding_radius()
-    target = (_world(T_wt, centre) + placement.contact_world) / 2
+    target = (transform_point(T_wt, centre) + placement.contact_world) / 2
     lm_world = hand_landmarks(hand, placement.joints, placement.T_world_hand)
     tip = FINGER_LANDMARKS[placement.finger][3]
     for _ in range(view_tries):
         T_wc = sample_camera(rng, intr, target, radius * 1.5, facing=placement.normal_world,
                              max_angle_deg=50)
         T_cw = np.linalg.inv(T_wc)
-        lm_px = project_points(lm_world @ T_cw[:3, :3].T + T_cw[:3, 3], intr)
+        lm_px = project_points(transform_points(T_cw, lm_world), intr)
         mask = region_projection(tool, task, T_wt, intr, T_wc)
         u, v = np.round(lm_px[tip]).astype(int)
         if 0 <= u < intr.width and 0 <= v < intr.height and mask[v, u]:
@@ -405,7 +392,7 @@ def render_ego(tool_name: str, rng: np.random.Generator, *, task: str | None = N
     tool = make_tool(tool_name, rng)
     T_wt = place_tool(tool, rng)
     centre, radius = tool.bounding_radius()
-    target = _world(T_wt, centre)
+    target = transform_point(T_wt, centre)
     extra = [table_mesh(rng), *room_meshes(rng), *distractor_meshes(rng, radius, distractors)]
     light = random_light(rng)
     intr = d435_intrinsics(rng)

@@ -13,7 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gaafdex_core.render import MeshPart, Texture, primitive_mesh
+from gaafdex_core.geometry import transform_point, transform_points
+from gaafdex_core.meshes import MeshPart, Texture, primitive_mesh
 
 
 def rotation_z_to(direction: np.ndarray) -> np.ndarray:
@@ -67,7 +68,7 @@ class Part:
     def sdf(self, points_tool: np.ndarray) -> np.ndarray:
         """Signed distance (metres, negative inside) of N×3 tool-frame points."""
         T_inv = np.linalg.inv(self.T)
-        p = points_tool @ T_inv[:3, :3].T + T_inv[:3, 3]
+        p = transform_points(T_inv, points_tool)
         if self.kind == "box":
             q = np.abs(p) - np.asarray(self.size) / 2
             return np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0)
@@ -104,7 +105,7 @@ class Part:
 
     def surface_point(self, local: tuple[float, float, float]) -> np.ndarray:
         """A point given in the part's own frame, in the tool frame."""
-        return self.T[:3, :3] @ np.asarray(local, dtype=np.float64) + self.T[:3, 3]
+        return transform_point(self.T, local)
 
     def direction(self, local: tuple[float, float, float]) -> np.ndarray:
         """A unit direction given in the part's own frame, in the tool frame."""
@@ -170,7 +171,7 @@ class Tool:
         """
         region = self.regions[task]
         on_part = part_ids == first_part + self.part_index(region.part)
-        anchor_world = T_world_tool[:3, :3] @ region.anchor + T_world_tool[:3, 3]
+        anchor_world = transform_point(T_world_tool, region.anchor)
         dist = np.linalg.norm(np.nan_to_num(points_world, nan=1e3) - anchor_world, axis=-1)
         return on_part & (dist <= region.radius)
 

@@ -20,7 +20,7 @@ from gaafdex_core.data.synth.shapes import (
     rotation_rpy,
     rotation_z_to,
 )
-from gaafdex_core.render import TEXTURES
+from gaafdex_core.meshes import TEXTURES
 from gaafdex_core.taxonomy import PAIR_GESTURE
 
 X, Y, Z = np.eye(3)

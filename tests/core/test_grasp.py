@@ -2,14 +2,16 @@ import cv2
 import numpy as np
 import pytest
 
-from gaafdex_core.capture import import_capture, project_points, transform_points
+from gaafdex_core.capture import import_capture
 from gaafdex_core.errors import InputError
+from gaafdex_core.geometry import project_points, transform_points
 from gaafdex_core.grasp import ContactParams, GraspProposal, propose_grasp, robust_contact
 from gaafdex_core.hand import (
     FINGERS,
     TIP_LINKS,
     default_gestures,
     hand_orientation_from_surface,
+    hand_parts,
     load_hand,
     solve_wrist_pose,
 )
@@ -21,16 +23,15 @@ def gaussian_heat(shape, u, v, sigma):
 
 
 def hand_surface_camera(proposal, T=None):
-    from gaafdex_core.render import hand_parts
-
     T = np.asarray(proposal.T_camera_hand) if T is None else T
-    return np.concatenate([m.vertices for m in hand_parts(load_hand(), proposal.joints, T)])
+    return np.concatenate([m.vertices for m in hand_parts(load_hand(), proposal.grasp.joints, T)])
 
 
 def tip_in_frame(proposal, frame="world"):
     hand = load_hand()
-    T = np.asarray(proposal.T_world_hand if frame == "world" else proposal.T_camera_hand)
-    return (T @ hand.link_poses(proposal.joints)[TIP_LINKS[proposal.functional_finger]])[:3, 3]
+    g = proposal.grasp
+    T = np.asarray(g.T_world_hand if frame == "world" else proposal.T_camera_hand)
+    return (T @ hand.link_poses(g.joints)[TIP_LINKS[g.functional_finger]])[:3, 3]
 
 
 @pytest.mark.parametrize("name", ["blue_mug", "red_mug", "white_mug", "mustard"])
@@ -45,7 +46,7 @@ def test_contact_on_real_objects(shared, name):
     heat = cv2.GaussianBlur(heat, (0, 0), 6)
     heat /= heat.max()
     p = propose_grasp(cap, heat, "hold", gesture_id=6)
-    c = np.asarray(p.contact_camera)
+    c = np.asarray(p.grasp.contact_camera)
     assert np.min(np.linalg.norm(obj - c, axis=1)) < 0.005
     assert np.linalg.norm(tip_in_frame(p, "camera") - c) < 0.0005
     n = np.asarray(p.normal_camera)
@@ -95,19 +96,20 @@ def test_wrist_puts_each_finger_on_the_contact(capture_factory, gid):
     hand = load_hand()
     for finger in FINGERS:
         p = propose_grasp(cap, heat, "hold", gesture_id=gid, finger=finger)
-        contact = np.asarray(p.contact_world)
+        contact = np.asarray(p.grasp.contact_world)
         assert np.linalg.norm(tip_in_frame(p) - contact) < 5e-4
-        assert np.allclose(contact, transform_points(T, np.asarray(p.contact_camera)[None])[0])
+        camera = np.asarray(p.grasp.contact_camera)
+        assert np.allclose(contact, transform_points(T, camera[None])[0])
         # the pressing direction of the finger points into the surface (within 80°)
-        R = np.asarray(p.T_world_hand)[:3, :3]
-        press = R @ hand.closing_direction(p.joints, finger)
+        R = np.asarray(p.grasp.T_world_hand)[:3, :3]
+        press = R @ hand.closing_direction(p.grasp.joints, finger)
         assert np.dot(press, np.asarray(p.normal_world)) <= -np.cos(np.radians(80)) + 1e-9
-        assert p.joints == default_gestures()[gid].joints
+        assert p.grasp.joints == default_gestures()[gid].joints
         # and it goes no deeper behind the wall it touches than the plain rule would
         rule = hand_orientation_from_surface(
-            hand, p.joints, finger, np.asarray(p.normal_camera),
-            np.asarray(p.contact_camera) / np.linalg.norm(p.contact_camera))
-        T_rule = solve_wrist_pose(hand, p.joints, finger, np.asarray(p.contact_camera), rule)
+            hand, p.grasp.joints, finger, np.asarray(p.normal_camera),
+            np.asarray(p.grasp.contact_camera) / np.linalg.norm(p.grasp.contact_camera))
+        T_rule = solve_wrist_pose(hand, p.grasp.joints, finger, camera, rule)
         behind = [np.mean(np.clip(pts[:, 2] - 0.62, 0, 0.2)) for pts in (
             hand_surface_camera(p), hand_surface_camera(p, T_rule))]
         assert behind[0] <= behind[1] + 0.001
@@ -119,7 +121,7 @@ def test_rule_orientation_when_nothing_is_in_the_way(capture_factory):
     depth[55:66, 75:86] = 0.6  # a small patch in empty space
     cap = capture_factory(width=160, height=120, depth=depth)
     p = propose_grasp(cap, gaussian_heat((120, 160), 80, 60, 3.0), "press", gesture_id=9)
-    press = np.asarray(p.T_camera_hand)[:3, :3] @ load_hand().closing_direction(p.joints,
+    press = np.asarray(p.T_camera_hand)[:3, :3] @ load_hand().closing_direction(p.grasp.joints,
                                                                                  "index")
     assert np.dot(press, np.asarray(p.normal_camera)) == pytest.approx(-1.0, abs=1e-6)
 
@@ -133,10 +135,10 @@ def test_hand_does_not_go_under_the_table(shared):
     heat = gaussian_heat((cap.height, cap.width), 1100, 600, 6.0)
     p = propose_grasp(cap, heat, "clamp", gesture_id=5)
     hand = load_hand()
-    c = np.asarray(p.contact_camera)
-    rule = hand_orientation_from_surface(hand, p.joints, "index", np.asarray(p.normal_camera),
+    c = np.asarray(p.grasp.contact_camera)
+    rule = hand_orientation_from_surface(hand, p.grasp.joints, "index", np.asarray(p.normal_camera),
                                          c / np.linalg.norm(c))
-    T_rule = solve_wrist_pose(hand, p.joints, "index", c, rule)
+    T_rule = solve_wrist_pose(hand, p.grasp.joints, "index", c, rule)
 
     def hidden_mm(T):  # mean depth beyond 2 cm behind the observed surface
         pts = hand_surface_camera(p, T)
@@ -157,20 +159,20 @@ def test_given_orientation_is_kept(capture_factory):
     R = np.array([[np.cos(theta), -np.sin(theta), 0], [np.sin(theta), np.cos(theta), 0],
                   [0, 0, 1]])
     p = propose_grasp(cap, gaussian_heat((120, 160), 80, 60, 3.0), "press", R_world_hand=R)
-    assert p.gesture_id == 0 and p.functional_finger == "index"  # press drill → trigger
-    assert np.allclose(np.asarray(p.T_world_hand)[:3, :3], R)
-    assert np.linalg.norm(tip_in_frame(p) - np.asarray(p.contact_world)) < 5e-4
+    assert p.grasp.gesture_id == 0 and p.grasp.functional_finger == "index"  # press drill → trigger
+    assert np.allclose(np.asarray(p.grasp.T_world_hand)[:3, :3], R)
+    assert np.linalg.norm(tip_in_frame(p) - np.asarray(p.grasp.contact_world)) < 5e-4
 
 
 def test_proposal_json_round_trip(tmp_path, capture_factory):
     cap = capture_factory(width=160, height=120, depth=0.6, tool="kettle")
     p = propose_grasp(cap, gaussian_heat((120, 160), 80, 60, 3.0), "click")
-    assert p.gesture_id == 9
+    assert p.grasp.gesture_id == 9
     p.save(tmp_path / "p.json")
     back = GraspProposal.load(tmp_path / "p.json")
     assert back == p
     data = p.to_json()
-    data["T_world_hand"] = [[1, 0], [0, 1]]
+    data["grasp"]["T_world_hand"] = [[1, 0], [0, 1]]
     with pytest.raises(InputError, match="T_world_hand"):
         GraspProposal.from_json(data, source="x.json")
 

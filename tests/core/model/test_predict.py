@@ -1,34 +1,29 @@
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from gaafdex_core.assets import sample_scenes_dir
 from gaafdex_core.cli import main
 from gaafdex_core.data.synth.dataset import generate_dataset
 from gaafdex_core.evaluate import evaluate
 from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT
-from gaafdex_core.predict import Predictor
 
-REPO = Path(__file__).resolve().parents[1]
-SCENES = sorted(p for p in (REPO / "sample_scenes").iterdir() if p.is_dir())
-
-
-@pytest.fixture(scope="module")
-def predictor():
-    return Predictor()
+SAMPLE_SCENES = sample_scenes_dir()
+SCENES = sorted(p for p in (SAMPLE_SCENES).iterdir() if p.is_dir())
 
 
 def check_complete(p: dict, task: str):
     assert p["task"] == task and p["model"].startswith("GAAF-Dex")
     assert len(p["gesture_scores"]) == 14 and abs(sum(p["gesture_scores"]) - 1) < 1e-4
-    assert p["gesture_id"] == int(np.argmax(p["gesture_scores"]))
-    assert len(p["joints"]) == 6 and len(p["contact_world"]) == 3
-    assert np.asarray(p["T_world_hand"]).shape == (4, 4)
+    g = p["grasp"]
+    assert g["gesture_id"] == int(np.argmax(p["gesture_scores"]))
+    assert len(g["joints"]) == 6 and len(g["contact_world"]) == 3
+    assert np.asarray(g["T_world_hand"]).shape == (4, 4)
 
 
 @pytest.mark.parametrize("scene", SCENES, ids=[s.name for s in SCENES])
-def test_predict_every_sample_scene(scene, capsys):
+def test_predict_every_sample_scene(scene, capsys, backbone_weights):
     task = json.loads((scene / "camera.json").read_text())["tasks"][0]
     assert main(["predict", str(scene), "--task", task, "--json"]) == 0
     check_complete(json.loads(capsys.readouterr().out), task)
@@ -36,7 +31,7 @@ def test_predict_every_sample_scene(scene, capsys):
 
 @pytest.mark.parametrize("name", ["graspnet_scene", "6dofgraspnet/blue_mug.npz",
                                   "6dofgraspnet/mustard.npz"])
-def test_predict_real_captures(shared, tmp_path, name, capsys):
+def test_predict_real_captures(shared, tmp_path, name, capsys, backbone_weights):
     src = shared / "reference/rgbd" / name
     assert main(["capture", "import", str(src), "--out", str(tmp_path / "c")]) == 0
     capsys.readouterr()
@@ -44,7 +39,8 @@ def test_predict_real_captures(shared, tmp_path, name, capsys):
     check_complete(json.loads(capsys.readouterr().out), "hold")
 
 
-def test_maps_are_heatmaps_at_the_image_size(predictor):
+def test_maps_are_heatmaps_at_the_image_size(real_predictor):
+    predictor = real_predictor
     from gaafdex_core.capture import load_capture_folder
 
     cap = load_capture_folder(SCENES[0])
@@ -80,7 +76,7 @@ def test_predict_fails_cleanly(tmp_path, capsys):
     assert "field '--task'" in msg
 
 
-def test_demo_checkpoint_beats_the_baselines(tmp_path):
+def test_demo_checkpoint_beats_the_baselines(tmp_path, backbone_weights):
     """On a fresh synthetic test split (another seed than the one it was trained on)."""
     generate_dataset(tmp_path / "data", per_pair=2, seed=12345, splits=["test"], workers=1,
                      progress=False)

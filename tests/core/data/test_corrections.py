@@ -3,21 +3,23 @@ Hugging Face datasets, older schema versions, fine-tuning and evaluation on corr
 
 import json
 import shutil
-from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+from fakes import FakePredictor
 
+from gaafdex_app.scenes import SceneCloud, scan_scenes
+from gaafdex_app.session import PredictionCache, ReviewSession
+from gaafdex_core.assets import sample_scenes_dir
 from gaafdex_core.cli import main
 from gaafdex_core.data.corrections import CorrectionSet
 from gaafdex_core.errors import InputError
-from gaafdex_core.predict import Predictor
+from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT
 from gaafdex_core.records import ReviewStore, export
-from gaafdex_core.review import PredictionCache, ReviewSession, SceneCloud, scan_scenes
 
-REPO = Path(__file__).resolve().parents[1]
+SAMPLE_SCENES = sample_scenes_dir()
 SCENES = ("drill_press_hold", "mouse_click", "cup_hold")
 
 
@@ -26,10 +28,10 @@ def review(tmp_path_factory):
     """A review folder with one record of each status, exported."""
     root = tmp_path_factory.mktemp("corr")
     for name in SCENES:
-        shutil.copytree(REPO / "sample_scenes" / name, root / "scenes" / name)
+        shutil.copytree(SAMPLE_SCENES / name, root / "scenes" / name)
     entries = scan_scenes(root / "scenes")
     at = {e.capture_id: i for i, e in enumerate(entries)}
-    s = ReviewSession(entries, ReviewStore(root / "review"), PredictionCache(Predictor()),
+    s = ReviewSession(entries, ReviewStore(root / "review"), PredictionCache(FakePredictor()),
                       operator="t")
     s.open_scene(at["drill_press_hold"], "press")
     s.accept()
@@ -60,7 +62,7 @@ def test_the_dataset_keeps_accepted_and_corrected(review, capsys):
     img, heat = cs.image(i), cs.heatmap(i)
     assert img.shape == (480, 640, 3) and heat.shape == (480, 640)
     rec = json.loads((review / "review/records/drill_press_hold__hold.json").read_text())
-    u, v = rec["grasp"]["fingertip_pixel"]
+    u, v = rec["grasp"]["contact_pixel"]
     assert np.unravel_index(np.argmax(heat), heat.shape) == (v, u)  # centred on the click
     j = by_id["drill_press_hold__press"]
     assert cs.samples[j].status == "accepted" and cs.heatmap(j).max() > 0.9
@@ -118,14 +120,14 @@ def test_an_older_or_newer_schema_is_named(review, tmp_path):
         rec.pop(key)
     store.path(rec["record_id"]).write_text(json.dumps(rec))
     migrated = store.load(rec["record_id"])
-    assert migrated.schema_version == 2 and migrated.heatmap_source == "corrected"
+    assert migrated.schema_version == 3 and migrated.heatmap_source == "corrected"
     rec.update(schema_version=7)
     store.path(rec["record_id"]).write_text(json.dumps(rec))
     with pytest.raises(InputError, match=r"schema_version.*7"):
         store.load(rec["record_id"])
 
 
-def test_fine_tune_and_evaluate_on_corrections(review, tmp_path, capsys):
+def test_fine_tune_and_evaluate_on_corrections(review, tmp_path, capsys, backbone_weights):
     from gaafdex_core.data.synth.dataset import generate_dataset
 
     weak = tmp_path / "weak"
@@ -137,7 +139,7 @@ def test_fine_tune_and_evaluate_on_corrections(review, tmp_path, capsys):
     assert "--init" in capsys.readouterr().err
     assert main(["train", "--data", str(weak), "--out", str(run), "--epochs", "1",
                  "--corrections", str(review / "review"), "--holdout-every", "0",
-                 "--init", str(REPO / "checkpoints/demo/gaafdex_demo"), "--quiet"]) == 0
+                 "--init", str(DEMO_CHECKPOINT), "--quiet"]) == 0
     log = json.loads((run / "log.jsonl").read_text().splitlines()[-1])
     assert log["losses"]["corr_fine"] > 0 and log["losses"]["corr_gesture"] > 0
     assert main(["evaluate", "--corrections", str(review / "review"), "--part", "all",

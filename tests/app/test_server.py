@@ -1,14 +1,16 @@
 """The review server without a browser: start-up checks and bad input at start-up."""
 
+import json
 import shutil
 import socket
-from pathlib import Path
 
 import pytest
 
 from gaafdex_app.server import ReviewApp, main
+from gaafdex_core.assets import sample_scenes_dir
+from gaafdex_core.hand import DEFAULT_URDF
 
-REPO = Path(__file__).resolve().parents[1]
+SAMPLE_SCENES = sample_scenes_dir()
 
 
 def free_port() -> int:
@@ -19,7 +21,7 @@ def free_port() -> int:
 
 @pytest.fixture
 def scenes(tmp_path):
-    shutil.copytree(REPO / "sample_scenes" / "mouse_click", tmp_path / "scenes" / "mouse_click")
+    shutil.copytree(SAMPLE_SCENES / "mouse_click", tmp_path / "scenes" / "mouse_click")
     return tmp_path / "scenes"
 
 
@@ -44,22 +46,48 @@ def test_missing_checkpoint_keeps_serving_with_the_reason(scenes, tmp_path, caps
     try:
         assert app.url.startswith("http://127.0.0.1:")
         assert "missing" in app.startup_message and "no model" in app.startup_message
-        assert app.predictions.predictor is None
+        assert app.predictions.model is None
         assert "missing" in capsys.readouterr().err
     finally:
         app.stop()
 
 
-def test_urdf_missing_a_joint_falls_back_to_the_bundled_hand(scenes, tmp_path):
-    urdf = (REPO / "urdf" / "inspire_hand_right.urdf").read_text()
+def test_urdf_missing_a_joint_falls_back_to_the_bundled_hand(scenes, tmp_path, fake_predictor):
+    urdf = DEFAULT_URDF.read_text()
     bad = tmp_path / "hand.urdf"
     bad.write_text(urdf.replace('name="R_thumb_proximal_yaw_joint"', 'name="R_thumb_yaw"'))
     app = ReviewApp(scenes, out=tmp_path / "rev", hand_urdf=bad, port=free_port(),
-                    verbose=False, prefetch=False)
+                    verbose=False, prefetch=False, predictor=fake_predictor)
     try:
         assert "hand.urdf" in app.startup_message
         assert "R_thumb_proximal_yaw_joint" in app.startup_message
         assert "bundled Inspire hand" in app.startup_message
         assert app.hand.urdf_path != bad
+    finally:
+        app.stop()
+
+
+def test_two_captures_with_one_id_are_refused_at_start_up(scenes, capsys):
+    shutil.copytree(scenes / "mouse_click", scenes / "mouse_click_2")
+    assert main(["--scenes", str(scenes), "--port", str(free_port())]) == 2
+    err = capsys.readouterr().err
+    assert "capture_id" in err and "mouse_click_2" in err
+
+
+def test_the_prefetch_fills_the_cache_in_the_background(scenes, tmp_path, fake_predictor):
+    for k in range(3):
+        shutil.copytree(scenes / "mouse_click", scenes / f"m{k}")
+        meta = json.loads((scenes / f"m{k}/camera.json").read_text())
+        (scenes / f"m{k}/camera.json").write_text(json.dumps(dict(meta, capture_id=f"m{k}")))
+    app = ReviewApp(scenes, out=tmp_path / "rev", port=free_port(), verbose=False,
+                    predictor=fake_predictor)
+    try:
+        import time
+
+        end = time.monotonic() + 30
+        while len(app.predictions) < 4 and time.monotonic() < end:
+            time.sleep(0.05)
+        assert sorted(fake_predictor.calls) == [("m0", "click"), ("m1", "click"),
+                                                ("m2", "click"), ("mouse_click", "click")]
     finally:
         app.stop()

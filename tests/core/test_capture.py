@@ -5,16 +5,15 @@ import numpy as np
 import pytest
 
 from gaafdex_core.capture import (
-    TUM_DEFAULT_INTRINSICS,
     capture_info,
     import_capture,
     load_capture_folder,
-    point_cloud,
-    project_points,
     save_capture,
 )
+from gaafdex_core.capture.formats import TUM_DEFAULT_INTRINSICS
 from gaafdex_core.cli import main
 from gaafdex_core.errors import InputError
+from gaafdex_core.geometry import point_cloud, project_points
 
 REFERENCE_CAPTURES = {
     # name: (width, height, fx, fy, cx, cy)

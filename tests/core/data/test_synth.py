@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
+from gaafdex_core.assets import sample_scenes_dir
 from gaafdex_core.capture import load_capture_folder
 from gaafdex_core.cli import main
 from gaafdex_core.data.synth.dataset import (
@@ -20,12 +21,13 @@ from gaafdex_core.data.synth.render_samples import (
     render_exo,
 )
 from gaafdex_core.data.synth.tools import BUILDERS, SYNTH_PAIRS, make_tool
-from gaafdex_core.hand import TIP_LINKS, load_hand
+from gaafdex_core.hand import TIP_LINKS, hand_parts, load_hand
 from gaafdex_core.hand.landmarks import FINGER_LANDMARKS, hand_landmarks
-from gaafdex_core.render import hand_parts, surface_samples
+from gaafdex_core.meshes import surface_samples
 from gaafdex_core.taxonomy import TASKS
 
-REPO = Path(__file__).resolve().parents[1]
+SAMPLE_SCENES = sample_scenes_dir()
+REPO = Path(__file__).resolve().parents[2]
 
 
 def tree_digest(root: Path) -> dict[str, str]:
@@ -133,7 +135,7 @@ def test_realsense_depth_has_edge_holes_and_depth_dependent_noise():
 
 
 def test_bundled_sample_scenes():
-    folders = sorted(p for p in (REPO / "sample_scenes").iterdir() if p.is_dir())
+    folders = sorted(p for p in (SAMPLE_SCENES).iterdir() if p.is_dir())
     assert len(folders) >= 8
     caps = [load_capture_folder(f) for f in folders]
     assert len({c.tool for c in caps}) >= 6
@@ -144,7 +146,7 @@ def test_bundled_sample_scenes():
         for task in cap.tasks:
             gt = cv2.imread(str(folder / f"gt_{task}.png"), cv2.IMREAD_GRAYSCALE)
             assert gt.shape == (cap.height, cap.width) and gt.max() == 255
-    size = sum(p.stat().st_size for p in (REPO / "sample_scenes").rglob("*") if p.is_file())
+    size = sum(p.stat().st_size for p in (SAMPLE_SCENES).rglob("*") if p.is_file())
     assert size <= 15 * 1024 * 1024
 
 
@@ -153,7 +155,7 @@ def test_sample_scenes_are_reproduced_by_the_command(tmp_path):
     for tool, tasks in SCENES[:3]:
         name = "_".join([tool, *tasks])
         new = load_capture_folder(tmp_path / name)
-        old = load_capture_folder(REPO / "sample_scenes" / name)
+        old = load_capture_folder(SAMPLE_SCENES / name)
         assert np.abs(new.color.astype(int) - old.color).mean() < 0.5
         both = new.valid_depth & old.valid_depth
         assert np.mean(new.valid_depth == old.valid_depth) > 0.999

@@ -36,11 +36,12 @@ def test_propose_json(scene, capsys, tmp_path):
     code, out, err = run(["propose", folder, "--task", "press", "--heatmap", heat, "--json",
                           "--out", tmp_path / "p.json", "--render", tmp_path / "p.png"], capsys)
     assert code == 0 and err == ""
-    p = json.loads(out)
+    proposal = json.loads(out)
+    p = proposal["grasp"]
     assert p["gesture_id"] == 0 and p["functional_finger"] == "index"
     assert p["contact_pixel"] == [80, 60]
     assert p["contact_camera"][2] == pytest.approx(0.6)
-    assert json.loads((tmp_path / "p.json").read_text()) == p
+    assert json.loads((tmp_path / "p.json").read_text()) == proposal
     assert cv2.imread(str(tmp_path / "p.png")).shape == (120, 160, 3)
 
 

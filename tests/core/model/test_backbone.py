@@ -14,7 +14,7 @@ from gaafdex_core.model.backbone import (
 
 
 @pytest.fixture(scope="module")
-def vits14():
+def vits14(backbone_weights):
     return load_dinov2_vits14()
 
 

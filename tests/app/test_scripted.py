@@ -1,7 +1,7 @@
 """Closing the loop on a small case: scripted corrections through the review session make
 the demo checkpoint better on held-out corrected scenes (benchmarks/retrain.py: full size)."""
 
-from gaafdex_core.scripted_review import retrain_check
+from retrain import retrain_check  # benchmarks/retrain.py (pytest: pythonpath)
 
 # the tools whose gestures the demo checkpoint gets wrong most (docs/model_eval.md)
 SCENES = [("kettle", ("click", "hold")), ("cup", ("hold",)), ("flashlight", ("click", "hold"))]
@@ -9,7 +9,7 @@ WEAK = [("click", "kettle"), ("hold", "kettle"), ("hold", "cup"), ("click", "fla
         ("hold", "flashlight")]
 
 
-def test_fine_tuning_on_corrections_improves_held_out_scenes(tmp_path):
+def test_fine_tuning_on_corrections_improves_held_out_scenes(tmp_path, backbone_weights):
     r = retrain_check(tmp_path, weak_per_pair=3, eval_per_pair=2, scene_repeats=3,
                       scenes=SCENES, weak_pairs=WEAK, epochs=2, workers=1, progress=False)
     assert r["corrected"] >= 8 and r["gesture_fixed"] >= 4

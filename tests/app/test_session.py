@@ -10,33 +10,24 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from gaafdex_app.scenes import SceneCloud, scan_scenes
+from gaafdex_app.session import PredictionCache, ReviewSession
 from gaafdex_core.capture import load_capture_folder
 from gaafdex_core.errors import InputError
-from gaafdex_core.predict import Predictor
 from gaafdex_core.records import ConflictError, ReviewStore, export, record_id
 from gaafdex_core.render import blend_heat
-from gaafdex_core.review import (
-    PredictionCache,
-    ReviewSession,
-    SceneCloud,
-    scan_scenes,
-)
 
-REPO = Path(__file__).resolve().parents[1]
 SCENES = ("drill_press_hold", "mouse_click")
 
 
-@pytest.fixture(scope="module")
-def predictions():
-    return PredictionCache(Predictor())
+@pytest.fixture
+def predictions(fake_predictor):
+    return PredictionCache(fake_predictor)
 
 
 @pytest.fixture
-def scenes(tmp_path):
-    root = tmp_path / "scenes"
-    for name in SCENES:
-        shutil.copytree(REPO / "sample_scenes" / name, root / name)
-    return root
+def scenes(sample_scene_copies):
+    return sample_scene_copies(SCENES)
 
 
 def session(scenes, out, predictions, operator="op"):
@@ -51,27 +42,27 @@ def test_open_edit_undo_reset(scenes, tmp_path, predictions):
     s = session(scenes, tmp_path / "rev", predictions)
     s.open_scene(0, "press")
     assert s.task == "press" and s.state.heatmap_source == "model"
-    proposed = s.state.fields(s.capture)
-    start_gesture = s.state.gesture_id
+    proposed = s.state.grasp
+    start_gesture = s.state.grasp.gesture_id
     other = 0 if start_gesture != 0 else 1
     s.set_gesture(other)
-    assert s.state.gesture_id == other
+    assert s.state.grasp.gesture_id == other
     # the wrist is re-solved: the functional fingertip sits on the contact
     assert np.linalg.norm(s.fingertip_world() - s.contact_world()) < 1e-6
     rec = saved(tmp_path / "rev", s.capture.capture_id, "press")
     assert rec["status"] == "draft" and rec["grasp"]["gesture_id"] == other
     assert rec["proposed"]["gesture_id"] == start_gesture
     s.set_joint("R_index_proximal_joint", 0.9)
-    assert s.state.joints["R_index_proximal_joint"] == pytest.approx(0.9)
-    assert s.undo() and s.state.joints["R_index_proximal_joint"] != pytest.approx(0.9)
-    assert s.undo() and s.state.gesture_id == start_gesture
+    assert s.state.grasp.joints["R_index_proximal_joint"] == pytest.approx(0.9)
+    assert s.undo() and s.state.grasp.joints["R_index_proximal_joint"] != pytest.approx(0.9)
+    assert s.undo() and s.state.grasp.gesture_id == start_gesture
     assert not s.undo()
-    assert s.state.fields(s.capture) == proposed
+    assert s.state.grasp == proposed
     s.set_finger("middle")
     s.reset()
-    assert s.state.fields(s.capture) == proposed and not s.is_modified()
-    assert s.undo() and s.state.finger == "middle"  # reset itself is undoable
-    with pytest.raises(InputError, match="Functional finger"):
+    assert s.state.grasp == proposed and not s.is_modified()
+    assert s.undo() and s.state.grasp.functional_finger == "middle"  # reset itself is undoable
+    with pytest.raises(InputError, match="functional_finger"):
         s.set_finger("sixth")
     with pytest.raises(InputError, match="R_index_proximal_joint"):
         s.set_joint("R_index_proximal_joint", 5.0)
@@ -80,7 +71,7 @@ def test_open_edit_undo_reset(scenes, tmp_path, predictions):
 def test_the_wrist_set_by_hand_overrides_the_solve(scenes, tmp_path, predictions):
     s = session(scenes, tmp_path / "rev", predictions)
     s.open_scene(0, "press")
-    T = s.state.T_world_hand.copy()
+    T = s.state.grasp.T_world_hand.copy()
     T[:3, 3] += [0.01, -0.02, 0.03]
     s.set_wrist(T)
     rec = saved(tmp_path / "rev", s.capture.capture_id, "press")
@@ -88,7 +79,8 @@ def test_the_wrist_set_by_hand_overrides_the_solve(scenes, tmp_path, predictions
     assert np.linalg.norm(s.fingertip_world() - s.contact_world()) == pytest.approx(
         np.linalg.norm([0.01, -0.02, 0.03]), abs=1e-9)  # the tip moved with the wrist
     assert s.accept().status == "corrected"
-    assert s.undo() and s.undo() and np.allclose(s.state.T_world_hand, s.proposal.T_world_hand)
+    assert s.undo() and s.undo()
+    assert np.allclose(s.state.grasp.T_world_hand, s.proposal.grasp.T_world_hand)
 
 
 def test_accept_reject_and_corrected_heatmap(scenes, tmp_path, predictions):
@@ -108,7 +100,7 @@ def test_accept_reject_and_corrected_heatmap(scenes, tmp_path, predictions):
     p = cloud.points[cand[0]]
     origin = T[:3, 3]
     assert s.pick_contact(cloud, origin, p - origin)
-    u, v = s.state.contact_pixel
+    u, v = s.state.grasp.contact_pixel
     assert abs(u - cloud.pixels[cand[0]][0]) <= 3 and abs(v - cloud.pixels[cand[0]][1]) <= 3
     assert np.unravel_index(np.argmax(s.state.heatmap), s.state.heatmap.shape) == (v, u)
     assert np.linalg.norm(s.fingertip_world() - s.contact_world()) < 1e-6
@@ -140,7 +132,7 @@ def test_two_operators_never_overwrite_each_other(scenes, tmp_path, predictions)
     rec = saved(out, a.capture.capture_id, "press")
     assert rec["operator"] == "alice" and rec["grasp"]["gesture_id"] == 3
     b.open_task("press")  # reload: bob now sees alice's change and can go on
-    assert b.state.gesture_id == 3
+    assert b.state.grasp.gesture_id == 3
     assert a.status_of(0, "press") == "draft"
     b.accept()
     assert saved(out, b.capture.capture_id, "press")["operator"] == "bob"
@@ -159,9 +151,10 @@ def test_resume_after_restart(scenes, tmp_path, predictions):
     # "restart": new store and session objects over the same folder
     t = session(scenes, out, predictions)
     t.open_scene(0, "press")
-    assert t.status == "corrected" and t.state.finger == "ring" and t.revision >= 1
+    assert t.status == "corrected" and t.state.grasp.functional_finger == "ring"
+    assert t.revision >= 1
     t.open_scene(0, "hold")
-    assert t.status == "draft" and t.state.gesture_id == 2
+    assert t.status == "draft" and t.state.grasp.gesture_id == 2
     # a new tab starts at the first scene × task without a final record
     assert session(scenes, out, predictions).next_unreviewed() == (0, "hold")
     t.set_gesture(4)  # continues from the saved revision, no conflict
@@ -187,7 +180,7 @@ def test_a_crash_in_the_middle_of_a_save_loses_nothing(scenes, tmp_path, predict
     assert not [p for p in (out / "records").iterdir() if p.name.startswith(".")]
     t = session(scenes, out, predictions)
     t.open_scene(0, "press")
-    assert t.state.gesture_id == 3
+    assert t.state.grasp.gesture_id == 3
 
 
 def test_export_round_trip(scenes, tmp_path, predictions):
@@ -212,7 +205,7 @@ def test_export_round_trip(scenes, tmp_path, predictions):
     assert table[1]["reject_reason"] == "wrong part"
     coco = json.loads(paths["coco"].read_text())
     assert len(coco["annotations"]) == 2
-    assert coco["annotations"][0]["keypoints"][:2] == rec["grasp"]["fingertip_pixel"]
+    assert coco["annotations"][0]["keypoints"][:2] == rec["grasp"]["contact_pixel"]
 
 
 def test_colours_and_picking(scenes):
@@ -223,13 +216,13 @@ def test_colours_and_picking(scenes):
     assert len(full) > 5_000 == len(np.unique(cloud.pixels, axis=0))
     heat = np.zeros((cap.height, cap.width), np.float32)
     heat[:, : cap.width // 2] = 1.0
-    rgb = cloud.colors(heat, "RGB", 0.8)
+    rgb = cloud.colors(heat, "rgb", 0.8)
     assert np.array_equal(rgb, cap.color[cloud.pixels[:, 1], cloud.pixels[:, 0]])
-    over = cloud.colors(heat, "Heatmap over RGB", 0.5)
+    over = cloud.colors(heat, "heat_over_rgb", 0.5)
     left = cloud.pixels[:, 0] < cap.width // 2
     assert np.array_equal(over[~left], rgb[~left])  # cold points keep their colour
     assert not np.array_equal(over[left], rgb[left])
-    only = cloud.colors(heat, "Heatmap only", 0.5)
+    only = cloud.colors(heat, "heat", 0.5)
     assert (only[left] == only[left][0]).all()  # one hot colour (JET red end)
     assert only[left][0][0] > 100 and only[left][0][2] < 50
     with pytest.raises(InputError, match="colour mode"):
@@ -243,19 +236,64 @@ def test_colours_and_picking(scenes):
         assert np.abs(np.subtract(hit, cloud.pixels[i])).max() <= 1
 
 
-def test_corrupt_capture_is_listed_and_others_work(scenes, tmp_path, predictions):
-    bad = scenes / "zz_broken"
-    shutil.copytree(scenes / "mouse_click", bad)
+def copy_scene(scenes, name, new_id):
+    """A copy of a scene folder under another capture id."""
+    shutil.copytree(scenes / name, scenes / new_id)
+    meta = json.loads((scenes / new_id / "camera.json").read_text())
+    (scenes / new_id / "camera.json").write_text(json.dumps(dict(meta, capture_id=new_id)))
+    return scenes / new_id
+
+
+def test_a_capture_with_broken_images_is_passed_over(scenes, tmp_path, predictions):
+    bad = copy_scene(scenes, "mouse_click", "zz_broken")
     (bad / "depth.png").write_bytes(b"not a png")
-    entries = scan_scenes(scenes)
+    entries = scan_scenes(scenes)  # camera.json only: the broken image is not read yet
     broken = next(e for e in entries if e.folder == bad)
-    assert broken.error and "depth.png" in broken.error
+    assert broken.error is None and broken.tasks == ("click",)
     s = ReviewSession(entries, ReviewStore(tmp_path / "rev"), predictions)
     with pytest.raises(InputError, match=r"depth\.png"):
         s.open_scene(entries.index(broken))
+    assert "depth.png" in s.captures.error(broken)
     s.open_scene(0, "press")
     assert s.state is not None
-    assert all(i != entries.index(broken) for i, _ in s.pairs())
+    for _ in range(3):  # every readable pair finished; the broken scene is passed over
+        s.skip()
+        found = s.next_unreviewed()
+        assert found is None or found[0] != entries.index(broken)
+    assert s.next_unreviewed() is None
+
+
+def test_the_scan_lists_a_broken_camera_json_and_refuses_two_equal_ids(scenes):
+    bad = copy_scene(scenes, "mouse_click", "yy_bad_json")
+    (bad / "camera.json").write_text('{"width": 640, "height": "tall"')
+    entry = next(e for e in scan_scenes(scenes) if e.folder == bad)
+    assert "camera.json" in entry.error and entry.review_tasks() == ()
+    shutil.rmtree(bad)
+    shutil.copytree(scenes / "mouse_click", scenes / "mouse_click_copy")  # same capture_id
+    with pytest.raises(InputError, match="capture_id") as err:
+        scan_scenes(scenes)
+    assert "mouse_click_copy" in str(err.value) and "mouse_click" in str(err.value)
+
+
+def test_captures_and_proposals_are_cached_within_bounds(scenes, fake_predictor):
+    from gaafdex_app.scenes import CaptureCache
+
+    for k in range(5):
+        copy_scene(scenes, "mouse_click", f"m{k}")
+    entries = scan_scenes(scenes)
+    captures = CaptureCache(capacity=3)
+    first = captures.get(entries[0])
+    assert captures.get(entries[0]) is first  # decoded once while cached
+    for e in entries[1:]:
+        captures.get(e)
+    assert len(captures) == 3 and captures.get(entries[0]) is not first
+    cache = PredictionCache(fake_predictor, capacity=4)
+    for e in entries:
+        cache.get(captures.get(e), "click")
+        cache.get(captures.get(e), "click")
+    assert len(cache) == 4 and len(fake_predictor.calls) == len(entries)
+    assert cache.cached(entries[-1].capture_id, "click")
+    assert not cache.cached(entries[0].capture_id, "click")
 
 
 def test_no_model_raises_a_clear_error_but_the_capture_opens(scenes, tmp_path):

@@ -16,7 +16,7 @@ from gaafdex_core.model.checkpoint import load_checkpoint, save_checkpoint
 from gaafdex_core.model.heads import GAAFDexHeads, HeadsConfig, fine_prototype, kmeans, part_select
 from gaafdex_core.train import TrainConfig, train
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 PAIRS = [("press", "drill"), ("hold", "drill"), ("click", "mouse"), ("open", "bottle")]
 
 
@@ -70,7 +70,8 @@ def one_thread():
     torch.set_num_threads(n)
 
 
-def test_training_writes_checkpoints_and_resumes_identically(tiny, tmp_path, one_thread):
+def test_training_writes_checkpoints_and_resumes_identically(tiny, tmp_path, one_thread,
+                                                             backbone_weights):
     full = train(config(tiny, tmp_path / "full"))
     for name in ("epoch_000", "epoch_001", "best"):
         assert (tmp_path / "full" / f"{name}.safetensors").exists()
@@ -86,12 +87,11 @@ def test_training_writes_checkpoints_and_resumes_identically(tiny, tmp_path, one
     a0 = load_file(str(tmp_path / "full" / "epoch_000.safetensors"))
     b0 = load_file(str(tmp_path / "part" / "epoch_000.safetensors"))
     print("E0", [k for k in a0 if not torch.equal(a0[k], b0[k])][:5])
-    print("E1", [(k, float((a[k]-b[k]).abs().max())) for k in a if not torch.equal(a[k], b[k])][:5])
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert resumed["test"] == full["test"]
 
 
-def test_ddp_two_gloo_processes(tiny, tmp_path):
+def test_ddp_two_gloo_processes(tiny, tmp_path, backbone_weights):
     train(config(tiny, tmp_path / "warm", epochs=1))  # fill the feature cache
     env = dict(os.environ, GAAFDEX_CACHE=str(tiny / "cache"), OMP_NUM_THREADS="1")
     import socket
@@ -137,3 +137,27 @@ def test_cli_train_errors(tmp_path, capsys):
     assert main(["train", "--data", str(tmp_path / "nope"), "--out", str(tmp_path / "r")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "nope" in err[0]
+
+
+def test_the_config_validates_itself_and_the_flags_come_from_it(tmp_path, capsys):
+    import dataclasses
+
+    from gaafdex_core.cli import build_parser
+
+    with pytest.raises(InputError, match="field 'epochs': expected a positive integer, got 0"):
+        TrainConfig(data="d", out="o", epochs=0)
+    with pytest.raises(InputError, match="field 'lr'"):
+        TrainConfig(data="d", out="o", lr=-1.0)
+    with pytest.raises(InputError, match="field 'backbone'"):
+        TrainConfig(data="d", out="o", backbone="resnet")
+    cfg = TrainConfig(data="d", out="o")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.width = 3  # type: ignore[misc]
+    args = build_parser().parse_args(["train", "--data", "d", "--out", "o"])
+    assert TrainConfig(**{f.name: getattr(args, f.name)
+                          for f in dataclasses.fields(TrainConfig)}) == cfg
+    args = build_parser().parse_args(["train", "--data", "d", "--out", "o", "--fp32",
+                                      "--quiet", "--lam", "0.1"])
+    assert not args.bf16 and not args.progress and args.lam == 0.1
+    assert main(["train", "--data", "d", "--out", str(tmp_path / "r"), "--epochs", "0"]) == 2
+    assert "field 'epochs'" in capsys.readouterr().err

@@ -1,0 +1,370 @@
+"""The review session: one operator's state over a folder of captures (one browser tab), with
+every change saved at once as a correction record.
+
+A session opens a scene and a task, gets the model's proposal (from a bounded cache shared by
+every tab), and applies the operator's corrections through the library's own functions: the
+grasp at a pixel (:func:`~gaafdex_core.grasp.grasp_at_pixel`, for a new contact, gesture,
+finger or joint values) and the corrected heatmap. Accept / reject / skip finish a record;
+undo and reset go back. The app draws what this module holds.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, replace
+from typing import Literal, Protocol
+
+import numpy as np
+
+from gaafdex_app.scenes import CaptureCache, SceneCloud, SceneEntry, review_pairs
+from gaafdex_core.capture import RGBDCapture
+from gaafdex_core.errors import InputError
+from gaafdex_core.geometry import backproject_pixels, transform_points
+from gaafdex_core.grasp import Grasp, GraspProposal, corrected_heatmap, grasp_at_pixel
+from gaafdex_core.hand import FINGERS, InspireHand, get_gesture, load_hand
+from gaafdex_core.io import read_heatmap
+from gaafdex_core.records import FINAL_STATUSES, CorrectionRecord, ReviewStore, record_id
+from gaafdex_core.taxonomy import check_task
+
+DEFAULT_CACHED_PROPOSALS = 64
+HeatmapSource = Literal["model", "corrected"]
+
+
+class ProposalModel(Protocol):
+    """What the session needs of a model (:class:`gaafdex_core.predict.Predictor` is one)."""
+
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def version(self) -> str | None: ...
+
+    def predict(self, capture: RGBDCapture, task: str, *, hand: InspireHand | None = None
+                ) -> tuple[GraspProposal, dict[str, np.ndarray]]: ...
+
+
+class PredictionCache:
+    """Model proposals per (capture id, task), the ``capacity`` most recently used, shared by
+    every session of a server. ``model`` is None when there is none (``unavailable`` says
+    why)."""
+
+    def __init__(self, model: ProposalModel | None, *, hand: InspireHand | None = None,
+                 unavailable: str | None = None,
+                 capacity: int = DEFAULT_CACHED_PROPOSALS) -> None:
+        self.model = model
+        self.hand = hand
+        self.unavailable = unavailable
+        self.capacity = capacity
+        self._cache: OrderedDict[tuple[str, str], tuple[GraspProposal, np.ndarray]] = \
+            OrderedDict()
+        self._cache_lock = threading.Lock()
+        self._inference_lock = threading.Lock()
+
+    @property
+    def model_name(self) -> str:
+        """The model's name for people."""
+        return self.model.name if self.model is not None else "no model"
+
+    @property
+    def checkpoint_version(self) -> str | None:
+        """The checkpoint's name and weights hash (None without a model)."""
+        return self.model.version if self.model is not None else None
+
+    def cached(self, capture_id: str, task: str) -> bool:
+        """Whether the proposal is in the cache."""
+        return (capture_id, task) in self._cache
+
+    def __len__(self) -> int:
+        return len(self._cache)
+
+    def _lookup(self, key: tuple[str, str]) -> tuple[GraspProposal, np.ndarray] | None:
+        with self._cache_lock:
+            hit = self._cache.get(key)
+            if hit is not None:
+                self._cache.move_to_end(key)
+            return hit
+
+    def get(self, capture: RGBDCapture, task: str) -> tuple[GraspProposal, np.ndarray]:
+        """The proposal and its fine heatmap (computed once while cached)."""
+        key = (capture.capture_id, task)
+        hit = self._lookup(key)  # a cached answer never waits for a running inference
+        if hit is not None:
+            return hit
+        with self._inference_lock:  # one inference at a time (the prefetch, other tabs)
+            hit = self._lookup(key)
+            if hit is not None:
+                return hit
+            if self.model is None:
+                raise InputError(None, "--checkpoint", "a model checkpoint",
+                                 self.unavailable or "none loaded")
+            proposal, maps = self.model.predict(capture, task, hand=self.hand)
+            with self._cache_lock:
+                self._cache[key] = (proposal, maps["fine"])
+                while len(self._cache) > self.capacity:
+                    self._cache.popitem(last=False)
+            return proposal, maps["fine"]
+
+
+@dataclass(frozen=True)
+class Draft:
+    """What the operator sees and edits for one scene × task (one undo step)."""
+
+    grasp: Grasp
+    heatmap: np.ndarray
+    heatmap_source: HeatmapSource
+    status: str = "draft"
+    reject_reason: str | None = None
+
+
+class ReviewSession:
+    """One operator's review (one browser tab in the app)."""
+
+    def __init__(self, scenes: list[SceneEntry], store: ReviewStore,
+                 predictions: PredictionCache, *, captures: CaptureCache | None = None,
+                 operator: str = "operator", hand: InspireHand | None = None) -> None:
+        self.scenes = scenes
+        self.store = store
+        self.predictions = predictions
+        self.captures = captures or CaptureCache()
+        self.operator = operator
+        self.hand = hand or load_hand()
+        self.scene_index = -1
+        self.capture: RGBDCapture | None = None
+        self.task: str | None = None
+        self.proposal: GraspProposal | None = None
+        self.model_heatmap: np.ndarray | None = None
+        self.state: Draft | None = None
+        self.revision = 0
+        self._undo: list[Draft] = []
+        self._opened = time.monotonic()
+        self._spent_before = 0.0
+
+    # ------------------------------------------------------------------ navigation
+
+    @property
+    def scene(self) -> SceneEntry:
+        """The open scene's entry."""
+        return self.scenes[self.scene_index]
+
+    @property
+    def status(self) -> str:
+        """The open record's status ("draft" until accepted, rejected or skipped)."""
+        return self.state.status if self.state is not None else "draft"
+
+    def open_scene(self, index: int, task: str | None = None) -> None:
+        """Load a scene (an unreadable one raises :class:`InputError` and nothing changes)."""
+        entry = self.scenes[index]
+        capture = self.captures.get(entry)
+        self.scene_index, self.capture = index, capture
+        self.open_task(task or entry.task_choices()[0])
+
+    def open_task(self, task: str) -> None:
+        """Show the model's proposal for ``task``, or the saved record when there is one."""
+        assert self.capture is not None, "open a scene first"
+        check_task(task)
+        self.task, self.proposal, self.model_heatmap, self.state = task, None, None, None
+        self._undo.clear()
+        self.proposal, self.model_heatmap = self.predictions.get(self.capture, task)
+        saved = self.store.load(record_id(self.capture.capture_id, task))
+        self.state, self.revision, self._spent_before = self._proposed(), 0, 0.0
+        if saved is not None:
+            heat, source = self.model_heatmap, "model"
+            if saved.heatmap_path and saved.heatmap_source == "corrected":
+                heat, source = read_heatmap(self.store.root / saved.heatmap_path), "corrected"
+            self.state = Draft(saved.grasp, heat, source, saved.status, saved.reject_reason)
+            self.revision, self._spent_before = saved.revision, saved.seconds_spent
+        self._opened = time.monotonic()
+
+    def _proposed(self) -> Draft:
+        assert self.proposal is not None and self.model_heatmap is not None
+        return Draft(self.proposal.grasp, self.model_heatmap, "model")
+
+    # ------------------------------------------------------------------ edits
+
+    def _regrasp(self, grasp: Grasp, *, gesture_id: int | None = None,
+                 finger: str | None = None, joints: dict[str, float] | None = None) -> Grasp:
+        """The same contact with another hand: orientation kept, the tip on the contact."""
+        assert self.capture is not None
+        return grasp_at_pixel(
+            self.capture, grasp.contact_pixel, point_camera=grasp.contact_camera,
+            gesture_id=grasp.gesture_id if gesture_id is None else gesture_id,
+            finger=finger or grasp.functional_finger,
+            joints=grasp.joints if joints is None else joints, hand=self.hand,
+            R_world_hand=np.asarray(grasp.T_world_hand)[:3, :3])
+
+    def _apply(self, state: Draft) -> CorrectionRecord:
+        """Make ``state`` current (undoable) and save it; an edit reopens a finished
+        record."""
+        assert self.state is not None, "open a scene first"
+        self._undo.append(self.state)
+        self.state = state
+        return self._save()
+
+    def _edit(self, grasp: Grasp, **changes: object) -> None:
+        assert self.state is not None, "open a scene first"
+        self._apply(replace(self.state, grasp=grasp, status="draft", reject_reason=None,
+                            **changes))  # type: ignore[arg-type]
+
+    def set_gesture(self, gesture_id: int) -> None:
+        """Another gesture: its joint values and default finger; the tip stays on the contact."""
+        assert self.state is not None, "open a scene first"
+        g = get_gesture(gesture_id)
+        self._edit(self._regrasp(self.state.grasp, gesture_id=g.id,
+                                 finger=g.functional_finger, joints=dict(g.joints)))
+
+    def set_finger(self, finger: str) -> None:
+        """Another functional finger (its tip goes on the contact)."""
+        assert self.state is not None, "open a scene first"
+        if finger not in FINGERS:
+            raise InputError(None, "functional_finger", f"one of {', '.join(FINGERS)}", finger)
+        self._edit(self._regrasp(self.state.grasp, finger=finger))
+
+    def set_joint(self, name: str, value: float) -> None:
+        """One joint value (radians, within its limits)."""
+        assert self.state is not None, "open a scene first"
+        q = self.hand.check_actuated(dict(self.state.grasp.joints, **{name: value}))
+        self._edit(self._regrasp(self.state.grasp, joints=q))
+
+    def move_contact(self, pixel: tuple[int, int], *, keep_model_heatmap: bool = False
+                     ) -> None:
+        """Put the contact on the cloud at ``pixel``; the hand re-oriented to the surface
+        there and re-solved; a corrected heatmap centred on it replaces the model's unless
+        kept."""
+        assert self.capture is not None and self.state is not None, "open a scene first"
+        g = self.state.grasp
+        grasp = grasp_at_pixel(self.capture, pixel, gesture_id=g.gesture_id,
+                               finger=g.functional_finger, joints=g.joints, hand=self.hand)
+        if keep_model_heatmap:
+            self._edit(grasp)
+        else:
+            self._edit(grasp, heatmap=corrected_heatmap(self.capture.depth_m.shape, pixel),
+                       heatmap_source="corrected")
+
+    def set_wrist(self, T_world_hand: np.ndarray) -> None:
+        """The wrist pose set by hand (it overrides the solve)."""
+        assert self.state is not None, "open a scene first"
+        T = np.asarray(T_world_hand, dtype=np.float64)
+        assert T.shape == (4, 4), "T_world_hand should be 4×4"
+        self._edit(replace(self.state.grasp, T_world_hand=T))
+
+    def undo(self) -> bool:
+        """Go back one change (False when there is none)."""
+        if not self._undo:
+            return False
+        self.state = self._undo.pop()
+        self._save()
+        return True
+
+    def reset(self) -> None:
+        """Back to the model's proposal (itself undoable)."""
+        self._apply(self._proposed())
+
+    # ------------------------------------------------------------------ decisions
+
+    def is_modified(self) -> bool:
+        """Whether the grasp differs from the model's proposal."""
+        assert self.state is not None and self.proposal is not None
+        return self.state.grasp != self.proposal.grasp or self.state.heatmap_source != "model"
+
+    def accept(self) -> CorrectionRecord:
+        """Accepted as proposed, or corrected when the operator changed it."""
+        assert self.state is not None, "open a scene first"
+        status = "corrected" if self.is_modified() else "accepted"
+        return self._apply(replace(self.state, status=status, reject_reason=None))
+
+    def reject(self, reason: str) -> CorrectionRecord:
+        """Rejected, with a reason."""
+        assert self.state is not None, "open a scene first"
+        if not reason.strip():
+            raise InputError(None, "reject_reason", "a reason", reason)
+        return self._apply(replace(self.state, status="rejected",
+                                   reject_reason=reason.strip()))
+
+    def skip(self) -> CorrectionRecord:
+        """Skipped (left for someone else)."""
+        assert self.state is not None, "open a scene first"
+        return self._apply(replace(self.state, status="skipped", reject_reason=None))
+
+    def _save(self) -> CorrectionRecord:
+        assert self.capture is not None and self.state is not None and self.proposal
+        s = self.state
+        rec = CorrectionRecord(
+            record_id=record_id(self.capture.capture_id, self.task or ""),
+            capture_id=self.capture.capture_id, task=self.task or "", tool=self.capture.tool,
+            status=s.status, grasp=s.grasp, proposed=self.proposal.grasp,
+            heatmap_source=s.heatmap_source, capture_path=str(self.scene.folder.resolve()),
+            reject_reason=s.reject_reason, model=self.proposal.model,
+            checkpoint=self.predictions.checkpoint_version, operator=self.operator,
+            seconds_spent=round(self._spent_before + time.monotonic() - self._opened, 2))
+        # the heatmap goes with the record once it is corrected or the record is final, so an
+        # export holds the heatmap each record stands for (the model's, when accepted)
+        keep = s.heatmap_source == "corrected" or s.status in ("accepted", "corrected")
+        saved = self.store.save(rec, expected_revision=self.revision,
+                                heatmap=s.heatmap if keep else None)
+        self.revision = saved.revision
+        return saved
+
+    # ------------------------------------------------------------------ progress
+
+    def pairs(self) -> list[tuple[int, str]]:
+        """Every (scene index, task) to review (:func:`~gaafdex_app.scenes.review_pairs`)."""
+        return review_pairs(self.scenes)
+
+    def status_of(self, index: int, task: str) -> str:
+        """The saved status of a scene × task ('unreviewed' when there is no record)."""
+        return self.store.status(record_id(self.scenes[index].capture_id, task)) or "unreviewed"
+
+    def progress(self) -> tuple[int, int]:
+        """(reviewed, total) over :meth:`pairs`."""
+        pairs = self.pairs()
+        return sum(self.status_of(i, t) in FINAL_STATUSES for i, t in pairs), len(pairs)
+
+    def next_unreviewed(self) -> tuple[int, str] | None:
+        """Open the next scene × task without a final record, after the current one (scenes
+        whose images cannot be read are passed over)."""
+        pairs = self.pairs()
+        here = (self.scene_index, self.task)
+        start = pairs.index(here) + 1 if here in pairs else 0
+        for i, t in pairs[start:] + pairs[:start]:
+            if self.status_of(i, t) in FINAL_STATUSES or self.captures.error(self.scenes[i]):
+                continue
+            try:
+                self.open_scene(i, t)
+            except InputError:
+                if self.captures.error(self.scenes[i]):  # its images are broken: go on
+                    continue
+                raise
+            return i, t
+        return None
+
+    # ------------------------------------------------------------------ what to draw
+
+    def contact_world(self) -> np.ndarray:
+        """The contact point, world frame."""
+        assert self.state is not None
+        return np.asarray(self.state.grasp.contact_world)
+
+    def fingertip_world(self) -> np.ndarray:
+        """Where the posed hand's functional fingertip is, world frame."""
+        assert self.state is not None
+        return self.state.grasp.fingertip_world(self.hand)
+
+    def top_points_world(self) -> np.ndarray:
+        """The model's top-N contact pixels as world-frame points (valid depth only)."""
+        assert self.capture is not None and self.proposal is not None
+        px = np.asarray(self.proposal.top_pixels, dtype=np.int64).reshape(-1, 2)
+        px = px[np.isfinite(self.capture.depth_m[px[:, 1], px[:, 0]])]
+        pts = backproject_pixels(self.capture.depth_m, px[:, 0], px[:, 1],
+                                 self.capture.intrinsics)
+        return transform_points(self.capture.T_world_camera, pts)
+
+    def pick_contact(self, cloud: SceneCloud, origin: np.ndarray, direction: np.ndarray, *,
+                     keep_model_heatmap: bool = False) -> bool:
+        """Move the contact to the cloud point a click ray hits (False when it hits none)."""
+        hit = cloud.pick(origin, direction)
+        if hit is None:
+            return False
+        self.move_contact(hit, keep_model_heatmap=keep_model_heatmap)
+        return True

@@ -1,0 +1,1 @@
+"""Package data (gaafdex_core.assets.checkpoints): the demo checkpoint."""

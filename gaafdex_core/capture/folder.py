@@ -1,0 +1,136 @@
+"""The project's capture folder (DESIGN.md §4): ``color.png|jpg``, ``depth.png``, ``camera.json``.
+
+:func:`read_capture_meta` reads ``camera.json`` alone (what a scan of thousands of folders
+needs); :func:`load_capture_folder` also decodes the images.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gaafdex_core.capture.fields import check_same_size, integer_field, matrix_field, number_field
+from gaafdex_core.capture.rgbd import CameraIntrinsics, RGBDCapture, check_pose
+from gaafdex_core.errors import InputError
+from gaafdex_core.io import read_color, read_depth_png, read_json, write_image, write_json
+from gaafdex_core.taxonomy import check_task, check_tool
+
+CAMERA_JSON = "camera.json"
+DEPTH_PNG = "depth.png"
+COLOR_NAMES = ("color.png", "color.jpg", "color.jpeg")
+DEFAULT_DEPTH_SCALE = 1000.0
+
+
+def find_color(folder: Path) -> Path:
+    """The colour image of a capture folder (``color.png`` or ``color.jpg``)."""
+    for name in COLOR_NAMES:
+        if (folder / name).exists():
+            return folder / name
+    raise InputError(folder, "color", "color.png or color.jpg in the capture folder",
+                     "neither file")
+
+
+def is_capture_folder(path: Path) -> bool:
+    """Whether ``path`` is a folder holding a ``camera.json``."""
+    return (Path(path) / CAMERA_JSON).is_file()
+
+
+@dataclass(frozen=True)
+class CaptureMeta:
+    """What a capture folder's ``camera.json`` says (validated), without the images."""
+
+    folder: Path
+    intrinsics: CameraIntrinsics
+    depth_scale: float
+    T_world_camera: np.ndarray
+    tool: str | None
+    tasks: tuple[str, ...]
+    capture_id: str
+
+    @property
+    def camera_path(self) -> Path:
+        """The ``camera.json`` file."""
+        return self.folder / CAMERA_JSON
+
+
+def read_capture_meta(folder: str | Path) -> CaptureMeta:
+    """Read and validate a capture folder's ``camera.json`` (the images are not opened)."""
+    folder = Path(folder)
+    camera_path = folder / CAMERA_JSON
+    src = str(camera_path)
+    meta = read_json(camera_path, field_name=CAMERA_JSON)
+    if not isinstance(meta, dict):
+        raise InputError(camera_path, None, "a JSON object", type(meta).__name__)
+    width = integer_field(meta, "width", camera_path)
+    height = integer_field(meta, "height", camera_path)
+    try:
+        intrinsics = CameraIntrinsics(width, height, *(
+            number_field(meta, k, camera_path, positive=k in ("fx", "fy"))
+            for k in ("fx", "fy", "cx", "cy")))
+    except InputError as err:
+        raise InputError(camera_path, err.field, err.expected, err.got) from None
+    depth_scale = DEFAULT_DEPTH_SCALE
+    if "depth_scale" in meta:
+        depth_scale = number_field(meta, "depth_scale", camera_path, positive=True)
+    T = np.eye(4)
+    if meta.get("T_world_camera") is not None:
+        T = check_pose(matrix_field(meta["T_world_camera"], (4, 4), camera_path,
+                                    "T_world_camera"), source=src)
+    tool = meta.get("tool")
+    if tool is not None:
+        if not isinstance(tool, str):
+            raise InputError(camera_path, "tool", "a tool name (string)", tool)
+        check_tool(tool, source=src)
+    tasks = meta.get("tasks") or []
+    if not isinstance(tasks, list) or not all(isinstance(t, str) for t in tasks):
+        raise InputError(camera_path, "tasks", "a list of task names", tasks)
+    for t in tasks:
+        check_task(t, source=src, field="tasks")
+    capture_id = meta.get("capture_id") or folder.name
+    if not isinstance(capture_id, str):
+        raise InputError(camera_path, "capture_id", "a string", capture_id)
+    return CaptureMeta(folder, intrinsics, depth_scale, T, tool, tuple(tasks), capture_id)
+
+
+def load_capture_folder(folder: str | Path, meta: CaptureMeta | None = None) -> RGBDCapture:
+    """Read a capture folder (``meta``: its already-read ``camera.json``)."""
+    meta = meta or read_capture_meta(folder)
+    color = read_color(find_color(meta.folder))
+    depth = read_depth_png(meta.folder / DEPTH_PNG, meta.depth_scale)
+    check_same_size(meta.folder / DEPTH_PNG, depth, color)
+    intr = meta.intrinsics
+    if color.shape[:2] != (intr.height, intr.width):
+        raise InputError(meta.camera_path, "width/height",
+                         f"the image's size {color.shape[1]}×{color.shape[0]}",
+                         f"{intr.width}×{intr.height}")
+    return RGBDCapture(color, depth, intr, meta.T_world_camera, meta.tool, meta.tasks,
+                       capture_id=meta.capture_id, source=str(meta.camera_path))
+
+
+def save_capture(capture: RGBDCapture, folder: str | Path, *,
+                 depth_scale: float = DEFAULT_DEPTH_SCALE) -> Path:
+    """Write ``capture`` as a capture folder (colour PNG, 16-bit depth PNG, camera.json)."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    scaled = np.nan_to_num(capture.depth_m, nan=0.0) * depth_scale
+    depth_u16 = np.where((scaled > 0.5) & (scaled < 65535.5), np.round(scaled), 0).astype(
+        np.uint16)
+    write_image(folder / "color.png", capture.color)
+    write_image(folder / DEPTH_PNG, depth_u16)
+    intr = capture.intrinsics
+    meta: dict[str, Any] = {
+        "width": intr.width, "height": intr.height,
+        "fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy,
+        "depth_scale": depth_scale,
+        "T_world_camera": capture.T_world_camera.tolist(),
+        "capture_id": capture.capture_id,
+    }
+    if capture.tool is not None:
+        meta["tool"] = capture.tool
+    if capture.tasks:
+        meta["tasks"] = list(capture.tasks)
+    write_json(folder / CAMERA_JSON, meta)
+    return folder

@@ -1,0 +1,34 @@
+"""The ``gaafdex`` command: capture import/info, the hand, the gestures, grasp proposals, the
+model (train, evaluate, predict) and synthetic data.
+
+Bad input ends the command with one line on stderr naming the file and field, and exit
+code 2; nothing else is printed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from gaafdex_core.cli import data, grasp, model
+from gaafdex_core.errors import InputError
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``gaafdex`` and its subcommands."""
+    p = argparse.ArgumentParser(prog="gaafdex", description=(__doc__ or "").splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    for module in (data, grasp, model):
+        module.add_parsers(sub)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``gaafdex``; bad input gives one stderr line and exit code 2."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except InputError as err:
+        print(f"gaafdex: error: {err}", file=sys.stderr)
+        return 2

@@ -1,0 +1,131 @@
+"""``gaafdex capture`` (import, info), ``gaafdex synth`` (dataset, preview, scenes) and
+``gaafdex landmarks``: getting data in."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from gaafdex_core.cli.common import print_json
+
+
+def cmd_capture_import(args: argparse.Namespace) -> int:
+    from gaafdex_core.capture import RGBDCapture, capture_info, import_capture, save_capture
+
+    tum = {k: getattr(args, k) for k in ("fx", "fy", "cx", "cy") if getattr(args, k) is not None}
+    cap = import_capture(Path(args.src), frame=args.frame, tum_intrinsics=tum or None)
+    if args.tool is not None or args.tasks:
+        cap = RGBDCapture(cap.color, cap.depth_m, cap.intrinsics, cap.T_world_camera,
+                          args.tool if args.tool is not None else cap.tool,
+                          tuple(args.tasks) if args.tasks else cap.tasks,
+                          capture_id=cap.capture_id, source=cap.source)
+    out = save_capture(cap, Path(args.out))
+    info = capture_info(cap)
+    print(f"wrote {out} ({info['width']}×{info['height']}, "
+          f"{100 * info['valid_depth_fraction']:.1f}% valid depth)")
+    return 0
+
+
+def cmd_capture_info(args: argparse.Namespace) -> int:
+    from gaafdex_core.capture import capture_info, import_capture
+
+    info = capture_info(import_capture(Path(args.src), frame=args.frame))
+    if args.json:
+        print_json(info)
+        return 0
+    print(f"{info['capture_id']}: {info['width']}×{info['height']}, fx {info['fx']:.3f} "
+          f"fy {info['fy']:.3f} cx {info['cx']:.3f} cy {info['cy']:.3f}")
+    if info["depth_min_m"] is None:
+        print("valid depth 0.0%")
+    else:
+        print(f"valid depth {100 * info['valid_depth_fraction']:.1f}%, "
+              f"{info['depth_min_m']:.3f}–{info['depth_max_m']:.3f} m "
+              f"(median {info['depth_median_m']:.3f} m)")
+    if info["tool"] or info["tasks"]:
+        print(f"tool {info['tool']}, tasks {', '.join(info['tasks'])}")
+    return 0
+
+
+def cmd_synth_dataset(args: argparse.Namespace) -> int:
+    from gaafdex_core.data.synth.dataset import generate_dataset, parse_pairs
+
+    manifest = generate_dataset(Path(args.out), per_pair=args.per_pair, seed=args.seed,
+                                pairs=parse_pairs(args.pairs), splits=args.splits,
+                                workers=args.workers,
+                                progress=not args.quiet)
+    print(f"wrote {manifest['images']} images for {len(manifest['pairs'])} task–tool pairs "
+          f"to {args.out}")
+    return 0
+
+
+def cmd_synth_preview(args: argparse.Namespace) -> int:
+    from gaafdex_core.data.synth.dataset import preview_sheet
+    from gaafdex_core.io import write_image
+
+    write_image(Path(args.out), preview_sheet(Path(args.dataset)))
+    print(f"wrote {args.out}")
+    return 0
+
+
+def cmd_synth_scenes(args: argparse.Namespace) -> int:
+    from gaafdex_core.data.synth.dataset import generate_scenes
+
+    folders = generate_scenes(Path(args.out), seed=args.seed)
+    print(f"wrote {len(folders)} captures to {args.out}")
+    return 0
+
+
+def cmd_landmarks(args: argparse.Namespace) -> int:
+    from gaafdex_core.landmarks import write_dataset_landmarks
+
+    n, found = write_dataset_landmarks(Path(args.dataset), overwrite=args.overwrite)
+    print(f"{found} of {n} exocentric images have a hand; landmarks written beside them")
+    return 0
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    """The subcommands of this module."""
+    cap = sub.add_parser("capture", help="import RGB-D captures and describe them")
+    cap_sub = cap.add_subparsers(dest="capture_command", required=True)
+    imp = cap_sub.add_parser("import", help="convert any supported source to a capture folder")
+    imp.add_argument("src", help="capture folder, GraspNet/RealSense/TUM folder or .npz file")
+    imp.add_argument("--out", required=True, help="the capture folder to write")
+    imp.add_argument("--frame", type=int, default=0, help="frame of a multi-frame source")
+    for k in ("fx", "fy", "cx", "cy"):
+        imp.add_argument(f"--{k}", type=float, help=f"TUM only: override the default {k}")
+    imp.add_argument("--tool", help="the tool shown (FAH name)")
+    imp.add_argument("--tasks", nargs="*", help="the tasks that apply (FAH names)")
+    imp.set_defaults(func=cmd_capture_import)
+    info = cap_sub.add_parser("info", help="size, intrinsics, valid depth, depth range")
+    info.add_argument("src")
+    info.add_argument("--frame", type=int, default=0)
+    info.add_argument("--json", action="store_true")
+    info.set_defaults(func=cmd_capture_info)
+
+    syn = sub.add_parser("synth", help="synthetic FAH-style data with known ground truth")
+    syn_sub = syn.add_subparsers(dest="synth_command", required=True)
+    ds = syn_sub.add_parser("dataset", help="write an FAH/AGD20K-layout dataset")
+    ds.add_argument("--out", required=True)
+    ds.add_argument("--per-pair", type=int, default=40,
+                    help="exocentric and egocentric images per task–tool pair (test: half)")
+    ds.add_argument("--seed", type=int, default=0)
+    ds.add_argument("--pairs", nargs="*", metavar="TASK/TOOL", help="only these pairs")
+    ds.add_argument("--splits", nargs="*", default=["exocentric", "egocentric", "test"],
+                    help="which parts to write (default: all three)")
+    ds.add_argument("--workers", type=int, help="processes (default: up to 2)")
+    ds.add_argument("--quiet", action="store_true", help="no progress bar")
+    ds.set_defaults(func=cmd_synth_dataset)
+    pv = syn_sub.add_parser("preview", help="a contact sheet of a synthetic dataset")
+    pv.add_argument("dataset")
+    pv.add_argument("--out", required=True, metavar="FILE.png|FILE.jpg")
+    pv.set_defaults(func=cmd_synth_preview)
+    sc = syn_sub.add_parser("scenes", help="write the RGB-D sample scenes")
+    sc.add_argument("--out", required=True)
+    sc.add_argument("--seed", type=int, default=0)
+    sc.set_defaults(func=cmd_synth_scenes)
+
+    lm = sub.add_parser("landmarks", help="MediaPipe hand landmarks beside every exocentric "
+                        "image ([hands] extra)")
+    lm.add_argument("dataset")
+    lm.add_argument("--overwrite", action="store_true")
+    lm.set_defaults(func=cmd_landmarks)

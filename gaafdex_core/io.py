@@ -1,0 +1,180 @@
+"""File I/O: images, depth and heatmap PNGs, JSON — and the one atomic write they all use.
+
+Every file the project writes goes through :func:`atomic_write`: a temporary file beside the
+target, fsync, rename over the target, fsync of the folder, so that a crash leaves the old
+file or the new one, never a torn one. The temporary file is created with mode 0666 and the
+process umask applies as for any new file (no umask is read or changed).
+
+Reading checks a PNG's or JPEG's start and end markers before decoding (OpenCV returns a
+partial image or prints to stderr on a truncated file), so errors name the file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from gaafdex_core.errors import InputError
+
+_PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+_PNG_END = b"IEND\xaeB`\x82"
+
+
+def _fsync_dir(folder: Path) -> None:
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
+    """Create ``path`` atomically: ``write(tmp)`` fills a temporary file in the same folder,
+    which is then fsynced and renamed over ``path``; the folder is fsynced last."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}."
+                         f"{os.urandom(4).hex()}.tmp")
+    os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+    try:
+        write(tmp)
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    _fsync_dir(path.parent)
+    return path
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically (:func:`atomic_write`)."""
+    return atomic_write(path, lambda tmp: tmp.write_bytes(data))
+
+
+# ---------------------------------------------------------------------------- images
+
+
+def read_image_file(path: str | Path, *, field_name: str, flags: int) -> np.ndarray:
+    """Decode a PNG or JPEG with OpenCV ``flags`` after checking that the file is whole."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise InputError(path, field_name, "an existing image file", "no such file") from None
+    except OSError as err:
+        raise InputError(path, field_name, "a readable image file", str(err)) from None
+    if data.startswith(_PNG_MAGIC):
+        if not data.rstrip(b"\0").endswith(_PNG_END):
+            raise InputError(path, field_name, "a complete PNG file", "a truncated PNG (no IEND)")
+    elif data.startswith(b"\xff\xd8"):
+        if not data.rstrip(b"\0").endswith(b"\xff\xd9"):
+            raise InputError(path, field_name, "a complete JPEG file",
+                             "a truncated JPEG (no end marker)")
+    else:
+        raise InputError(path, field_name, f"a PNG or JPEG file (from its suffix "
+                         f"'{path.suffix.lower()}')", "an unrecognised file header")
+    image = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
+    if image is None:
+        raise InputError(path, field_name, "an image OpenCV can decode", "undecodable data")
+    return image
+
+
+def read_color(path: str | Path) -> np.ndarray:
+    """An 8-bit colour image file as H×W×3 uint8 RGB."""
+    image = read_image_file(path, field_name="color", flags=cv2.IMREAD_UNCHANGED)
+    if image.dtype != np.uint8:
+        raise InputError(path, "color", "an 8-bit colour image", f"{image.dtype} pixels")
+    if image.ndim == 2:
+        return np.ascontiguousarray(np.repeat(image[:, :, None], 3, axis=2))
+    if image.shape[2] == 4:
+        return cv2.cvtColor(image, cv2.COLOR_BGRA2RGB)
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+
+def read_depth_png(path: str | Path, depth_scale: float) -> np.ndarray:
+    """A 16-bit depth PNG (value / depth_scale = metres, 0 = invalid) as float32 metres."""
+    image = read_image_file(path, field_name="depth", flags=cv2.IMREAD_UNCHANGED)
+    if image.ndim != 2:
+        raise InputError(path, "depth", "a single-channel 16-bit depth image",
+                         f"{image.shape[2]} channels")
+    if image.dtype != np.uint16:
+        raise InputError(path, "depth", "a 16-bit depth image (uint16)",
+                         f"{image.dtype} pixels (an 8-bit PNG cannot hold depth)")
+    depth = image.astype(np.float32) / np.float32(depth_scale)
+    depth[image == 0] = np.nan
+    return depth
+
+
+def read_heatmap(path: str | Path, *, size: tuple[int, int] | None = None) -> np.ndarray:
+    """A grayscale heatmap image (8 or 16 bit; AGD20K: 0–255) as float32 H×W in [0, 1].
+
+    ``size`` (width, height), when given, is the size the heatmap must have.
+    """
+    image = read_image_file(path, field_name="heatmap", flags=cv2.IMREAD_UNCHANGED)
+    if image.ndim == 3:
+        image = cv2.cvtColor(image[:, :, :3], cv2.COLOR_BGR2GRAY)
+    scale = 65535.0 if image.dtype == np.uint16 else 255.0
+    heat = image.astype(np.float32) / np.float32(scale)
+    if size is not None and (heat.shape[1], heat.shape[0]) != tuple(size):
+        raise InputError(path, "heatmap", f"the capture's size {size[0]}×{size[1]} (W×H)",
+                         f"{heat.shape[1]}×{heat.shape[0]}")
+    return heat
+
+
+def encode_image(image: np.ndarray, suffix: str = ".png", *, quality: int = 92) -> bytes:
+    """An image array as PNG or JPEG bytes (RGB arrays are converted to OpenCV's BGR)."""
+    if image.ndim == 3 and image.shape[2] == 3:
+        image = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
+    params = [cv2.IMWRITE_JPEG_QUALITY, quality] if suffix in (".jpg", ".jpeg") else []
+    ok, buf = cv2.imencode(suffix, image, params)
+    if not ok:
+        raise OSError(f"OpenCV could not encode a {image.dtype} image of shape {image.shape}")
+    return buf.tobytes()
+
+
+def write_image(path: str | Path, image: np.ndarray, *, quality: int = 92) -> Path:
+    """Write an image atomically: JPEG for ``.jpg``/``.jpeg`` (``quality``), PNG otherwise."""
+    suffix = Path(path).suffix.lower()
+    return atomic_write_bytes(path, encode_image(
+        image, suffix if suffix in (".jpg", ".jpeg") else ".png", quality=quality))
+
+
+def heatmap_u8(heatmap: np.ndarray) -> np.ndarray:
+    """A heatmap in [0, 1] as the AGD20K convention's 8-bit grayscale (0–255)."""
+    return np.round(np.clip(np.nan_to_num(heatmap), 0, 1) * 255).astype(np.uint8)
+
+
+def write_heatmap(path: str | Path, heatmap: np.ndarray) -> Path:
+    """Write a heatmap in [0, 1] as an 8-bit grayscale PNG (AGD20K: 0–255), atomically."""
+    return atomic_write_bytes(path, encode_image(heatmap_u8(heatmap)))
+
+
+# ---------------------------------------------------------------------------- JSON
+
+
+def write_json(path: str | Path, obj: Any) -> Path:
+    """Write JSON atomically."""
+    return atomic_write_bytes(path, (json.dumps(obj, indent=2) + "\n").encode())
+
+
+def read_json(path: str | Path, *, field_name: str | None = None) -> Any:
+    """Read a JSON file; a missing or malformed one raises :class:`InputError`."""
+    path = Path(path)
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputError(path, field_name, "an existing JSON file", "no such file") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise InputError(path, field_name, "valid JSON", str(err)) from None

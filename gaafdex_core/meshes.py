@@ -1,0 +1,96 @@
+"""Triangle meshes with one albedo and an optional procedural texture, primitive shapes as
+meshes (Open3D's constructors), and area-weighted samples of a mesh surface."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gaafdex_core.geometry import transform_points
+
+TEXTURES = ("plain", "stripes", "checker", "speckle")
+
+
+@dataclass(frozen=True)
+class Texture:
+    """A procedural texture: albedo × (1 − strength · pattern(p / scale)), where p is the hit
+    point in the part's own frame (``T_part_frame`` maps the mesh's frame into it), so the
+    pattern sticks to the part as it moves.
+    """
+
+    kind: str = "plain"
+    scale: float = 0.01
+    strength: float = 0.3
+    T_part_frame: np.ndarray = field(default_factory=lambda: np.eye(4))
+
+    def pattern(self, p_frame: np.ndarray) -> np.ndarray:
+        """Pattern values in [0, 1] at N×3 points given in the mesh's frame."""
+        p = transform_points(self.T_part_frame, p_frame) / self.scale
+        if self.kind == "stripes":
+            return 0.5 + 0.5 * np.sin(2 * np.pi * p[:, 0])
+        if self.kind == "checker":
+            return (np.floor(p).astype(np.int64).sum(axis=1) % 2).astype(np.float64)
+        if self.kind == "speckle":
+            cell = np.floor(p * 2).astype(np.int64)
+            h = (cell[:, 0] * 73856093) ^ (cell[:, 1] * 19349663) ^ (cell[:, 2] * 83492791)
+            return ((h % 1009) / 1008.0) ** 2
+        return np.zeros(len(p))
+
+
+@dataclass
+class MeshPart:
+    """A triangle mesh with one albedo: ``vertices`` V×3 metres, ``triangles`` F×3 int."""
+
+    name: str
+    vertices: np.ndarray
+    triangles: np.ndarray
+    rgb: tuple[float, float, float]
+    texture: Texture | None = None
+
+    def transformed(self, T: np.ndarray) -> MeshPart:
+        """The same part with its vertices mapped through the 4×4 transform ``T``."""
+        v = transform_points(T, self.vertices)
+        tex = self.texture
+        if tex is not None:
+            tex = Texture(tex.kind, tex.scale, tex.strength, tex.T_part_frame @ np.linalg.inv(T))
+        return MeshPart(self.name, v, self.triangles, self.rgb, tex)
+
+
+def primitive_mesh(kind: str, size: Sequence[float], *, resolution: int = 20
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices and triangles of a primitive centred at its origin (cylinder, torus along z)."""
+    import open3d as o3d
+
+    if kind == "box":
+        sx, sy, sz = size
+        mesh = o3d.geometry.TriangleMesh.create_box(sx, sy, sz)
+        mesh.translate((-sx / 2, -sy / 2, -sz / 2))
+    elif kind == "cylinder":
+        radius, length = size
+        mesh = o3d.geometry.TriangleMesh.create_cylinder(radius, length, resolution=resolution)
+    elif kind == "sphere":
+        mesh = o3d.geometry.TriangleMesh.create_sphere(size[0], resolution=resolution // 2)
+    elif kind == "torus":
+        major, minor = size
+        mesh = o3d.geometry.TriangleMesh.create_torus(major, minor, radial_resolution=2 *
+                                                      resolution, tubular_resolution=resolution
+                                                      // 2)
+    else:
+        raise ValueError(f"primitive kind should be box, cylinder, sphere or torus, got {kind!r}")
+    return np.asarray(mesh.vertices), np.asarray(mesh.triangles)
+
+
+def surface_samples(parts: Sequence[MeshPart], count: int, *, seed: int = 0) -> np.ndarray:
+    """About ``count`` points spread over the parts' surfaces by area (deterministic)."""
+    tris = np.concatenate([p.vertices[p.triangles] for p in parts])  # F×3×3
+    area = 0.5 * np.linalg.norm(np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]),
+                                axis=1)
+    rng = np.random.default_rng(seed)
+    pick = rng.choice(len(tris), size=count, p=area / area.sum())
+    a, b = rng.uniform(size=(2, count))
+    flip = a + b > 1
+    a[flip], b[flip] = 1 - a[flip], 1 - b[flip]
+    t = tris[pick]
+    return t[:, 0] + a[:, None] * (t[:, 1] - t[:, 0]) + b[:, None] * (t[:, 2] - t[:, 0])

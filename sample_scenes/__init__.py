@@ -1,0 +1,1 @@
+"""Package data (gaafdex_core.assets.sample_scenes): the bundled RGB-D sample scenes."""
