@@ -12,13 +12,12 @@ from viser.extras import ViserUrdf
 from gaafdex_core.hand import InspireHand
 
 
-def wxyz_position(T: np.ndarray) -> tuple[tuple[float, ...], tuple[float, ...]]:
+def wxyz_position(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A 4×4 pose as viser's (wxyz quaternion, position)."""
     import viser.transforms as vtf
 
     T = np.asarray(T, dtype=np.float64)
-    return (tuple(float(x) for x in vtf.SO3.from_matrix(T[:3, :3]).wxyz),
-            tuple(float(x) for x in T[:3, 3]))
+    return vtf.SO3.from_matrix(T[:3, :3]).wxyz.copy(), T[:3, 3].copy()
 
 
 def pose_matrix(wxyz: tuple[float, ...], position: tuple[float, ...]) -> np.ndarray:

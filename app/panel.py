@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Literal
 
 import viser
 
@@ -56,7 +56,7 @@ class Panel:
         self._label_to_index: dict[str, int] = {}
         self._gui = gui
 
-    def shortcut(self, label: str, key: str, fn: Callable[[], Any]) -> None:
+    def shortcut(self, label: str, key: Literal["A", "N", "R"], fn: Callable[[], Any]) -> None:
         """A Shift+key command (viser's command palette hotkeys)."""
         cmd = self._gui.add_command(label, hotkey=key, modifier="shift",
                                     description=f"Shift+{key}")
@@ -107,17 +107,18 @@ class Panel:
                                                          errors(s.scene_index))
             self._set_labels(labels)
             if s.scene_index >= 0:
-                self.scene.value = labels[s.scene_index]
+                self.scene.value = labels[s.scene_index]  # type: ignore[misc]
                 if task_options:
                     self.task.options = s.scene.task_choices()
             if s.task:
-                self.task.value = s.task
+                self.task.value = s.task  # type: ignore[misc]
             if s.state is not None:
                 g = s.state.grasp
-                self.gesture.value = self.gesture_labels[list(self.gestures).index(g.gesture_id)]
-                self.finger.value = g.functional_finger
+                label = self.gesture_labels[list(self.gestures).index(g.gesture_id)]
+                self.gesture.value = label  # type: ignore[misc]
+                self.finger.value = g.functional_finger  # type: ignore[misc]
                 for name, slider in self.sliders.items():
-                    slider.value = round(float(g.joints[name]), 4)
+                    slider.value = round(float(g.joints[name]), 4)  # type: ignore[misc]
         finally:
             self.syncing = False
         ready = s.state is not None

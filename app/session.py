@@ -14,7 +14,7 @@ import threading
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, replace
-from typing import Literal, Protocol
+from typing import Literal, Protocol, cast
 
 import numpy as np
 
@@ -127,7 +127,7 @@ class ReviewSession:
         self.scenes = scenes
         self.store = store
         self.predictions = predictions
-        self.captures = captures or CaptureCache()
+        self.captures = captures if captures is not None else CaptureCache()
         self.operator = operator
         self.hand = hand or load_hand()
         self.scene_index = -1
@@ -170,7 +170,7 @@ class ReviewSession:
         saved = self.store.load(record_id(self.capture.capture_id, task))
         self.state, self.revision, self._spent_before = self._proposed(), 0, 0.0
         if saved is not None:
-            heat, source = self.model_heatmap, "model"
+            heat, source = self.model_heatmap, cast(HeatmapSource, "model")
             if saved.heatmap_path and saved.heatmap_source == "corrected":
                 heat, source = read_heatmap(self.store.root / saved.heatmap_path), "corrected"
             self.state = Draft(saved.grasp, heat, source, saved.status, saved.reject_reason)

@@ -213,9 +213,9 @@ class ClientView:
         dist = float(np.linalg.norm(target - T[:3, 3]))
         eye = T[:3, 3] + 0.1 * (target - T[:3, 3]) - 0.3 * dist * T[:3, 0] \
             - 0.15 * dist * T[:3, 1]
-        self.client.camera.position = tuple(float(x) for x in eye)
-        self.client.camera.look_at = tuple(float(x) for x in target)
-        self.client.camera.up_direction = tuple(float(x) for x in -T[:3, 1])
+        self.client.camera.position = eye
+        self.client.camera.look_at = np.asarray(target, np.float64)
+        self.client.camera.up_direction = -T[:3, 1]
 
     # ------------------------------------------------------------------ drawing the grasp
 
@@ -228,8 +228,8 @@ class ClientView:
         g = s.state.grasp
         self.hand_view.set_joints(g.joints)
         self.wrist.wxyz, self.wrist.position = wxyz_position(g.T_world_hand)
-        self.contact.position = tuple(float(x) for x in s.contact_world())
-        self.fingertip.position = tuple(float(x) for x in s.fingertip_world())
+        self.contact.position = s.contact_world()
+        self.fingertip.position = s.fingertip_world()
         top = s.top_points_world()
         self.top_points.points = (top if len(top) else np.zeros((1, 3))).astype(np.float32)
 

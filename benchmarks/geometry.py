@@ -16,9 +16,8 @@ import numpy as np
 import open3d as o3d
 from timing import median_ms  # benchmarks/timing.py
 
+from gaafdex_core.capture import CameraIntrinsics, RGBDCapture, load_capture_folder, save_capture
 from gaafdex_core.geometry import point_cloud
-
-from gaafdex_core.capture import CameraIntrinsics, load_capture_folder, RGBDCapture, save_capture
 from gaafdex_core.grasp import propose_grasp, read_heatmap
 from gaafdex_core.hand import load_hand
 

@@ -35,7 +35,8 @@ def retrain_check(work: str | Path, *, weak_per_pair: int = 12, eval_per_pair: i
                   scene_repeats: int = 6, scenes: Sequence[tuple[str, tuple[str, ...]]] | None
                   = None, weak_pairs: Sequence[tuple[str, str]] | None = None,
                   epochs: int = 4, lr: float = 2e-4, correction_weight: float = 1.0,
-                  holdout_every: int = DEFAULT_HOLDOUT_EVERY, seed: int = 0, workers: int | None = None,
+                  holdout_every: int = DEFAULT_HOLDOUT_EVERY, seed: int = 0,
+                  workers: int | None = None,
                   control: bool = False, progress: bool = True) -> dict[str, Any]:
     """The whole loop, end to end, on synthetic data: the demo checkpoint's proposals over
     fresh RGB-D scenes, a scripted operator correcting the wrong ones through the review

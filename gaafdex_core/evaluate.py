@@ -53,12 +53,11 @@ def evaluate(data: str | Path, checkpoint: str | Path | None = None, *, device: 
     pred_g = gesture.argmax(1)
     per_pair: dict[str, dict[str, float]] = {}
     for im, p in zip(ds.test, pred_g, strict=True):
-        key = f"{im.task}/{im.tool}"
-        row = per_pair.setdefault(key, {"n": 0, "correct": 0})
-        row["n"] += 1
-        row["correct"] += int(p == im.gesture)
-    for row in per_pair.values():
-        row["accuracy"] = row["correct"] / row["n"]
+        counts = per_pair.setdefault(f"{im.task}/{im.tool}", {"n": 0, "correct": 0})
+        counts["n"] += 1
+        counts["correct"] += int(p == im.gesture)
+    for counts in per_pair.values():
+        counts["accuracy"] = counts["correct"] / counts["n"]
     result["gesture_accuracy"] = {
         "overall": float(np.mean([p == im.gesture for im, p in zip(ds.test, pred_g,
                                                                   strict=True)])),
@@ -74,7 +73,8 @@ def evaluate(data: str | Path, checkpoint: str | Path | None = None, *, device: 
     result["latency_ms_median"] = 1000 * statistics.median(times[1:])
     result["device"] = device
     if grid_png is not None:
-        rows, seen = [], set()
+        rows: list[np.ndarray] = []
+        seen: set[tuple[str, str]] = set()
         for i, im in enumerate(ds.test):
             key = (im.task, im.tool)
             if key in seen:

@@ -286,9 +286,9 @@ def surface_normal(capture: RGBDCapture, pixel: tuple[int, int], point: np.ndarr
     """Unit surface normal (camera frame, facing the camera) at a contact pixel."""
     u0, v0 = pixel
     r = params.normal_window_px
-    us, vs = np.meshgrid(np.arange(max(0, u0 - r), min(capture.width, u0 + r + 1)),
-                         np.arange(max(0, v0 - r), min(capture.height, v0 + r + 1)))
-    us, vs = us.ravel(), vs.ravel()
+    grid_u, grid_v = np.meshgrid(np.arange(max(0, u0 - r), min(capture.width, u0 + r + 1)),
+                                 np.arange(max(0, v0 - r), min(capture.height, v0 + r + 1)))
+    us, vs = grid_u.ravel(), grid_v.ravel()
     ok = np.isfinite(capture.depth_m[vs, us])
     us, vs = us[ok], vs[ok]
     pts = backproject_pixels(capture.depth_m, us, vs, capture.intrinsics)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -84,9 +85,10 @@ def write_dataset_landmarks(root: Path, *, overwrite: bool = False) -> tuple[int
                 continue
             rgb = read_color(img)
             hands = detector(rgb)
-            record = {"format": "mediapipe_hand_21", "source": f"mediapipe {MEDIAPIPE_VERSION}",
-                      "image_size": [rgb.shape[1], rgb.shape[0]], "landmarks_px": None,
-                      "hands": len(hands)}
+            record: dict[str, Any] = {
+                "format": "mediapipe_hand_21", "source": f"mediapipe {MEDIAPIPE_VERSION}",
+                "image_size": [rgb.shape[1], rgb.shape[0]], "landmarks_px": None,
+                "hands": len(hands)}
             if hands:
                 main = max(hands, key=lambda hd: hd.area)
                 record.update(landmarks_px=np.round(main.landmarks_px, 2).tolist(),

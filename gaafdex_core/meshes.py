@@ -46,7 +46,7 @@ class MeshPart:
     name: str
     vertices: np.ndarray
     triangles: np.ndarray
-    rgb: tuple[float, float, float]
+    rgb: tuple[float, ...]  # albedo r, g, b in [0, 1]
     texture: Texture | None = None
 
     def transformed(self, T: np.ndarray) -> MeshPart:

@@ -254,8 +254,9 @@ def export(store: ReviewStore, *, out: Path | None = None) -> dict[str, Path]:
 
     out = Path(out) if out else store.root / "export"
     out.mkdir(parents=True, exist_ok=True)
-    rows = []
-    coco_images, coco_annotations = [], []
+    rows: list[dict[str, Any]] = []
+    coco_images: list[dict[str, Any]] = []
+    coco_annotations: list[dict[str, Any]] = []
     for rec in (r for r in store.all() if r.status in FINAL_STATUSES):
         row = {k: v for k, v in rec.to_json().items() if k not in ("grasp", "proposed")}
         row.update(_grasp_columns(rec.grasp, ""))

@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import TYPE_CHECKING, Literal, get_args
+from typing import TYPE_CHECKING, Any, Literal, get_args
 
 import numpy as np
 
@@ -70,22 +70,22 @@ class Render:
     points_world: np.ndarray
 
 
-def look_at(eye: Sequence[float], target: Sequence[float],
-            up: Sequence[float] = (0.0, 0.0, 1.0)) -> np.ndarray:
+def look_at(eye: Sequence[float] | np.ndarray, target: Sequence[float] | np.ndarray,
+            up: Sequence[float] | np.ndarray = (0.0, 0.0, 1.0)) -> np.ndarray:
     """``T_world_camera`` of an OpenCV camera at ``eye`` looking at ``target`` (z forward,
     y down, with ``up`` pointing up in the image).
     """
-    eye, target, up = (np.asarray(x, dtype=np.float64) for x in (eye, target, up))
-    z = target - eye
+    e, t, up_v = (np.asarray(x, dtype=np.float64) for x in (eye, target, up))
+    z = t - e
     z /= np.linalg.norm(z)
-    x = np.cross(z, up)
+    x = np.cross(z, up_v)
     if np.linalg.norm(x) < 1e-9:
         x = np.cross(z, [1.0, 0.0, 0.0] if abs(z[0]) < 0.9 else [0.0, 1.0, 0.0])
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
     T = np.eye(4)
     T[:3, :3] = np.stack([x, y, z], axis=1)
-    T[:3, 3] = eye
+    T[:3, 3] = e
     return T
 
 
@@ -108,8 +108,15 @@ def camera_rays(intrinsics: CameraIntrinsics, T_world_camera: np.ndarray) -> np.
     return np.concatenate([origin, d_world], axis=-1).astype(np.float32)
 
 
+def _tensor(array: np.ndarray, dtype: type) -> Any:
+    """An Open3D tensor holding a copy of ``array`` as ``dtype``."""
+    import open3d as o3d
+
+    return o3d.core.Tensor(np.ascontiguousarray(array, dtype))  # type: ignore[call-overload]
+
+
 def render(parts: Sequence[MeshPart], intrinsics: CameraIntrinsics, T_world_camera: np.ndarray,
-           *, light_dir_world: Sequence[float] | None = None, ambient: float = 0.35,
+           *, light_dir_world: Sequence[float] | np.ndarray | None = None, ambient: float = 0.35,
            background: Sequence[int] = (255, 255, 255)) -> Render:
     """Ray-cast ``parts`` (world frame) through the camera and shade them.
 
@@ -120,10 +127,9 @@ def render(parts: Sequence[MeshPart], intrinsics: CameraIntrinsics, T_world_came
 
     scene = o3d.t.geometry.RaycastingScene()
     for p in parts:
-        scene.add_triangles(o3d.core.Tensor(np.ascontiguousarray(p.vertices, np.float32)),
-                            o3d.core.Tensor(np.ascontiguousarray(p.triangles, np.uint32)))
+        scene.add_triangles(_tensor(p.vertices, np.float32), _tensor(p.triangles, np.uint32))
     rays = camera_rays(intrinsics, T_world_camera)
-    hits = scene.cast_rays(o3d.core.Tensor(rays))
+    hits = scene.cast_rays(_tensor(rays, np.float32))
     t_hit = hits["t_hit"].numpy()
     geom = hits["geometry_ids"].numpy().astype(np.int64)
     hit = np.isfinite(t_hit)

@@ -147,6 +147,7 @@ def _add_corrections(data: TrainData, cfg: TrainConfig, feats, grid: int) -> Non
     """The export's training part: features, tasks, heatmaps pooled to the grid, gestures."""
     import cv2
 
+    assert cfg.corrections is not None
     train_part, held = CorrectionSet.load(cfg.corrections, quiet=not cfg.progress).split(
         cfg.holdout_every)
     if not len(train_part):
@@ -251,6 +252,7 @@ def train_step(model: torch.nn.Module, heads: GAAFDexHeads, data: TrainData, pla
                                                   torch.stack(fine), cfg.alpha)
     if corr_idx is not None:
         assert data.corr_keys is not None and data.corr_task is not None
+        assert data.corr_heat is not None and data.corr_gesture is not None
         keys = data.corr_keys[corr_idx].float().to(dev).contiguous(
             memory_format=torch.channels_last)
         with torch.autocast(device_type, dtype=torch.bfloat16, enabled=cfg.bf16):
@@ -308,7 +310,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, init: str | None = None
     if init_ck is not None:  # the heads keep the checkpoint's shape
         cfg = replace(cfg, width=init_ck.heads.config.width)
     heads = GAAFDexHeads(HeadsConfig(dim=backbone.dim, width=cfg.width)).to(cfg.device)
-    heads = heads.to(memory_format=torch.channels_last)  # ~20 % faster convs on a CPU
+    heads = heads.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
     if init_ck is not None:
         heads.load_state_dict(init_ck.heads.state_dict())
     opt = torch.optim.AdamW(heads.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)

@@ -80,14 +80,15 @@ class CorrectionSet:
     def load(cls, review_dir: str | Path, *, quiet: bool = False) -> CorrectionSet:
         path, rows = read_export_rows(review_dir)
         root = path.parent
-        samples, left_out = [], {}
+        samples: list[CorrectionSample] = []
+        left_out: dict[str, int] = {}
         for row in rows:
-            status = row.get("status")
+            status = str(row.get("status"))
             if status not in USED_STATUSES:
                 left_out[status] = left_out.get(status, 0) + 1
                 continue
-            rid = row.get("record_id")
-            check_task(row.get("task"), source=str(path))
+            rid = str(row.get("record_id"))
+            check_task(str(row.get("task")), source=str(path))
             for key in ("export_image", "export_heatmap"):
                 if not row.get(key) or not (root / row[key]).is_file():
                     raise InputError(path, f"{rid}.{key}", "a file exported beside the Parquet",
@@ -116,7 +117,8 @@ class CorrectionSet:
               ) -> tuple[CorrectionSet, CorrectionSet]:
         """(train, held-out): per task × tool, every ``holdout_every``-th record by capture
         id is held out; ``holdout_every`` 0 holds nothing out."""
-        train, held = [], []
+        train: list[CorrectionSample] = []
+        held: list[CorrectionSample] = []
         groups: dict[tuple[str, str | None], list[CorrectionSample]] = {}
         for s in self.samples:
             groups.setdefault((s.task, s.tool), []).append(s)

@@ -64,7 +64,7 @@ class Visual:
     kind: str
     size: tuple[float, ...]  # box (x, y, z); cylinder (radius, length); sphere (radius,)
     origin: np.ndarray  # 4×4, T_link_shape
-    rgba: tuple[float, float, float, float]
+    rgba: tuple[float, ...]  # r, g, b, a in [0, 1]
     mesh_path: str | None = None
 
 
@@ -234,11 +234,11 @@ class InspireHand:
             for vis in link.visuals or []:
                 geom = vis.geometry
                 origin = np.eye(4) if vis.origin is None else np.asarray(vis.origin, float)
-                rgba = (0.8, 0.8, 0.8, 1.0)
+                rgba: tuple[float, ...] = (0.8, 0.8, 0.8, 1.0)
                 mat = vis.material
                 if mat is not None:
-                    color = mat.color or (materials.get(mat.name).color
-                                          if mat.name in materials else None)
+                    named = materials.get(mat.name) if mat.name else None
+                    color = mat.color or (named.color if named is not None else None)
                     if color is not None and color.rgba is not None:
                         rgba = tuple(float(c) for c in color.rgba)
                 if geom.box is not None:

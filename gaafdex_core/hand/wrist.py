@@ -38,6 +38,17 @@ def _tangent(d: np.ndarray, n: np.ndarray) -> np.ndarray | None:
     return None if norm < 1e-6 else t / norm
 
 
+def _reach_on_surface(view_ray: np.ndarray, n: np.ndarray,
+                      fallback_up: tuple[float, float, float] | np.ndarray) -> np.ndarray:
+    """The rule's reach direction on the tangent plane of ``n``: the viewing ray projected,
+    else ``fallback_up``, else any tangent (steps 2–3 of the module docstring)."""
+    for d in (view_ray, fallback_up, (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)):
+        t = _tangent(np.asarray(d, dtype=np.float64), n)
+        if t is not None:
+            return t
+    raise AssertionError("no tangent direction: the normal should be a unit vector")
+
+
 def hand_orientation_from_surface(
     hand: InspireHand,
     joints: Mapping[str, float],
@@ -60,13 +71,7 @@ def hand_orientation_from_surface(
         reach_hand = _tangent(np.array([0.0, -1.0, 0.0]), press_hand)
     assert reach_hand is not None, "the hand's finger axis should not be its pressing axis"
     target_press = -n
-    target_reach = _tangent(np.asarray(view_ray, dtype=np.float64), n)
-    if target_reach is None:
-        target_reach = _tangent(np.asarray(fallback_up, dtype=np.float64), n)
-    if target_reach is None:
-        target_reach = _tangent(np.array([1.0, 0.0, 0.0]), n)
-        if target_reach is None:
-            target_reach = _tangent(np.array([0.0, 1.0, 0.0]), n)
+    target_reach = _reach_on_surface(view_ray, n, fallback_up)
     B_hand = np.stack([press_hand, reach_hand, np.cross(press_hand, reach_hand)], axis=1)
     B_target = np.stack([target_press, target_reach, np.cross(target_press, target_reach)],
                         axis=1)
@@ -99,13 +104,7 @@ def orientation_candidates(
         reach_hand = _tangent(np.array([0.0, -1.0, 0.0]), press_hand)
     assert reach_hand is not None, "the hand's finger axis should not be its pressing axis"
     B_hand = np.stack([press_hand, reach_hand, np.cross(press_hand, reach_hand)], axis=1)
-    reach0 = _tangent(np.asarray(view_ray, dtype=np.float64), n)
-    if reach0 is None:
-        reach0 = _tangent(np.asarray(fallback_up, dtype=np.float64), n)
-    if reach0 is None:
-        reach0 = _tangent(np.array([1.0, 0.0, 0.0]), n)
-        if reach0 is None:
-            reach0 = _tangent(np.array([0.0, 1.0, 0.0]), n)
+    reach0 = _reach_on_surface(view_ray, n, fallback_up)
     side = np.cross(n, reach0)
     tilt_az = [(0.0, 0.0)] + [(np.radians(t), a) for t in tilts_deg if t
                               for a in np.linspace(0, 2 * np.pi, 6, endpoint=False)]

@@ -23,6 +23,7 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import os
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -183,7 +184,7 @@ def load_dino_checkpoint(path: str | Path) -> ViT:
     return model
 
 
-def _load_checked(model: ViT, state: dict[str, torch.Tensor | None], source: Path) -> None:
+def _load_checked(model: ViT, state: Mapping[str, torch.Tensor | None], source: Path) -> None:
     expected = model.state_dict()
     for key, want in expected.items():
         got = state.get(key)

@@ -1,9 +1,14 @@
 """The review app in a real browser: Debian's Chromium driven by Playwright (software WebGL,
-so clouds are small and waits patient)."""
+so clouds are small and waits patient).
+
+Each test gets its own server and review folder and a fresh page, drives the page as a person
+does (dropdowns, buttons, keys, clicks on the canvas) and checks what the page shows and what
+the app writes to disk; it waits on those conditions, never for a fixed time. The model is the
+fake predictor (tests/fakes.py), except in the one test about the real checkpoint.
+"""
 
 import hashlib
 import json
-import shutil
 import socket
 import time
 from pathlib import Path
@@ -12,16 +17,16 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from gaafdex_core.grasp import Grasp
+from gaafdex_core.hand import DEFAULT_URDF, load_hand
+from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT
+from gaafdex_core.records import ReviewStore
+
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
         "--disable-background-networking", "--disable-component-update", "--disable-sync",
         "--use-angle=swiftshader"]
-from gaafdex_core.assets import sample_scenes_dir
-from gaafdex_core.hand import DEFAULT_URDF
-from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT
-
-SAMPLE_SCENES = sample_scenes_dir()
-REPO = Path(__file__).resolve().parents[1]
+SCENES = ("drill_press_hold", "mouse_click")
 
 pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists(),
                                 reason="Debian's chromium is not installed (scripts/test.sh "
@@ -35,34 +40,15 @@ def free_port() -> int:
 
 
 def wait_until(cond, timeout=60.0, what="condition"):
+    """Poll ``cond`` until it returns something other than None or False (returned), or fail
+    after ``timeout`` seconds."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         value = cond()
-        if value:
+        if value is not None and value is not False:
             return value
-        time.sleep(0.2)
+        time.sleep(0.1)
     raise AssertionError(f"timed out waiting for {what}")
-
-
-@pytest.fixture(scope="module")
-def app(tmp_path_factory):
-    from gaafdex_app.server import ReviewApp
-
-    root = tmp_path_factory.mktemp("app")
-    scenes = root / "scenes"
-    for name in ("drill_press_hold", "mouse_click"):
-        shutil.copytree(SAMPLE_SCENES / name, scenes / name)
-    broken = scenes / "zz_broken"
-    shutil.copytree(scenes / "mouse_click", broken)
-    (broken / "color.png").write_bytes(b"\x89PNG truncated")
-    # a hand URDF that lacks a joint: the app says so and shows the bundled hand
-    urdf = DEFAULT_URDF.read_text()
-    bad_urdf = root / "bad_hand.urdf"
-    bad_urdf.write_text(urdf.replace('name="R_pinky_proximal_joint"', 'name="R_pinky_joint_x"'))
-    app = ReviewApp(scenes, out=root / "reviews", hand_urdf=bad_urdf, port=free_port(),
-                    max_points=20_000, prefetch=False, verbose=False)
-    yield app
-    app.stop()
 
 
 @pytest.fixture(scope="module")
@@ -75,24 +61,79 @@ def browser():
         b.close()
 
 
-def open_page(browser, app):
-    before = set(app.views)
+def start_app(scenes, out, predictor, **kw):
+    from gaafdex_app.server import ReviewApp
+
+    return ReviewApp(scenes, out=out, port=free_port(), max_points=20_000, prefetch=False,
+                     verbose=False, predictor=predictor, **kw)
+
+
+@pytest.fixture
+def review(sample_scene_copies, tmp_path, fake_predictor):
+    """A server over two sample scenes and a capture whose colour image is truncated, with
+    a hand URDF that lacks a joint (the app says so and shows the bundled hand)."""
+    scenes = sample_scene_copies(SCENES)
+    broken = scenes / "zz_broken"
+    broken.mkdir()
+    meta = json.loads((scenes / "mouse_click/camera.json").read_text())
+    (broken / "camera.json").write_text(json.dumps(dict(meta, capture_id="zz_broken")))
+    (broken / "depth.png").write_bytes((scenes / "mouse_click/depth.png").read_bytes())
+    (broken / "color.png").write_bytes(b"\x89PNG truncated")
+    bad_urdf = tmp_path / "bad_hand.urdf"
+    bad_urdf.write_text(DEFAULT_URDF.read_text().replace('name="R_pinky_proximal_joint"',
+                                                         'name="R_pinky_joint_x"'))
+    app = start_app(scenes, tmp_path / "reviews", fake_predictor, hand_urdf=bad_urdf)
+    yield app
+    app.stop()
+
+
+@pytest.fixture
+def contexts(browser):
+    """Browser contexts opened by a test, closed after it (each one renders continuously)."""
+    opened = []
+    yield opened
+    for context in opened:
+        context.close()
+
+
+def open_page(contexts, browser, app):
+    """A fresh page on the app, once its panel shows a proposal (Accept enabled)."""
     context = browser.new_context(viewport={"width": 1280, "height": 800}, accept_downloads=True)
+    contexts.append(context)
     page = context.new_page()
     page.goto(app.url)
     page.get_by_role("button", name="Accept").wait_for(timeout=90_000)
-    new = wait_until(lambda: set(app.views) - before, what="the tab's view")
-    view = app.views[new.pop()]
-    wait_until(lambda: view.session.state is not None and view.cloud_handle is not None,
+    wait_until(lambda: page.get_by_role("button", name="Accept").is_enabled(),
                what="the first proposal")
-    return page, view
+    page.get_by_text("this record: draft", exact=False).wait_for(timeout=60_000)
+    return page
 
 
 def canvas_pixels(page) -> np.ndarray:
     import cv2
 
     png = page.locator("canvas").first.screenshot()
-    return cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
+    return cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR).astype(int)
+
+
+def wait_for_drawing(page, before=None, what="the canvas to change"):
+    """The canvas once it differs from ``before`` (or from blank) by more than noise."""
+    def changed():
+        img = canvas_pixels(page)
+        if before is None:
+            return img if img.std() > 20 else None
+        return img if np.abs(img - before).mean() > 0.5 else None
+    return wait_until(changed, timeout=90, what=what)
+
+
+def value(page, label: str) -> str:
+    return page.get_by_role("combobox", name=label).input_value()
+
+
+def text_input(page, label: str):
+    """A viser text field by its label (viser does not tie the two together)."""
+    return page.get_by_text(label, exact=True).locator(
+        "xpath=ancestor::div[.//input][1]").locator("input").first
 
 
 def choose(page, label, option):
@@ -100,138 +141,136 @@ def choose(page, label, option):
     page.get_by_role("option", name=option, exact=True).click()
 
 
-@pytest.fixture(scope="module")
-def first(browser, app):
-    return open_page(browser, app)
+def saved(app, scene_label: str, task: str) -> dict | None:
+    """The record the app wrote for a scene (by its dropdown label) × task, if any."""
+    path = app.store.path(f"{scene_label.split(' · ')[0]}__{task}")
+    return json.loads(path.read_text()) if path.exists() else None
 
 
-def test_page_loads_and_the_canvas_renders(first, app):
-    page, view = first
-    time.sleep(4)  # a few software-rendered frames
-    img = canvas_pixels(page)
+def test_page_loads_and_the_canvas_renders(browser, contexts, review):
+    page = open_page(contexts, browser, review)
+    img = wait_for_drawing(page, what="a drawn cloud")
     assert img.shape[0] > 300 and img.shape[1] > 300
-    assert img.std() > 20  # not a blank canvas
     assert len(np.unique(img.reshape(-1, 3) // 16, axis=0)) > 40
-    # bad input is reported in the page, and the rest works
-    page.get_by_text("unreadable capture zz_broken").wait_for(timeout=10_000)
+    assert value(page, "Scene").startswith("drill_press_hold")
     page.get_by_text("showing the bundled Inspire hand", exact=False).first.wait_for()
-    assert view.session.capture.capture_id == "drill_press_hold"
+    # an unreadable capture is reported in the page when chosen, and the rest works
+    choose(page, "Scene", "zz_broken · 0/1 reviewed")
+    page.get_by_text("color.png", exact=False).first.wait_for(timeout=30_000)
+    wait_until(lambda: value(page, "Scene").startswith("drill_press_hold"),
+               what="the open scene kept")
+    page.get_by_role("combobox", name="Scene").click()
+    page.get_by_role("option", name="zz_broken · unreadable").wait_for(timeout=30_000)
+    page.get_by_role("option", name="mouse_click · 0/1 reviewed").click()
+    wait_until(lambda: value(page, "Task") == "click", what="the mouse scene's task")
+    assert page.get_by_role("button", name="Accept").is_enabled()
 
 
-def test_choosing_a_task_changes_the_heatmap_and_the_hand(first):
-    page, view = first
-    task = view.session.task
+def test_choosing_a_task_changes_the_heatmap_and_the_hand(browser, contexts, review):
+    page = open_page(contexts, browser, review)
+    task = value(page, "Task")
     other = next(t for t in ("press", "hold") if t != task)
-    colors = view.cloud_handle.colors.copy()
-    wrist = np.asarray(view.session.state.T_world_hand).copy()
-    joints = dict(view.session.state.joints)
-    time.sleep(2)
-    shot = canvas_pixels(page)
+    gesture = value(page, "Gesture")
+    shot = wait_for_drawing(page, what="a drawn cloud")
     choose(page, "Task", other)
-    wait_until(lambda: view.session.task == other and view.session.state is not None,
-               what=f"task {other}")
-    assert not np.array_equal(view.cloud_handle.colors, colors)  # the heatmap changed
-    moved = not np.allclose(view.session.state.T_world_hand, wrist)
-    assert moved or view.session.state.joints != joints  # the hand changed
-    assert np.allclose(view.wrist.position, view.session.state.T_world_hand[:3, 3])
-    time.sleep(4)
-    after = canvas_pixels(page)
-    assert np.abs(after.astype(int) - shot.astype(int)).mean() > 0.5  # the page shows it
-    assert page.get_by_role("combobox", name="Task").input_value() == other
+    wait_until(lambda: value(page, "Gesture") != gesture, what="the hand's gesture to change")
+    assert value(page, "Task") == other
+    wait_for_drawing(page, shot, what="the heatmap and the hand redrawn")
 
 
-def test_accept_writes_a_record(first, app):
-    page, view = first
+def test_accept_writes_a_record(browser, contexts, review):
+    page = open_page(contexts, browser, review)
+    scene, task = value(page, "Scene"), value(page, "Task")
     page.get_by_role("button", name="Accept").click()
-    rid = f"{view.session.capture.capture_id}__{view.session.task}"
-    path = app.store.path(rid)
-    rec = json.loads(wait_until(
-        lambda: path.exists() and '"accepted"' in path.read_text() and path.read_text(),
-        what="the record"))
-    assert rec["status"] == "accepted" and rec["task"] == view.session.task
+    page.get_by_text("Reviewed 1 / 4", exact=False).wait_for(timeout=30_000)
+    rec = wait_until(lambda: saved(review, scene, task), what="the record")
+    assert rec["status"] == "accepted" and rec["task"] == task
     assert rec["capture_id"] == "drill_press_hold" and rec["tool"] == "drill"
-    assert rec["schema_version"] == 2 and rec["revision"] >= 1 and rec["utc_time"]
+    assert rec["schema_version"] == 3 and rec["revision"] >= 1 and rec["utc_time"]
     assert rec["heatmap_source"] == "model" and rec["heatmap_path"]
     assert Path(rec["capture_path"]).name == "drill_press_hold"
     assert rec["grasp"] == rec["proposed"]
-    assert len(rec["grasp"]["joints"]) == 6 and len(rec["grasp"]["T_world_hand"]) == 4
-    assert rec["model"].startswith("GAAF-Dex") and rec["operator"].startswith("operator")
-    weights = (DEMO_CHECKPOINT.with_suffix(".safetensors")).read_bytes()
-    assert rec["checkpoint"].endswith(f"sha256:{hashlib.sha256(weights).hexdigest()[:12]}")
-    page.get_by_text("Reviewed 1 / 3", exact=False).wait_for(timeout=10_000)
+    assert value(page, "Gesture").startswith(f"{rec['grasp']['gesture_id']} ·")
+    assert rec["model"] == "fake model" and rec["operator"].startswith("operator")
 
 
-def test_export_downloads_a_parquet_file(first, app, tmp_path):
-    page, _ = first
+def test_export_downloads_a_parquet_file(browser, contexts, review, tmp_path):
+    page = open_page(contexts, browser, review)
+    page.get_by_role("button", name="Reject").click()  # no reason: refused in the page
+    page.get_by_text("a reason", exact=False).first.wait_for(timeout=30_000)
+    text_input(page, "Reject reason").fill("heat on the chuck")
+    page.get_by_role("button", name="Reject").click()
+    page.get_by_text("Reviewed 1 / 4", exact=False).wait_for(timeout=30_000)
     with page.expect_download(timeout=30_000) as info:
         page.get_by_role("button", name="Export").click()
     target = tmp_path / "download.parquet"
     info.value.save_as(target)
     rows = pq.read_table(target).to_pylist()
-    saved = [r for r in app.store.all() if r.status != "draft"]
-    assert [r["record_id"] for r in rows] == [r.record_id for r in saved]
-    for row, rec in zip(rows, saved, strict=True):
-        assert row["status"] == rec.status and row["gesture_id"] == rec.grasp.gesture_id
-        assert row["contact_camera"] == pytest.approx(rec.grasp.contact_camera)
-        assert json.loads(row["joints_json"]) == pytest.approx(rec.grasp.joints)
-    assert target.read_bytes() == (app.store.root / "export" / "corrections.parquet").read_bytes()
+    store = ReviewStore(review.store.root)
+    final = [r for r in store.all() if r.status != "draft"]
+    assert [r["record_id"] for r in rows] == [r.record_id for r in final]
+    assert rows[0]["status"] == "rejected" and rows[0]["reject_reason"] == "heat on the chuck"
+    assert rows[0]["contact_pixel"] == list(final[0].grasp.contact_pixel)
+    assert target.read_bytes() == (store.root / "export" / "corrections.parquet").read_bytes()
 
 
-def test_a_second_browser_has_its_own_panel(first, browser, app):
-    page1, view1 = first
-    page2, view2 = open_page(browser, app)
-    assert view2 is not view1
-    scene1 = page1.get_by_role("combobox", name="Scene").input_value()
-    choose(page2, "Scene", next(lbl for lbl in view2._label_to_index
-                                if lbl.startswith("mouse_click")))
-    wait_until(lambda: view2.session.capture.capture_id == "mouse_click", what="scene switch")
-    assert view1.session.capture.capture_id == "drill_press_hold"
-    time.sleep(1)
-    assert page1.get_by_role("combobox", name="Scene").input_value() == scene1
-    assert page2.get_by_role("combobox", name="Scene").input_value().startswith("mouse_click")
-    gesture1 = view1.session.state.gesture_id
-    label1 = page1.get_by_role("combobox", name="Gesture").input_value()
-    other = next(g for g in view2.gesture_labels
-                 if not g.startswith(f"{view2.session.state.gesture_id} ·"))
-    choose(page2, "Gesture", other)
-    wait_until(lambda: view2.gesture_dd.value == other and view2.session.state.gesture_id
-               == int(other.split(" ")[0]), what="gesture change")
-    time.sleep(1)
-    assert view1.session.state.gesture_id == gesture1
-    assert page1.get_by_role("combobox", name="Gesture").input_value() == label1
-    assert page2.get_by_role("combobox", name="Gesture").input_value() == other
+def test_a_second_browser_has_its_own_panel(browser, contexts, review):
+    page1, page2 = open_page(contexts, browser, review), open_page(contexts, browser, review)
+    scene1, gesture1 = value(page1, "Scene"), value(page1, "Gesture")
+    page2.get_by_role("combobox", name="Scene").click()
+    page2.get_by_role("option", name="mouse_click · 0/1 reviewed").click()
+    wait_until(lambda: value(page2, "Task") == "click", what="the scene switch")
+    gesture2 = value(page2, "Gesture")
+    page2.get_by_role("combobox", name="Gesture").click()
+    other = next(o for o in page2.get_by_role("option").all_inner_texts()
+                 if o.strip() and o.strip() != gesture2)
+    page2.get_by_role("option", name=other.strip(), exact=True).click()
+    rec = wait_until(lambda: saved(review, "mouse_click", "click"), what="page 2's edit")
+    assert rec["grasp"]["gesture_id"] == int(other.split(" ")[0])
+    assert value(page2, "Gesture") == other.strip()
+    assert value(page1, "Scene") == scene1 and value(page1, "Gesture") == gesture1
 
 
-def test_keyboard_shortcuts_accept_and_next(first, app):
-    page, view = first
-    wait_until(lambda: view.session.state is not None, what="an open record")
-    here = (view.session.scene_index, view.session.task)
-    rid = f"{view.session.capture.capture_id}__{view.session.task}"
+def test_keyboard_shortcuts_accept_and_next(browser, contexts, review):
+    page = open_page(contexts, browser, review)
+    scene, task = value(page, "Scene"), value(page, "Task")
     page.get_by_text("GAAF-Dex review").click()  # focus the page, not the cloud
     page.keyboard.press("Shift+A")
-    wait_until(lambda: app.store.status(rid) == "accepted", what="Shift+A accepting")
+    wait_until(lambda: (saved(review, scene, task) or {}).get("status") == "accepted",
+               what="Shift+A accepting")
     page.keyboard.press("Shift+N")
-    wait_until(lambda: (view.session.scene_index, view.session.task) != here,
+    wait_until(lambda: (value(page, "Scene"), value(page, "Task")) != (scene, task),
                what="Shift+N opening the next unreviewed")
-    assert app.store.status(f"{view.session.capture.capture_id}__{view.session.task}") in (
-        None, "draft")
+    assert saved(review, value(page, "Scene"), value(page, "Task")) is None
 
 
-def test_a_click_on_the_cloud_moves_the_contact(first, app):
-    page, view = first
-    wait_until(lambda: view.session.state is not None, what="an open record")
-    before = view.session.state.contact_pixel
-    rid = f"{view.session.capture.capture_id}__{view.session.task}"
-    time.sleep(2)
+def test_a_click_on_the_cloud_moves_the_contact(browser, contexts, review):
+    page = open_page(contexts, browser, review)
+    scene, task = value(page, "Scene"), value(page, "Task")
+    wait_for_drawing(page, what="a drawn cloud")
     box = page.locator("canvas").first.bounding_box()
     # the camera looks at the contact: a click beside the centre lands on the cloud nearby
     page.mouse.click(box["x"] + box["width"] * 0.45, box["y"] + box["height"] * 0.55)
-    wait_until(lambda: view.session.state.contact_pixel != before
-               and view.session.state.heatmap_source == "corrected", what="the contact moving")
-    s = view.session
-    assert np.linalg.norm(s.fingertip_world() - s.contact_world()) < 1e-6  # the hand followed
-    assert np.allclose(view.contact.position, s.contact_world(), atol=1e-4)
-    rec = json.loads(wait_until(lambda: '"corrected"' in app.store.path(rid).read_text()
-                                and app.store.path(rid).read_text(), what="the saved click"))
-    assert rec["grasp"]["fingertip_pixel"] == list(s.state.contact_pixel)
-    assert rec["heatmap_path"] and (app.store.root / rec["heatmap_path"]).exists()
+    rec = wait_until(lambda: (r := saved(review, scene, task)) and
+                     r["heatmap_source"] == "corrected" and r, what="the contact moving")
+    assert rec["grasp"]["contact_pixel"] != rec["proposed"]["contact_pixel"]
+    assert rec["heatmap_path"] and (review.store.root / rec["heatmap_path"]).exists()
+    grasp = Grasp.from_json(rec["grasp"])  # the hand followed: its fingertip is on the contact
+    assert np.linalg.norm(grasp.fingertip_world(load_hand()) - grasp.contact_world) < 1e-6
+
+
+def test_the_real_checkpoint_is_named_in_the_page_and_the_records(browser, contexts, real_predictor,
+                                                                 sample_scene_copies,
+                                                                 tmp_path):
+    app = start_app(sample_scene_copies(["mouse_click"]), tmp_path / "reviews",
+                    real_predictor)
+    try:
+        page = open_page(contexts, browser, app)
+        digest = hashlib.sha256(DEMO_CHECKPOINT.with_suffix(".safetensors").read_bytes()
+                                ).hexdigest()[:12]
+        page.get_by_text(f"sha256:{digest}", exact=False).first.wait_for(timeout=30_000)
+        page.get_by_role("button", name="Accept").click()
+        rec = wait_until(lambda: saved(app, "mouse_click", "click"), what="the record")
+        assert rec["model"].startswith("GAAF-Dex") and rec["checkpoint"].endswith(digest)
+    finally:
+        app.stop()

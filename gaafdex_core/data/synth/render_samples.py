@@ -42,8 +42,8 @@ def table_mesh(rng: np.random.Generator) -> MeshPart:
     """A large table top (its upper face at z = 0) with a random finish."""
     v, f = primitive_mesh("box", (TABLE_SIZE_M, TABLE_SIZE_M, 0.04))
     hue_pick = rng.integers(3)
-    rgb = [(0.55, 0.40, 0.27), (0.75, 0.75, 0.72), (0.25, 0.27, 0.30)][int(hue_pick)]
-    rgb = tuple(float(np.clip(c * rng.uniform(0.8, 1.15), 0, 1)) for c in rgb)
+    base = [(0.55, 0.40, 0.27), (0.75, 0.75, 0.72), (0.25, 0.27, 0.30)][int(hue_pick)]
+    rgb = tuple(float(np.clip(c * rng.uniform(0.8, 1.15), 0, 1)) for c in base)
     tex = Texture(str(rng.choice(["stripes", "speckle", "plain"])), float(rng.uniform(0.01,
                   0.05)), float(rng.uniform(0.05, 0.2)))
     return MeshPart("table", v, f, rgb, tex).transformed(pose(None, (0, 0, -0.02)))

@@ -60,7 +60,7 @@ class Part:
     kind: str
     size: tuple[float, ...]
     T: np.ndarray
-    rgb: tuple[float, float, float]
+    rgb: tuple[float, ...]  # albedo r, g, b in [0, 1]
     texture: str = "plain"
     texture_scale: float = 0.01
     texture_strength: float = 0.3
@@ -105,7 +105,7 @@ class Part:
 
     def surface_point(self, local: tuple[float, float, float]) -> np.ndarray:
         """A point given in the part's own frame, in the tool frame."""
-        return transform_point(self.T, local)
+        return transform_point(self.T, np.asarray(local, dtype=np.float64))
 
     def direction(self, local: tuple[float, float, float]) -> np.ndarray:
         """A unit direction given in the part's own frame, in the tool frame."""
