@@ -77,13 +77,14 @@ class Panel:
         return self._label_to_index.get(self.scene.value)
 
     @staticmethod
-    def scene_label(session: ReviewSession, index: int, error: str | None) -> str:
+    def scene_label(session: ReviewSession, index: int, error: str | None,
+                    statuses: dict[str, str]) -> str:
         """A scene's label: its id and its progress, or that it is unreadable."""
         entry = session.scenes[index]
         if error:
             return f"{entry.capture_id} · unreadable"
         tasks = entry.review_tasks()
-        done = sum(session.status_of(index, t) in FINAL_STATUSES for t in tasks)
+        done = sum(session.status_of(index, t, statuses) in FINAL_STATUSES for t in tasks)
         return f"{entry.capture_id} · {done}/{len(tasks)} reviewed"
 
     def _set_labels(self, labels: list[str]) -> None:
@@ -97,14 +98,16 @@ class Panel:
         relabels every scene (other tabs' saves); otherwise only the open one's label is
         redone (a review folder may hold thousands)."""
         s = session
+        statuses = s.store.statuses()
         self.syncing = True
         try:
             labels = list(self.scene.options)
             if task_options or len(labels) != len(s.scenes):
-                labels = [self.scene_label(s, i, errors(i)) for i in range(len(s.scenes))]
+                labels = [self.scene_label(s, i, errors(i), statuses)
+                          for i in range(len(s.scenes))]
             elif s.scene_index >= 0:
                 labels[s.scene_index] = self.scene_label(s, s.scene_index,
-                                                         errors(s.scene_index))
+                                                         errors(s.scene_index), statuses)
             self._set_labels(labels)
             if s.scene_index >= 0:
                 self.scene.value = labels[s.scene_index]  # type: ignore[misc]
@@ -125,7 +128,7 @@ class Panel:
         for widget in (self.accept, self.reject, self.skip, self.undo, self.reset,
                        self.gesture, self.finger, *self.sliders.values()):
             widget.disabled = not ready
-        done, total = s.progress()
+        done, total = s.progress(statuses)
         status = s.status if ready else "no proposal"
         self.progress.content = (f"Reviewed **{done} / {total}** · this record: {status}"
                                  f" (revision {s.revision})")

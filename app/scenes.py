@@ -3,6 +3,7 @@ a bounded cache of decoded captures, and a capture's point cloud for display and
 
 from __future__ import annotations
 
+import os
 import threading
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -11,9 +12,9 @@ from pathlib import Path
 import numpy as np
 
 from gaafdex_core.capture import (
+    CAMERA_JSON,
     CaptureMeta,
     RGBDCapture,
-    is_capture_folder,
     load_capture_folder,
     read_capture_meta,
 )
@@ -74,7 +75,9 @@ def scan_scenes(folder: Path) -> list[SceneEntry]:
         raise InputError(folder, "--scenes", "a folder of capture folders", "no such folder")
     out: list[SceneEntry] = []
     seen: dict[str, Path] = {}
-    for sub in sorted(p for p in folder.iterdir() if is_capture_folder(p)):
+    with os.scandir(folder) as it:  # os.scandir: a stat less per entry than Path.iterdir
+        names = sorted(e.name for e in it if e.is_dir())
+    for sub in (folder / n for n in names if os.path.isfile(os.path.join(folder, n, CAMERA_JSON))):
         try:
             meta = read_capture_meta(sub)
         except InputError as err:

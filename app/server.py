@@ -37,54 +37,58 @@ class ReviewApp:
                  max_points: int = DEFAULT_MAX_POINTS, operator: str = "operator",
                  predictor: ProposalModel | None = None, prefetch: bool = True,
                  verbose: bool = True) -> None:
-        messages: list[str] = []
+        self.messages: list[str] = []
         self.scenes = scan_scenes(Path(scenes))
         for entry in self.scenes:
             if entry.error:
-                messages.append(f"unreadable capture {entry.folder.name}: {entry.error}")
-        self.hand = self._load_hand(hand_urdf, messages)
+                self._warn(f"unreadable capture {entry.folder.name}: {entry.error}")
+        self.hand = self._load_hand(hand_urdf)
         self.store = ReviewStore(out)
-        if predictor is None:
-            predictor, why = self._load_predictor(checkpoint)
-            if why:
-                messages.append(why)
-        else:
-            why = None
-        self.predictions = PredictionCache(predictor, hand=self.hand, unavailable=why)
+        self.predictions = PredictionCache(predictor, hand=self.hand,
+                                           loaded=predictor is not None)
         self.captures = CaptureCache()
         self.max_points = max_points
         self.operator = operator
-        self.startup_message = "\n\n".join(f"⚠ {m}" for m in messages)
-        for m in messages:
-            print(f"gaafdex-review: warning: {m}", file=sys.stderr)
         self.views: dict[int, ClientView] = {}
         self._export_lock = threading.Lock()
         self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
         self.server.gui.configure_theme(control_width="large")
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(lambda c: self.views.pop(c.client_id, None))
-        if prefetch and predictor is not None:
-            threading.Thread(target=self._prefetch, daemon=True).start()
+        # the page is served at once; the model loads meanwhile (tabs wait for it)
+        threading.Thread(target=self._load_model, args=(checkpoint, prefetch),
+                         daemon=True).start()
 
-    @staticmethod
-    def _load_hand(urdf: str | Path | None, messages: list[str]) -> InspireHand:
+    @property
+    def startup_message(self) -> str:
+        """The warnings of start-up (and of loading the model), for the page."""
+        return "\n\n".join(f"⚠ {m}" for m in self.messages)
+
+    def _warn(self, message: str) -> None:
+        self.messages.append(message)
+        print(f"gaafdex-review: warning: {message}", file=sys.stderr)
+
+    def _load_model(self, checkpoint: str | Path | None, prefetch: bool) -> None:
+        if self.predictions.model is None:
+            from gaafdex_core.predict import Predictor
+
+            try:
+                self.predictions.set_model(Predictor(checkpoint))
+            except InputError as err:
+                why = f"no model ({err}): clouds are shown, proposals are not"
+                self._warn(why)
+                self.predictions.set_model(None, unavailable=why)
+        if prefetch and self.predictions.model is not None:
+            self._prefetch()
+
+    def _load_hand(self, urdf: str | Path | None) -> InspireHand:
         if urdf is None:
             return load_hand()
         try:
             return load_hand(Path(urdf))
         except InputError as err:
-            messages.append(f"{err}; showing the bundled Inspire hand instead")
+            self._warn(f"{err}; showing the bundled Inspire hand instead")
             return load_hand()
-
-    @staticmethod
-    def _load_predictor(checkpoint: str | Path | None
-                        ) -> tuple[ProposalModel | None, str | None]:
-        from gaafdex_core.predict import Predictor
-
-        try:
-            return Predictor(checkpoint), None
-        except InputError as err:
-            return None, f"no model ({err}): clouds are shown, proposals are not"
 
     def _connect(self, client: viser.ClientHandle) -> None:
         self.views[client.client_id] = ClientView(self, client)

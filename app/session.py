@@ -52,15 +52,29 @@ class PredictionCache:
 
     def __init__(self, model: ProposalModel | None, *, hand: InspireHand | None = None,
                  unavailable: str | None = None,
-                 capacity: int = DEFAULT_CACHED_PROPOSALS) -> None:
+                 capacity: int = DEFAULT_CACHED_PROPOSALS, loaded: bool = True) -> None:
         self.model = model
         self.hand = hand
         self.unavailable = unavailable
         self.capacity = capacity
+        self._loaded = threading.Event()
+        if loaded:
+            self._loaded.set()
         self._cache: OrderedDict[tuple[str, str], tuple[GraspProposal, np.ndarray]] = \
             OrderedDict()
         self._cache_lock = threading.Lock()
         self._inference_lock = threading.Lock()
+
+    def set_model(self, model: ProposalModel | None, *, unavailable: str | None = None
+                  ) -> None:
+        """The model, once loaded (``loaded=False`` at construction: loading elsewhere), or
+        None with the reason; whoever waits for it goes on."""
+        self.model, self.unavailable = model, unavailable
+        self._loaded.set()
+
+    def wait_loaded(self, timeout: float | None = None) -> bool:
+        """Wait until the model is loaded, or known to be unavailable."""
+        return self._loaded.wait(timeout)
 
     @property
     def model_name(self) -> str:
@@ -92,6 +106,7 @@ class PredictionCache:
         hit = self._lookup(key)  # a cached answer never waits for a running inference
         if hit is not None:
             return hit
+        self.wait_loaded()
         with self._inference_lock:  # one inference at a time (the prefetch, other tabs)
             hit = self._lookup(key)
             if hit is not None:
@@ -312,23 +327,31 @@ class ReviewSession:
         """Every (scene index, task) to review (:func:`~gaafdex_app.scenes.review_pairs`)."""
         return review_pairs(self.scenes)
 
-    def status_of(self, index: int, task: str) -> str:
-        """The saved status of a scene × task ('unreviewed' when there is no record)."""
-        return self.store.status(record_id(self.scenes[index].capture_id, task)) or "unreviewed"
+    def status_of(self, index: int, task: str, statuses: dict[str, str] | None = None
+                  ) -> str:
+        """The saved status of a scene × task ('unreviewed' when there is no record);
+        ``statuses`` is :meth:`ReviewStore.statuses`, when the caller asks for many."""
+        rid = record_id(self.scenes[index].capture_id, task)
+        status = statuses.get(rid) if statuses is not None else self.store.status(rid)
+        return status or "unreviewed"
 
-    def progress(self) -> tuple[int, int]:
+    def progress(self, statuses: dict[str, str] | None = None) -> tuple[int, int]:
         """(reviewed, total) over :meth:`pairs`."""
+        statuses = self.store.statuses() if statuses is None else statuses
         pairs = self.pairs()
-        return sum(self.status_of(i, t) in FINAL_STATUSES for i, t in pairs), len(pairs)
+        return (sum(self.status_of(i, t, statuses) in FINAL_STATUSES for i, t in pairs),
+                len(pairs))
 
     def next_unreviewed(self) -> tuple[int, str] | None:
         """Open the next scene × task without a final record, after the current one (scenes
         whose images cannot be read are passed over)."""
         pairs = self.pairs()
+        statuses = self.store.statuses()
         here = (self.scene_index, self.task)
         start = pairs.index(here) + 1 if here in pairs else 0
         for i, t in pairs[start:] + pairs[:start]:
-            if self.status_of(i, t) in FINAL_STATUSES or self.captures.error(self.scenes[i]):
+            if (self.status_of(i, t, statuses) in FINAL_STATUSES
+                    or self.captures.error(self.scenes[i])):
                 continue
             try:
                 self.open_scene(i, t)

@@ -1,31 +1,41 @@
-"""Review-app benchmark: server-side scene and task switch times, the bytes a browser receives
-for each, and the time from Accept to the record on disk.
+"""Review-app benchmark: scene and task switch times and bytes, Accept → record on disk, start-up
+time and memory for review folders of 10, 1,000 and 10,000 captures, and memory over 200
+scene switches.
 
 A real websocket client (the viser protocol, as a browser speaks it) is connected and counts
-every byte the server sends it. Model inference is excluded: every proposal is computed
-before timing starts. Targets: a scene switch within 50 ms server-side at 640×480, a task
-switch sending at most a third of a scene switch's bytes.
+every byte the server sends it. The model is the demo checkpoint. Targets: a scene switch
+within 50 ms server-side at 640×480 (inference excluded: those proposals are computed before
+timing), a task switch sending at most a third of a scene switch's bytes, 10,000 captures
+served within 5 s of start, memory bounded over 200 scene switches.
 
-    python benchmarks/app.py [--repeat 10] [--max-points 100000]
+Large folders are made of linked copies of the sample scenes: each copy has its own
+``camera.json`` (its own capture id) and symbolic links to the sample's images.
+
+    python benchmarks/app.py [--repeat 10] [--sizes 10 1000 10000] [--switches 200]
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import json
 import shutil
 import statistics
+import subprocess
+import sys
 import tempfile
 import threading
 import time
+import urllib.request
 from pathlib import Path
 
 import msgspec
+import psutil
 import viser
 import websockets
 
 from gaafdex_app.server import SAMPLE_SCENES, ReviewApp
-from gaafdex_core.capture import load_capture_folder
+from gaafdex_core.capture import is_capture_folder
 
 
 class ByteCounter:
@@ -71,90 +81,181 @@ class ByteCounter:
         self.thread.join(5)
 
 
+def linked_folder(root: Path, count: int) -> Path:
+    """``count`` captures: linked copies of the sample scenes, each with its own id."""
+    samples = sorted(p for p in SAMPLE_SCENES.iterdir() if is_capture_folder(p))
+    out = root / f"scenes_{count}"
+    for i in range(count):
+        src = samples[i % len(samples)]
+        dst = out / f"{src.name}_{i:05d}"
+        dst.mkdir(parents=True)
+        meta = json.loads((src / "camera.json").read_text())
+        (dst / "camera.json").write_text(json.dumps(dict(meta, capture_id=dst.name)))
+        for name in ("color.png", "depth.png"):
+            (dst / name).symlink_to(src / name)
+    return out
+
+
+def startup(scenes: Path, out: Path) -> dict[str, float]:
+    """``gaafdex-review`` started as a person starts it: seconds until the page is served,
+    until a connected browser has its first proposal drawn, and the server's memory then."""
+    port = 8700 + (hash(str(scenes)) % 200)
+    exe = Path(sys.executable).with_name("gaafdex-review")
+    t0 = time.monotonic()
+    proc = subprocess.Popen([str(exe), "--scenes", str(scenes), "--out", str(out),
+                             "--port", str(port)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    try:
+        url = f"http://127.0.0.1:{port}"
+        while True:
+            try:
+                with urllib.request.urlopen(url, timeout=1) as r:
+                    if r.status == 200:
+                        break
+            except OSError:
+                if proc.poll() is not None:
+                    raise RuntimeError("gaafdex-review exited") from None
+                time.sleep(0.02)
+        serving = time.monotonic() - t0
+        counter = ByteCounter(url)
+        while counter.total < 200_000:  # the first scene's cloud and proposal have arrived
+            time.sleep(0.02)
+        counter.settle(0.3)
+        first = counter.last_message - t0
+        rss = psutil.Process(proc.pid).memory_info().rss / 2**20
+        counter.stop()
+        return {"serving_s": serving, "first_view_s": first, "rss_mb": rss}
+    finally:
+        proc.terminate()
+        proc.wait(10)
+
+
+def switch_table(app: ReviewApp, repeat: int) -> None:
+    """Scene and task switch times and bytes, Accept → record (the original benchmark)."""
+    multi = [i for i, e in enumerate(app.scenes) if len(e.tasks) >= 2]
+    for i in multi:  # inference excluded: these proposals are computed up front
+        for task in app.scenes[i].tasks:
+            app.predictions.get(app.captures.get(app.scenes[i]), task)
+    counter = ByteCounter(app.url)
+    t_end = time.monotonic() + 60
+    while not app.views and time.monotonic() < t_end:
+        time.sleep(0.1)
+    view = next(iter(app.views.values()))
+    counter.settle()
+    scene_ms, scene_bytes, task_ms, task_bytes, accept_ms, rgb_bytes = [], [], [], [], [], []
+    for r in range(repeat):
+        index = multi[r % len(multi)]
+        if index == view.session.scene_index:
+            index = multi[(r + 1) % len(multi)]
+        before = counter.total
+        t0 = time.perf_counter()
+        with view._lock:
+            view._open(index)
+        scene_ms.append(1000 * (time.perf_counter() - t0))
+        counter.settle()
+        scene_bytes.append(counter.total - before)
+        other = next(t for t in app.scenes[index].tasks if t != view.session.task)
+        before = counter.total
+        t0 = time.perf_counter()
+        view.panel.task.value = other  # the panel's own callback, as a browser's change
+        task_ms.append(1000 * (time.perf_counter() - t0))
+        counter.settle()
+        task_bytes.append(counter.total - before)
+        view.panel.color.value = "RGB"  # a task switch in RGB mode: no colours to send
+        counter.settle()
+        before = counter.total
+        view.panel.task.value = next(t for t in app.scenes[index].tasks if t != other)
+        counter.settle()
+        rgb_bytes.append(counter.total - before)
+        view.panel.task.value = other
+        view.panel.color.value = "Heatmap over RGB"
+        counter.settle()
+        path = app.store.path(f"{view.session.scene.capture_id}__{other}")
+        t0 = time.perf_counter()
+        view.on_accept()
+        assert path.exists() and '"accepted"' in path.read_text()
+        accept_ms.append(1000 * (time.perf_counter() - t0))
+    counter.stop()
+    cap = view.session.capture
+    assert cap is not None and view.cloud is not None
+    med = statistics.median
+    print(f"review app, {cap.width}×{cap.height} captures, {len(view.cloud.points)} points "
+          f"drawn, {repeat} repeats, medians; viser {viser.__version__}\n")
+    print("| step | server-side ms | bytes sent | target |")
+    print("| --- | --- | --- | --- |")
+    print(f"| scene switch (load → cloud → sent) | {med(scene_ms):.1f} | "
+          f"{med(scene_bytes):,.0f} | ≤ 50 ms |")
+    ratio = med(task_bytes) / med(scene_bytes)
+    print(f"| task switch (cached proposal) | {med(task_ms):.1f} | {med(task_bytes):,.0f} "
+          f"| ≤ ⅓ of a scene switch's bytes: {ratio:.3f} |")
+    print(f"| task switch, RGB colour mode | – | {med(rgb_bytes):,.0f} | – |")
+    print(f"| Accept → record on disk | {med(accept_ms):.1f} | – | – |")
+
+
+def memory_over_switches(app: ReviewApp, switches: int) -> None:
+    """Resident memory while one tab opens ``switches`` different scenes in turn (each
+    with a new proposal: the caches fill, then stay at their bounds)."""
+    counter = ByteCounter(app.url)
+    t_end = time.monotonic() + 60
+    while not app.views and time.monotonic() < t_end:
+        time.sleep(0.1)
+    view = next(iter(app.views.values()))
+    counter.settle()
+    me = psutil.Process()
+    rows = []
+    t0 = time.perf_counter()
+    for k in range(1, switches + 1):
+        with view._lock:
+            view._open(k % len(app.scenes))
+        if k in (1, 10, 25, 50, 100, 150, switches):
+            rows.append((k, me.memory_info().rss / 2**20, len(app.captures),
+                         len(app.predictions)))
+    seconds = time.perf_counter() - t0
+    counter.stop()
+    print(f"\nmemory over {switches} scene switches ({len(app.scenes)} captures, a new "
+          f"proposal each, {seconds:.0f} s): caches hold ≤ {app.captures.capacity} captures, "
+          f"≤ {app.predictions.capacity} proposals\n")
+    print("| switches | resident MB | captures cached | proposals cached |")
+    print("| --- | --- | --- | --- |")
+    for k, rss, caps, props in rows:
+        print(f"| {k} | {rss:.0f} | {caps} | {props} |")
+    growth = rows[-1][1] - rows[2][1]
+    print(f"\ngrowth from switch {rows[2][0]} to {rows[-1][0]}: {growth:+.0f} MB")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=10)
-    ap.add_argument("--max-points", type=int, default=100_000)
-    ap.add_argument("--profile", action="store_true", help="print a profile of one scene switch")
+    ap.add_argument("--sizes", type=int, nargs="*", default=[10, 1_000, 10_000])
+    ap.add_argument("--switches", type=int, default=200)
     args = ap.parse_args()
-    out = Path(tempfile.mkdtemp(prefix="gaafdex_app_bench_"))
-    app = ReviewApp(SAMPLE_SCENES, out=out, port=0, max_points=args.max_points,
-                    prefetch=False, verbose=False)
+    work = Path(tempfile.mkdtemp(prefix="gaafdex_app_bench_"))
     try:
-        pairs = []
-        for entry in app.scenes:  # inference excluded: every proposal computed up front
-            cap = load_capture_folder(entry.folder)
-            for task in entry.tasks:
-                app.predictions.get(cap, task)
-                pairs.append(entry.capture_id)
-        counter = ByteCounter(app.url)
-        t_end = time.monotonic() + 60
-        while not app.views and time.monotonic() < t_end:
-            time.sleep(0.1)
-        view = next(iter(app.views.values()))
-        counter.settle()
-        multi = [i for i, e in enumerate(app.scenes) if len(e.tasks) >= 2]
-        scene_ms, scene_bytes, task_ms, task_bytes, accept_ms = [], [], [], [], []
-        rgb_bytes = []
-        for r in range(args.repeat):
-            index = multi[r % len(multi)]
-            if index == view.session.scene_index:
-                index = multi[(r + 1) % len(multi)]
-            before = counter.total
-            t0 = time.perf_counter()
-            with view._lock:
-                if args.profile and r == 1:
-                    import cProfile
-                    import pstats
-
-                    prof = cProfile.Profile()
-                    prof.runcall(view._open, index)
-                    pstats.Stats(prof).sort_stats("cumulative").print_stats(25)
-                else:
-                    view._open(index)
-            scene_ms.append(1000 * (time.perf_counter() - t0))
-            counter.settle()
-            scene_bytes.append(counter.total - before)
-            other = next(t for t in app.scenes[index].tasks if t != view.session.task)
-            before = counter.total
-            t0 = time.perf_counter()
-            view.task_dd.value = other  # the panel's own callback, as a browser's change
-            task_ms.append(1000 * (time.perf_counter() - t0))
-            counter.settle()
-            task_bytes.append(counter.total - before)
-            view.color_dd.value = "RGB"  # a task switch in RGB mode: no colours to send
-            counter.settle()
-            before = counter.total
-            view.task_dd.value = next(t for t in app.scenes[index].tasks if t != other)
-            counter.settle()
-            rgb_bytes.append(counter.total - before)
-            view.task_dd.value = other
-            view.color_dd.value = "Heatmap over RGB"
-            counter.settle()
-            path = app.store.path(f"{view.session.capture.capture_id}__{other}")
-            t0 = time.perf_counter()
-            view.on_accept()
-            assert path.exists() and '"accepted"' in path.read_text()
-            accept_ms.append(1000 * (time.perf_counter() - t0))
-        counter.stop()
-        cap = load_capture_folder(app.scenes[multi[0]].folder)
-        shown = len(view.cloud.points) if view.cloud is not None else 0
-        med = statistics.median
-        print(f"review app, {cap.width}×{cap.height} captures, {shown} points drawn "
-              f"(cap {args.max_points}), {args.repeat} repeats, medians; viser "
-              f"{viser.__version__}\n")
-        print("| step | server-side ms | bytes sent | target |")
-        print("| --- | --- | --- | --- |")
-        print(f"| scene switch (load → cloud → sent) | {med(scene_ms):.1f} | "
-              f"{med(scene_bytes):,.0f} | ≤ 50 ms |")
-        ratio = med(task_bytes) / med(scene_bytes)
-        print(f"| task switch (cached proposal) | {med(task_ms):.1f} | {med(task_bytes):,.0f} "
-              f"| ≤ ⅓ of a scene switch's bytes: {ratio:.3f} |")
-        print(f"| task switch, RGB colour mode | – | {med(rgb_bytes):,.0f} | – |")
-        print(f"| Accept → record on disk | {med(accept_ms):.1f} | – | – |")
+        app = ReviewApp(SAMPLE_SCENES, out=work / "rev", port=0, prefetch=False,
+                        verbose=False)
+        try:
+            switch_table(app, args.repeat)
+        finally:
+            app.stop()
+        folders = {n: linked_folder(work, n) for n in args.sizes}
+        print("\nstart-up (`gaafdex-review --scenes DIR`, a new process, the demo model; a "
+              "browser-like client connects once the page is served)\n")
+        print("| captures | page served s | first proposal drawn s | resident MB | target |")
+        print("| --- | --- | --- | --- | --- |")
+        for n, folder in folders.items():
+            r = startup(folder, work / f"rev_{n}")
+            print(f"| {n:,} | {r['serving_s']:.2f} | {r['first_view_s']:.2f} | "
+                  f"{r['rss_mb']:.0f} | {'served ≤ 5 s' if n == 10_000 else '–'} |")
+        if args.switches:
+            biggest = folders[max(folders)] if folders else SAMPLE_SCENES
+            app = ReviewApp(biggest, out=work / "rev_switch", port=0, prefetch=False,
+                            verbose=False)
+            try:
+                memory_over_switches(app, args.switches)
+            finally:
+                app.stop()
     finally:
-        app.stop()
-        shutil.rmtree(out, ignore_errors=True)
+        shutil.rmtree(work, ignore_errors=True)
 
 
 if __name__ == "__main__":

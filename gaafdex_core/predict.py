@@ -10,7 +10,7 @@ from gaafdex_core.capture import RGBDCapture
 from gaafdex_core.errors import InputError
 from gaafdex_core.grasp import GraspProposal, propose_grasp
 from gaafdex_core.hand.model import InspireHand
-from gaafdex_core.model.backbone import cache_dir, load_backbone
+from gaafdex_core.model.backbone import cache_dir, load_backbone, native_bf16
 from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT, load_checkpoint
 from gaafdex_core.model.inference import image_maps
 
@@ -18,14 +18,15 @@ from gaafdex_core.model.inference import image_maps
 class Predictor:
     """GAAF-Dex inference. ``checkpoint`` defaults to the demo checkpoint; ``backbone_weights``
     is needed for a checkpoint trained on DINO ViT-S/16; ``autocast`` runs the backbone in
-    bf16 (its speed: docs/model.md)."""
+    bf16 (default: where the device computes bf16 natively, :func:`native_bf16`)."""
 
     def __init__(self, checkpoint: str | Path | None = None, *, device: str = "cpu",
-                 backbone_weights: str | Path | None = None, autocast: bool = True) -> None:
+                 backbone_weights: str | Path | None = None,
+                 autocast: bool | None = None) -> None:
         self.checkpoint = load_checkpoint(checkpoint or DEMO_CHECKPOINT, device=device)
         self.heads = self.checkpoint.heads
         self.device = device
-        self.autocast = autocast
+        self.autocast = native_bf16(device) if autocast is None else autocast
         self.image_size = self.checkpoint.image_size
         self.backbone = load_backbone(self.checkpoint.backbone, backbone_weights).to(device)
         self.backbone_id = f"{self.checkpoint.backbone}:{backbone_weights or 'embedded'}"

@@ -23,6 +23,7 @@ other versions are refused by name.
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from dataclasses import asdict, dataclass
 from datetime import datetime, timezone
@@ -147,11 +148,30 @@ class ReviewStore:
 
     def status(self, rid: str) -> str | None:
         """A record's saved status (None without one): a stat per call, the file read only
-        when it changed, so panels can show every record's status at each edit."""
+        when it changed."""
         try:
-            st = self.path(rid).stat()
+            return self._cached_status(rid, self.path(rid).stat())
         except FileNotFoundError:
             return None
+
+    def statuses(self) -> dict[str, str]:
+        """Every saved record's status, by record id, from one pass over the folder (only
+        files changed since the last call are read), so a panel can show the progress of
+        thousands of captures at each edit."""
+        out = {}
+        with os.scandir(self.records_dir) as it:
+            for entry in it:
+                if entry.name.endswith(".json") and not entry.name.startswith("."):
+                    rid = entry.name[:-5]
+                    try:
+                        status = self._cached_status(rid, entry.stat())
+                    except FileNotFoundError:  # replaced or removed meanwhile
+                        status = self.status(rid)
+                    if status is not None:
+                        out[rid] = status
+        return out
+
+    def _cached_status(self, rid: str, st: os.stat_result) -> str | None:
         key = (st.st_ino, st.st_mtime_ns)  # each save renames a new file into place
         cached = self._status.get(rid)
         if cached is None or cached[0] != key:

@@ -16,16 +16,20 @@ import numpy as np
 from gaafdex_core.errors import InputError
 from gaafdex_core.taxonomy import check_task, check_tool
 
+_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+_I3 = np.eye(3)
+
 
 def check_pose(T: Any, *, source: str | None = None, field_name: str = "T_world_camera"
                ) -> np.ndarray:
     """``T`` as a 4×4 float rigid transform, else an :class:`InputError`."""
     T = np.asarray(T, dtype=np.float64)
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)) or not np.allclose(T[3], [0, 0, 0, 1]):
+    if (T.shape != (4, 4) or not np.isfinite(T).all()
+            or np.abs(T[3] - _LAST_ROW).max() > 1e-8):
         raise InputError(source, field_name, "a finite 4×4 rigid transform",
                          T.tolist() if T.size <= 16 else f"shape {T.shape}")
     R = T[:3, :3]
-    if not np.allclose(R @ R.T, np.eye(3), atol=1e-4) or np.linalg.det(R) < 0:
+    if np.abs(R @ R.T - _I3).max() > 1e-4 or np.linalg.det(R) < 0:
         raise InputError(source, field_name, "a rotation in its upper-left 3×3", R.tolist())
     return T
 

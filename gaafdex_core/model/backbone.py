@@ -129,6 +129,17 @@ class ViT(nn.Module):
         }
 
 
+def native_bf16(device: str) -> bool:
+    """Whether ``device`` computes bf16 natively (CUDA; a CPU with AVX512-BF16 or AMX), so
+    that bf16 autocast speeds the backbone up; elsewhere bf16 is emulated and slower than
+    fp32 (measured: docs/model.md)."""
+    if device.startswith("cuda"):
+        return True
+    cpu = torch.cpu
+    return bool(getattr(cpu, "_is_avx512_bf16_supported", lambda: False)()
+                or getattr(cpu, "_is_amx_tile_supported", lambda: False)())
+
+
 def normalise(images_uint8: torch.Tensor) -> torch.Tensor:
     """B×H×W×3 uint8 RGB → B×3×H×W float, ImageNet-normalised."""
     x = images_uint8.permute(0, 3, 1, 2).float() / 255.0

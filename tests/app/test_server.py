@@ -45,6 +45,7 @@ def test_missing_checkpoint_keeps_serving_with_the_reason(scenes, tmp_path, caps
                     port=free_port(), verbose=False)
     try:
         assert app.url.startswith("http://127.0.0.1:")
+        assert app.predictions.wait_loaded(60)  # the model loads while the page is served
         assert "missing" in app.startup_message and "no model" in app.startup_message
         assert app.predictions.model is None
         assert "missing" in capsys.readouterr().err
