@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import shutil
 import statistics
@@ -27,6 +28,7 @@ import tempfile
 import threading
 import time
 import urllib.request
+from collections.abc import Iterator
 from pathlib import Path
 
 import msgspec
@@ -35,6 +37,7 @@ import viser
 import websockets
 
 from gaafdex_app.server import SAMPLE_SCENES, ReviewApp
+from gaafdex_app.view import ClientView
 from gaafdex_core.capture import is_capture_folder
 
 
@@ -130,18 +133,24 @@ def startup(scenes: Path, out: Path) -> dict[str, float]:
         proc.wait(10)
 
 
-def switch_table(app: ReviewApp, repeat: int) -> None:
-    """Scene and task switch times and bytes, Accept → record (the original benchmark)."""
-    multi = [i for i, e in enumerate(app.scenes) if len(e.tasks) >= 2]
-    for i in multi:  # inference excluded: these proposals are computed up front
-        for task in app.scenes[i].tasks:
-            app.predictions.get(app.captures.get(app.scenes[i]), task)
+def connect(app: ReviewApp) -> tuple[ByteCounter, ClientView]:
+    """A counting client connected to ``app``, and its tab, once its first scene is sent."""
     counter = ByteCounter(app.url)
     t_end = time.monotonic() + 60
     while not app.views and time.monotonic() < t_end:
         time.sleep(0.1)
     view = next(iter(app.views.values()))
     counter.settle()
+    return counter, view
+
+
+def switch_table(app: ReviewApp, repeat: int) -> None:
+    """Scene and task switch times and bytes, Accept → record (the original benchmark)."""
+    multi = [i for i, e in enumerate(app.scenes) if len(e.tasks) >= 2]
+    for i in multi:  # inference excluded: these proposals are computed up front
+        for task in app.scenes[i].tasks:
+            app.predictions.get(app.captures.get(app.scenes[i]), task)
+    counter, view = connect(app)
     scene_ms, scene_bytes, task_ms, task_bytes, accept_ms, rgb_bytes = [], [], [], [], [], []
     for r in range(repeat):
         index = multi[r % len(multi)]
@@ -195,12 +204,7 @@ def switch_table(app: ReviewApp, repeat: int) -> None:
 def memory_over_switches(app: ReviewApp, switches: int) -> None:
     """Resident memory while one tab opens ``switches`` different scenes in turn (each
     with a new proposal: the caches fill, then stay at their bounds)."""
-    counter = ByteCounter(app.url)
-    t_end = time.monotonic() + 60
-    while not app.views and time.monotonic() < t_end:
-        time.sleep(0.1)
-    view = next(iter(app.views.values()))
-    counter.settle()
+    counter, view = connect(app)
     me = psutil.Process()
     rows = []
     t0 = time.perf_counter()
@@ -219,8 +223,19 @@ def memory_over_switches(app: ReviewApp, switches: int) -> None:
     print("| --- | --- | --- | --- |")
     for k, rss, caps, props in rows:
         print(f"| {k} | {rss:.0f} | {caps} | {props} |")
-    growth = rows[-1][1] - rows[2][1]
-    print(f"\ngrowth from switch {rows[2][0]} to {rows[-1][0]}: {growth:+.0f} MB")
+    full = next((r for r in rows if r[3] == app.predictions.capacity), rows[-1])
+    print(f"\nonce the caches are full (switch {full[0]}): {rows[-1][1] - full[1]:+.0f} MB "
+          f"by switch {rows[-1][0]}")
+
+
+@contextlib.contextmanager
+def serving(scenes: Path, out: Path) -> Iterator[ReviewApp]:
+    """A review server in this process (the demo model, no prefetch), stopped after."""
+    app = ReviewApp(scenes, out=out, port=0, prefetch=False, verbose=False)
+    try:
+        yield app
+    finally:
+        app.stop()
 
 
 def main() -> None:
@@ -231,12 +246,8 @@ def main() -> None:
     args = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="gaafdex_app_bench_"))
     try:
-        app = ReviewApp(SAMPLE_SCENES, out=work / "rev", port=0, prefetch=False,
-                        verbose=False)
-        try:
+        with serving(SAMPLE_SCENES, work / "rev") as app:
             switch_table(app, args.repeat)
-        finally:
-            app.stop()
         folders = {n: linked_folder(work, n) for n in args.sizes}
         print("\nstart-up (`gaafdex-review --scenes DIR`, a new process, the demo model; a "
               "browser-like client connects once the page is served)\n")
@@ -248,12 +259,8 @@ def main() -> None:
                   f"{r['rss_mb']:.0f} | {'served ≤ 5 s' if n == 10_000 else '–'} |")
         if args.switches:
             biggest = folders[max(folders)] if folders else SAMPLE_SCENES
-            app = ReviewApp(biggest, out=work / "rev_switch", port=0, prefetch=False,
-                            verbose=False)
-            try:
+            with serving(biggest, work / "rev_switch") as app:
                 memory_over_switches(app, args.switches)
-            finally:
-                app.stop()
     finally:
         shutil.rmtree(work, ignore_errors=True)
 

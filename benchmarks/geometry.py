@@ -16,12 +16,12 @@ import numpy as np
 import open3d as o3d
 from timing import median_ms  # benchmarks/timing.py
 
+from gaafdex_core.assets import sample_scenes_dir
 from gaafdex_core.capture import CameraIntrinsics, RGBDCapture, load_capture_folder, save_capture
 from gaafdex_core.geometry import point_cloud
-from gaafdex_core.grasp import propose_grasp, read_heatmap
+from gaafdex_core.grasp import propose_grasp
 from gaafdex_core.hand import load_hand
-
-REPO = Path(__file__).resolve().parents[1]
+from gaafdex_core.io import read_heatmap
 
 
 def synthetic(width: int, height: int) -> RGBDCapture:
@@ -70,7 +70,7 @@ def main() -> None:
             rows.append(("back-projection + 5 mm voxel, numpy", size,
                          median_ms(lambda c=cap: point_cloud(c, voxel_m=0.005), 10)))
             rows.append(("5 mm voxel alone, Open3D", size, median_ms(open3d_voxel(cap), 10)))
-    scene = REPO / "sample_scenes" / "drill_press_hold"
+    scene = sample_scenes_dir() / "drill_press_hold"
     cap = load_capture_folder(scene)
     heat = read_heatmap(scene / "gt_press.png", size=(cap.width, cap.height))
     hand = load_hand()

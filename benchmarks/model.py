@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -23,9 +24,11 @@ import torch
 from timing import median_ms  # benchmarks/timing.py
 
 from gaafdex_core.data.synth.dataset import generate_dataset
+from gaafdex_core.io import read_color
 from gaafdex_core.model.backbone import load_backbone, normalise
+from gaafdex_core.model.features import backbone_outputs, view_image
 from gaafdex_core.model.heads import GAAFDexHeads, HeadsConfig
-from gaafdex_core.train import TrainConfig, prepare, train
+from gaafdex_core.train import TrainConfig, apply_step, epoch_plan, prepare, train_step
 
 
 def inference_table(repeat: int) -> list[tuple[str, float]]:
@@ -53,26 +56,50 @@ def inference_table(repeat: int) -> list[tuple[str, float]]:
 
 def training_table(steps: int, width: int, bf16: bool, batch: int = 4
                    ) -> list[tuple[str, float]]:
-    """Steady-state training images/s (1 + 3 images per sample): a warm-up run of one step
-    first (first-call kernel set-up), then ``steps`` timed steps, for each path."""
+    """Steady-state training images/s (1 + 3 images per sample) of the first epoch's steps:
+    reading cached backbone features (as ``gaafdex train`` does) vs running the frozen
+    backbone on each step's images. Each path has an untimed warm-up step first (first-call
+    kernel set-up), then ``steps`` timed steps of the same heads and optimiser."""
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         pairs = [("press", "drill"), ("click", "mouse")]
-        generate_dataset(root / "data", per_pair=-(-steps * batch // len(pairs)), seed=0,
-                         pairs=pairs, progress=False)
+        generate_dataset(root / "data", per_pair=-(-(steps + 1) * batch // len(pairs)),
+                         seed=0, pairs=pairs, progress=False)
+        cfg = TrainConfig(data=str(root / "data"), out=str(root / "run"), epochs=1,
+                          batch_size=batch, cache=str(root / "cache"), progress=False,
+                          width=width, bf16=bf16)
+        data, backbone = prepare(cfg)  # the cache is filled once, outside the timing
+        grid = cfg.image_size // backbone.patch_size
+
+        def live_features(plan: dict, idx: torch.Tensor) -> tuple[torch.Tensor, ...]:
+            ego = [view_image(read_color(data.ego[int(i)].path), cfg.image_size, int(v))
+                   for i, v in zip(idx, plan["ego_view"][idx], strict=True)]
+            exo = [view_image(read_color(data.exo[int(i)].path), cfg.image_size, int(v))
+                   for i, v in zip(plan["exo_idx"][idx].reshape(-1),
+                                   plan["exo_view"][idx].reshape(-1), strict=True)]
+            ego_keys, ego_sal = backbone_outputs(backbone, ego, cfg.device, autocast=bf16)
+            exo_keys, _ = backbone_outputs(backbone, exo, cfg.device, autocast=bf16)
+            return ego_keys, ego_sal, exo_keys
+
         rows = []
         for cached in (True, False):
-            def cfg(out: str, max_steps: int, cached: bool = cached) -> TrainConfig:
-                return TrainConfig(data=str(root / "data"), out=str(root / out), epochs=1,
-                                   batch_size=batch, cache=str(root / "cache"), progress=False,
-                                   use_feature_cache=cached, max_steps=max_steps,
-                                   width=width, bf16=bf16)
-
-            prepare(cfg("prep", steps))  # the cache is filled once, outside the timing
-            train(cfg(f"warm{cached}", 1))
-            entry = train(cfg(f"run{cached}", steps))
+            torch.manual_seed(0)
+            heads = GAAFDexHeads(HeadsConfig(dim=backbone.dim, width=width))
+            heads = heads.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+            opt = torch.optim.AdamW(heads.parameters(), lr=cfg.lr)
+            plan = epoch_plan(data, cfg, 0)
+            order = plan["order"]
+            batches = [order[k:k + batch] for k in range(0, len(order), batch)][:steps + 1]
+            t0 = 0.0
+            for k, idx in enumerate(batches):
+                if k == 1:
+                    t0 = time.perf_counter()
+                feats = None if cached else live_features(plan, idx)
+                apply_step(opt, train_step(heads, heads, data, plan, idx, cfg, 0, grid,
+                                           features=feats))
+            seconds = time.perf_counter() - t0
             rows.append(("with the feature cache" if cached else "backbone every step",
-                         entry["images_per_s"]))
+                         (len(batches) - 1) * batch * (1 + cfg.num_exo) / seconds))
         return rows
 
 

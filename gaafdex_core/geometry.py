@@ -34,8 +34,8 @@ def transform_point(T_a_b: np.ndarray, point_b: np.ndarray) -> np.ndarray:
     return transform_points(T_a_b, np.asarray(point_b, dtype=np.float64)[None])[0]
 
 
-def rigid(R: np.ndarray | None = None, t: np.ndarray | tuple[float, float, float] = (0, 0, 0)
-          ) -> np.ndarray:
+def pose(R: np.ndarray | None = None, t: np.ndarray | tuple[float, float, float] = (0, 0, 0)
+         ) -> np.ndarray:
     """The 4×4 transform with rotation ``R`` (identity when None) and translation ``t``."""
     T = np.eye(4)
     if R is not None:

@@ -14,9 +14,9 @@ import cv2
 import numpy as np
 
 from gaafdex_core.capture import CameraIntrinsics, RGBDCapture
-from gaafdex_core.data.synth.shapes import Part, Tool, pose, rotation_rpy
+from gaafdex_core.data.synth.shapes import Part, Tool, rotation_rpy
 from gaafdex_core.data.synth.tools import make_tool
-from gaafdex_core.geometry import project_points, transform_point, transform_points
+from gaafdex_core.geometry import pose, project_points, transform_point, transform_points
 from gaafdex_core.hand.gestures import get_gesture
 from gaafdex_core.hand.landmarks import FINGER_LANDMARKS, hand_landmarks
 from gaafdex_core.hand.model import InspireHand, load_hand

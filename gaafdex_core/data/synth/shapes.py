@@ -40,16 +40,6 @@ def rotation_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
     return Rz @ Ry @ Rx
 
 
-def pose(R: np.ndarray | None = None, t: tuple[float, float, float] | np.ndarray = (0, 0, 0)
-         ) -> np.ndarray:
-    """A 4×4 transform from a rotation (default identity) and a translation."""
-    T = np.eye(4)
-    if R is not None:
-        T[:3, :3] = R
-    T[:3, 3] = t
-    return T
-
-
 @dataclass
 class Part:
     """One primitive of a tool: ``size`` is box (sx, sy, sz), cylinder (radius, length),

@@ -16,10 +16,10 @@ from gaafdex_core.data.synth.shapes import (
     FunctionalRegion,
     Part,
     Tool,
-    pose,
     rotation_rpy,
     rotation_z_to,
 )
+from gaafdex_core.geometry import pose
 from gaafdex_core.meshes import TEXTURES
 from gaafdex_core.taxonomy import PAIR_GESTURE
 
