@@ -205,7 +205,13 @@ def test_export_round_trip(scenes, tmp_path, predictions):
     assert table[1]["reject_reason"] == "wrong part"
     coco = json.loads(paths["coco"].read_text())
     assert len(coco["annotations"]) == 2
-    assert coco["annotations"][0]["keypoints"][:2] == rec["grasp"]["contact_pixel"]
+    assert coco["annotations"][0]["keypoints"] == [*rec["grasp"]["contact_pixel"], 2]
+    assert coco["categories"][0]["keypoints"] == ["functional_fingertip"]  # once
+    for image in coco["images"]:  # each names a file the export holds
+        assert (paths["root"] / image["file_name"]).is_file()
+    assert [r["contact_pixel"] for r in table] == [
+        saved(out, "drill_press_hold", "press")["grasp"]["contact_pixel"],
+        saved(out, "mouse_click", "click")["grasp"]["contact_pixel"]]
 
 
 def test_colours_and_picking(scenes):

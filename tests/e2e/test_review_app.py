@@ -141,9 +141,15 @@ def choose(page, label, option):
     page.get_by_role("option", name=option, exact=True).click()
 
 
+def scene_id(page_or_label) -> str:
+    """The capture id of the open scene (or of a Scene label)."""
+    label = page_or_label if isinstance(page_or_label, str) else value(page_or_label, "Scene")
+    return label.split(" · ")[0]
+
+
 def saved(app, scene_label: str, task: str) -> dict | None:
     """The record the app wrote for a scene (by its dropdown label) × task, if any."""
-    path = app.store.path(f"{scene_label.split(' · ')[0]}__{task}")
+    path = app.store.path(f"{scene_id(scene_label)}__{task}")
     return json.loads(path.read_text()) if path.exists() else None
 
 
@@ -238,10 +244,10 @@ def test_keyboard_shortcuts_accept_and_next(browser, contexts, review):
     page.keyboard.press("Shift+A")
     wait_until(lambda: (saved(review, scene, task) or {}).get("status") == "accepted",
                what="Shift+A accepting")
-    page.keyboard.press("Shift+N")
-    wait_until(lambda: (value(page, "Scene"), value(page, "Task")) != (scene, task),
-               what="Shift+N opening the next unreviewed")
-    assert saved(review, value(page, "Scene"), value(page, "Task")) is None
+    page.keyboard.press("Shift+N")  # (the scene's label changes too: it counts the accept)
+    here = wait_until(lambda: (now := (scene_id(page), value(page, "Task")))
+                      != (scene_id(scene), task) and now, what="Shift+N opening the next")
+    assert saved(review, *here) is None
 
 
 def test_a_click_on_the_cloud_moves_the_contact(browser, contexts, review):

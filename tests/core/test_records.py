@@ -1,0 +1,70 @@
+"""Correction records without the app: the store's revisions, schema migration, a bad grasp
+named by its field, and the export (with and without the capture's image)."""
+
+import json
+
+import pyarrow.parquet as pq
+import pytest
+
+from gaafdex_core.capture import save_capture
+from gaafdex_core.errors import InputError
+from gaafdex_core.grasp import Grasp
+from gaafdex_core.records import ConflictError, ReviewStore, export
+
+
+def test_save_load_and_a_stale_revision(tmp_path, record_factory):
+    store = ReviewStore(tmp_path)
+    rec = store.save(record_factory("press", "accepted"), expected_revision=0)
+    assert rec.revision == 1 and store.status(rec.record_id) == "accepted"
+    back = store.load(rec.record_id)
+    assert back.grasp == rec.grasp and isinstance(back.grasp, Grasp)
+    with pytest.raises(ConflictError, match="revision 1"):
+        store.save(record_factory("press", "rejected"), expected_revision=0)
+    assert store.statuses() == {rec.record_id: "accepted"}
+
+
+def test_older_schemas_are_migrated_and_a_bad_grasp_is_named(tmp_path, record_factory):
+    store = ReviewStore(tmp_path)
+    rec = store.save(record_factory("hold", "corrected"), expected_revision=0)
+    obj = json.loads(store.path(rec.record_id).read_text())
+    for key in ("grasp", "proposed"):  # schema 2 called the pixel fingertip_pixel
+        obj[key]["fingertip_pixel"] = obj[key].pop("contact_pixel")
+    store.path(rec.record_id).write_text(json.dumps(dict(obj, schema_version=2)))
+    migrated = store.load(rec.record_id)
+    assert migrated.schema_version == 3 and migrated.grasp == rec.grasp
+    obj = rec.to_json()
+    obj["grasp"]["joints"]["R_index_proximal_joint"] = 9.0
+    store.path(rec.record_id).write_text(json.dumps(obj))
+    with pytest.raises(InputError, match=r"field 'grasp.joint R_index_proximal_joint'"):
+        store.load(rec.record_id)
+    obj = rec.to_json()
+    del obj["proposed"]["T_world_hand"]
+    store.path(rec.record_id).write_text(json.dumps(obj))
+    with pytest.raises(InputError, match=r"field 'proposed.T_world_hand'"):
+        store.load(rec.record_id)
+
+
+def test_export_with_and_without_the_capture_image(tmp_path, record_factory,
+                                                   capture_factory):
+    cap = capture_factory(tool="drill", capture_id="with_image")
+    folder = save_capture(cap, tmp_path / "captures" / "with_image")
+    store = ReviewStore(tmp_path / "review")
+    store.save(record_factory("press", "accepted", capture=cap,
+                              capture_path=str(folder)), expected_revision=0)
+    store.save(record_factory("hold", "rejected", reject_reason="blurred"),
+               expected_revision=0)
+    store.save(record_factory("click", "draft", gesture_id=9), expected_revision=0)
+    paths = export(store)
+    rows = pq.read_table(paths["parquet"]).to_pylist()
+    assert [(r["task"], r["status"]) for r in rows] == [("hold", "rejected"),
+                                                       ("press", "accepted")]
+    by_task = {r["task"]: r for r in rows}
+    assert by_task["press"]["export_image"] == "egocentric/press/drill/with_image.png"
+    assert by_task["hold"]["export_image"] is None and by_task["hold"]["reject_reason"]
+    for r in rows:
+        assert set(r) >= {"contact_pixel", "proposed_contact_pixel", "T_world_hand",
+                          "proposed_T_world_hand", "joints_json", "gesture_id"}
+        assert len(r["T_world_hand"]) == 16
+    coco = json.loads(paths["coco"].read_text())
+    assert [i["file_name"] for i in coco["images"]] == [by_task["press"]["export_image"]]
+    assert coco["annotations"][0]["keypoints"] == [*by_task["press"]["contact_pixel"], 2]
