@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 import threading
+import traceback
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -74,7 +75,9 @@ class ReviewApp:
 
             try:
                 self.predictions.set_model(Predictor(checkpoint))
-            except InputError as err:
+            except Exception as err:  # tabs wait for the model: they must hear why not
+                if not isinstance(err, InputError):
+                    traceback.print_exc()
                 why = f"no model ({err}): clouds are shown, proposals are not"
                 self._warn(why)
                 self.predictions.set_model(None, unavailable=why)
