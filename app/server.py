@@ -45,6 +45,9 @@ class ReviewApp:
                 self._warn(f"unreadable capture {entry.folder.name}: {entry.error}")
         self.hand = self._load_hand(hand_urdf)
         self.store = ReviewStore(out)
+        for rid, why in self.store.set_aside_unreadable().items():
+            self._warn(f"record {rid} could not be read and was set aside in "
+                       f"{self.store.set_aside_dir} ({why})")
         self.predictions = PredictionCache(predictor, hand=self.hand,
                                            loaded=predictor is not None)
         self.captures = CaptureCache()

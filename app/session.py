@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections import OrderedDict
+from collections import OrderedDict, deque
 from dataclasses import dataclass, replace
 from typing import Literal, Protocol, cast
 
@@ -29,6 +29,7 @@ from gaafdex_core.records import FINAL_STATUSES, CorrectionRecord, ReviewStore, 
 from gaafdex_core.taxonomy import check_task
 
 DEFAULT_CACHED_PROPOSALS = 64
+UNDO_STEPS = 100  # undo history per open record (steps share arrays: each is small)
 HeatmapSource = Literal["model", "corrected"]
 
 
@@ -152,7 +153,8 @@ class ReviewSession:
         self.model_heatmap: np.ndarray | None = None
         self.state: Draft | None = None
         self.revision = 0
-        self._undo: list[Draft] = []
+        self.notices: list[str] = []  # what the operator should be told (the view shows them)
+        self._undo: deque[Draft] = deque(maxlen=UNDO_STEPS)
         self._opened = time.monotonic()
         self._spent_before = 0.0
 
@@ -182,7 +184,13 @@ class ReviewSession:
         self.task, self.proposal, self.model_heatmap, self.state = task, None, None, None
         self._undo.clear()
         self.proposal, self.model_heatmap = self.predictions.get(self.capture, task)
-        saved = self.store.load(record_id(self.capture.capture_id, task))
+        rid = record_id(self.capture.capture_id, task)
+        try:
+            saved = self.store.load(rid)
+        except InputError as err:  # never lost: moved aside, and this record starts afresh
+            where = self.store.set_aside(rid, str(err))
+            self.notices.append(f"{rid} could not be read ({err}); it was set aside as {where}")
+            saved = None
         self.state, self.revision, self._spent_before = self._proposed(), 0, 0.0
         if saved is not None:
             heat, source = self.model_heatmap, cast(HeatmapSource, "model")

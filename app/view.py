@@ -176,6 +176,15 @@ class ClientView:
         self.panel.sync(self.session, self._error_of, task_options=True)
         self._draw_grasp()
         self._aim_camera()
+        self._show_notices()
+
+    def _show_notices(self) -> None:
+        """What the session asks the operator to know (a record set aside, …)."""
+        while self.session.notices:
+            note = self.session.notices.pop(0)
+            self.client.add_notification("Record set aside", note, auto_close_seconds=20.0,
+                                         color="orange")
+            self.panel.message.content += f"\n\n⚠ {note}"
 
     def _heat(self) -> np.ndarray:
         s, cap = self.session.state, self.session.capture
@@ -247,6 +256,7 @@ class ClientView:
         self._draw_heat_overlay(heat)
 
     def _after_edit(self, *, heat_changed: bool = False, task_options: bool = False) -> None:
+        self._show_notices()
         self.panel.sync(self.session, self._error_of, task_options=task_options)
         self._draw_grasp()
         if heat_changed:

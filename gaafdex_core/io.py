@@ -70,8 +70,38 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
 # ---------------------------------------------------------------------------- images
 
 
-def read_image_file(path: str | Path, *, field_name: str, flags: int) -> np.ndarray:
-    """Decode a PNG or JPEG with OpenCV ``flags`` after checking that the file is whole."""
+def max_image_pixels() -> int:
+    """The largest image (width × height) decoded: ``$GAAFDEX_MAX_IMAGE_PIXELS``, else 100
+    million (a 16-bit 12,000 × 8,000 depth map); a small file can claim a huge image."""
+    value = os.environ.get("GAAFDEX_MAX_IMAGE_PIXELS", "")
+    return int(value) if value.isdigit() and int(value) > 0 else 100_000_000
+
+
+def header_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) from a PNG's IHDR or a JPEG's frame header, without decoding."""
+    if data.startswith(_PNG_MAGIC) and len(data) >= 24 and data[12:16] == b"IHDR":
+        return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+    i = 2
+    while data.startswith(b"\xff\xd8") and i + 9 < len(data):
+        if data[i] != 0xFF:
+            return None
+        marker = data[i + 1]
+        if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:  # markers without a length
+            i += 2
+            continue
+        length = int.from_bytes(data[i + 2:i + 4], "big")
+        if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):  # a frame header
+            return (int.from_bytes(data[i + 7:i + 9], "big"),
+                    int.from_bytes(data[i + 5:i + 7], "big"))
+        i += 2 + length
+    return None
+
+
+def read_image_file(path: str | Path, *, field_name: str, flags: int,
+                    expect_size: tuple[int, int] | None = None) -> np.ndarray:
+    """Decode a PNG or JPEG with OpenCV ``flags`` after checking that the file is whole and
+    that the size its header claims is below :func:`max_image_pixels` and, when given, is
+    ``expect_size`` (width, height): a decompression bomb is refused before it is decoded."""
     path = Path(path)
     try:
         data = path.read_bytes()
@@ -89,15 +119,26 @@ def read_image_file(path: str | Path, *, field_name: str, flags: int) -> np.ndar
     else:
         raise InputError(path, field_name, f"a PNG or JPEG file (from its suffix "
                          f"'{path.suffix.lower()}')", "an unrecognised file header")
+    size = header_size(data)
+    if size is None:
+        raise InputError(path, field_name, "a PNG or JPEG whose header gives its size",
+                         "no readable size in the header")
+    if size[0] * size[1] > max_image_pixels():
+        raise InputError(path, field_name, f"an image of at most {max_image_pixels():,} "
+                         "pixels ($GAAFDEX_MAX_IMAGE_PIXELS)", f"{size[0]}×{size[1]}")
+    if expect_size is not None and tuple(size) != tuple(expect_size):
+        raise InputError(path, field_name, f"the capture's size {expect_size[0]}×"
+                         f"{expect_size[1]} (W×H)", f"{size[0]}×{size[1]}")
     image = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
     if image is None:
         raise InputError(path, field_name, "an image OpenCV can decode", "undecodable data")
     return image
 
 
-def read_color(path: str | Path) -> np.ndarray:
-    """An 8-bit colour image file as H×W×3 uint8 RGB."""
-    image = read_image_file(path, field_name="color", flags=cv2.IMREAD_UNCHANGED)
+def read_color(path: str | Path, *, expect_size: tuple[int, int] | None = None) -> np.ndarray:
+    """An 8-bit colour image file as H×W×3 uint8 RGB (``expect_size``: its width, height)."""
+    image = read_image_file(path, field_name="color", flags=cv2.IMREAD_UNCHANGED,
+                            expect_size=expect_size)
     if image.dtype != np.uint8:
         raise InputError(path, "color", "an 8-bit colour image", f"{image.dtype} pixels")
     if image.ndim == 2:
@@ -107,9 +148,11 @@ def read_color(path: str | Path) -> np.ndarray:
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
 
-def read_depth_png(path: str | Path, depth_scale: float) -> np.ndarray:
+def read_depth_png(path: str | Path, depth_scale: float, *,
+                   expect_size: tuple[int, int] | None = None) -> np.ndarray:
     """A 16-bit depth PNG (value / depth_scale = metres, 0 = invalid) as float32 metres."""
-    image = read_image_file(path, field_name="depth", flags=cv2.IMREAD_UNCHANGED)
+    image = read_image_file(path, field_name="depth", flags=cv2.IMREAD_UNCHANGED,
+                            expect_size=expect_size)
     if image.ndim != 2:
         raise InputError(path, "depth", "a single-channel 16-bit depth image",
                          f"{image.shape[2]} channels")

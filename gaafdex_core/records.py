@@ -23,19 +23,22 @@ other versions are refused by name.
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 from dataclasses import asdict, dataclass
 from datetime import datetime, timezone
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Any
 
 import numpy as np
 
 from gaafdex_core.capture.folder import find_color
+from gaafdex_core.capture.rgbd import check_capture_id
 from gaafdex_core.errors import InputError
 from gaafdex_core.grasp import Grasp
 from gaafdex_core.io import atomic_write, read_json, write_heatmap, write_json
+from gaafdex_core.taxonomy import check_task, check_tool
 
 SCHEMA_VERSION = 3
 READABLE_VERSIONS = (1, 2, 3)
@@ -96,9 +99,43 @@ class CorrectionRecord:
             rec = cls(grasp=grasp, proposed=proposed, **rest)
         except TypeError as err:
             raise InputError(source, None, "the correction-record fields", str(err)) from None
-        if rec.status not in STATUSES:
-            raise InputError(source, "status", f"one of {', '.join(STATUSES)}", rec.status)
+        _check_fields(rec, source)
         return rec
+
+
+def _check_fields(rec: CorrectionRecord, source: str | None) -> None:
+    """The rules a record is written by, checked when it is read (each error names the
+    field): its id from a safe capture id and a task, known names, a heatmap path inside the
+    store, numbers that are numbers."""
+    check_capture_id(rec.capture_id, source=source)
+    check_task(rec.task, source=source)
+    if rec.tool is not None:
+        check_tool(rec.tool, source=source)
+    if rec.record_id != record_id(rec.capture_id, rec.task):
+        raise InputError(source, "record_id", f"'{record_id(rec.capture_id, rec.task)}' (the "
+                         "capture id and the task)", rec.record_id)
+    if rec.status not in STATUSES:
+        raise InputError(source, "status", f"one of {', '.join(STATUSES)}", rec.status)
+    if rec.heatmap_source not in ("model", "corrected"):
+        raise InputError(source, "heatmap_source", "model or corrected", rec.heatmap_source)
+    if rec.heatmap_path is not None:
+        p = PurePosixPath(str(rec.heatmap_path))
+        if (not isinstance(rec.heatmap_path, str) or p.is_absolute() or ".." in p.parts
+                or p.parts[:1] != ("heatmaps",) or p.suffix != ".png"):
+            raise InputError(source, "heatmap_path", "a PNG under the store's heatmaps/",
+                             rec.heatmap_path)
+    for name in ("capture_path", "reject_reason", "model", "checkpoint"):
+        value = getattr(rec, name)
+        if value is not None and not isinstance(value, str):
+            raise InputError(source, name, "text or null", value)
+    for name in ("operator", "utc_time"):
+        if not isinstance(getattr(rec, name), str):
+            raise InputError(source, name, "text", getattr(rec, name))
+    for name, kind in (("revision", int), ("seconds_spent", (int, float))):
+        value = getattr(rec, name)
+        if isinstance(value, bool) or not isinstance(value, kind) or not (
+                math.isfinite(value) and value >= 0):
+            raise InputError(source, name, "a number ≥ 0", value)
 
 
 def _migrate(obj: dict[str, Any], version: int) -> dict[str, Any]:
@@ -127,17 +164,57 @@ def utc_now() -> str:
 
 
 class ReviewStore:
-    """The records of one output folder, each written atomically with a revision check."""
+    """The records of one output folder, each written atomically with a revision check.
+
+    A record file that cannot be read (truncated, another schema, a bad field) is never
+    deleted: :meth:`set_aside` moves it to ``records/set_aside/`` with its reason beside it,
+    and until then listings (:meth:`statuses`, :meth:`all`) pass over it and remember why in
+    :attr:`unreadable`.
+    """
 
     def __init__(self, root: str | Path) -> None:
         self.root = Path(root)
         self.records_dir = self.root / "records"
+        self.set_aside_dir = self.records_dir / "set_aside"
         self.records_dir.mkdir(parents=True, exist_ok=True)
         self._lock_path = self.root / ".lock"
         self._status: dict[str, tuple[tuple[int, int], str | None]] = {}  # id → (file, status)
+        self.unreadable: dict[str, str] = {}  # record id → why, as last seen
 
     def path(self, rid: str) -> Path:
+        """The record file of a record id."""
         return self.records_dir / f"{rid}.json"
+
+    def set_aside(self, rid: str, reason: str) -> Path | None:
+        """Move an unreadable record file to ``records/set_aside/`` (never deleted), its
+        reason in a ``.reason.txt`` beside it; returns where it went (None: it was gone)."""
+        import fcntl
+
+        with open(self._lock_path, "a+") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            try:
+                src = self.path(rid)
+                if not src.exists():
+                    return None
+                stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S%fZ")
+                dst = self.set_aside_dir / f"{rid}.{stamp}.json"
+                text = reason.strip() + "\n"
+                self.set_aside_dir.mkdir(exist_ok=True)
+                atomic_write(dst.with_suffix(".reason.txt"), lambda tmp: tmp.write_text(text))
+                os.replace(src, dst)
+                self.unreadable.pop(rid, None)
+                self._status.pop(rid, None)
+                return dst
+            finally:
+                fcntl.flock(lock, fcntl.LOCK_UN)
+
+    def set_aside_unreadable(self) -> dict[str, str]:
+        """Set aside every record that cannot be read; returns {record id: why}."""
+        self.statuses()
+        found = dict(self.unreadable)
+        for rid, why in found.items():
+            self.set_aside(rid, why)
+        return found
 
     def load(self, rid: str) -> CorrectionRecord | None:
         """The saved record, or None."""
@@ -147,8 +224,8 @@ class ReviewStore:
         return CorrectionRecord.from_json(read_json(p), source=str(p))
 
     def status(self, rid: str) -> str | None:
-        """A record's saved status (None without one): a stat per call, the file read only
-        when it changed."""
+        """A record's saved status (None without one, or when it cannot be read: see
+        :attr:`unreadable`): a stat per call, the file read only when it changed."""
         try:
             return self._cached_status(rid, self.path(rid).stat())
         except FileNotFoundError:
@@ -175,15 +252,28 @@ class ReviewStore:
         key = (st.st_ino, st.st_mtime_ns)  # each save renames a new file into place
         cached = self._status.get(rid)
         if cached is None or cached[0] != key:
-            rec = self.load(rid)
+            try:
+                rec = self.load(rid)
+                self.unreadable.pop(rid, None)
+            except InputError as err:
+                rec = None
+                self.unreadable[rid] = str(err)
             cached = (key, rec.status if rec else None)
             self._status[rid] = cached
         return cached[1]
 
     def all(self) -> list[CorrectionRecord]:
-        """Every saved record, by id."""
-        return [r for r in (self.load(p.stem) for p in sorted(self.records_dir.glob("*.json")))
-                if r is not None]
+        """Every saved record that can be read, by id (the others: :attr:`unreadable`)."""
+        out = []
+        for p in sorted(self.records_dir.glob("*.json")):
+            try:
+                rec = self.load(p.stem)
+            except InputError as err:
+                self.unreadable[p.stem] = str(err)
+                continue
+            if rec is not None:
+                out.append(rec)
+        return out
 
     def save(self, record: CorrectionRecord, *, expected_revision: int,
              heatmap: np.ndarray | None = None) -> CorrectionRecord:

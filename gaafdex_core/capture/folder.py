@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from gaafdex_core.capture.fields import check_same_size, integer_field, matrix_field, number_field
-from gaafdex_core.capture.rgbd import CameraIntrinsics, RGBDCapture, check_pose
+from gaafdex_core.capture.fields import integer_field, matrix_field, number_field
+from gaafdex_core.capture.rgbd import CameraIntrinsics, RGBDCapture, check_capture_id, check_pose
 from gaafdex_core.errors import InputError
 from gaafdex_core.io import read_color, read_depth_png, read_json, write_image, write_json
 from gaafdex_core.taxonomy import check_task, check_tool
@@ -89,23 +89,17 @@ def read_capture_meta(folder: str | Path) -> CaptureMeta:
         raise InputError(camera_path, "tasks", "a list of task names", tasks)
     for t in tasks:
         check_task(t, source=src, field="tasks")
-    capture_id = meta.get("capture_id") or folder.name
-    if not isinstance(capture_id, str):
-        raise InputError(camera_path, "capture_id", "a string", capture_id)
+    capture_id = check_capture_id(meta.get("capture_id") or folder.name, source=src)
     return CaptureMeta(folder, intrinsics, depth_scale, T, tool, tuple(tasks), capture_id)
 
 
 def load_capture_folder(folder: str | Path, meta: CaptureMeta | None = None) -> RGBDCapture:
     """Read a capture folder (``meta``: its already-read ``camera.json``)."""
     meta = meta or read_capture_meta(folder)
-    color = read_color(find_color(meta.folder))
-    depth = read_depth_png(meta.folder / DEPTH_PNG, meta.depth_scale)
-    check_same_size(meta.folder / DEPTH_PNG, depth, color)
     intr = meta.intrinsics
-    if color.shape[:2] != (intr.height, intr.width):
-        raise InputError(meta.camera_path, "width/height",
-                         f"the image's size {color.shape[1]}×{color.shape[0]}",
-                         f"{intr.width}×{intr.height}")
+    size = (intr.width, intr.height)  # camera.json's: checked in each header before decoding
+    color = read_color(find_color(meta.folder), expect_size=size)
+    depth = read_depth_png(meta.folder / DEPTH_PNG, meta.depth_scale, expect_size=size)
     return RGBDCapture(color, depth, intr, meta.T_world_camera, meta.tool, meta.tasks,
                        capture_id=meta.capture_id, source=str(meta.camera_path))
 

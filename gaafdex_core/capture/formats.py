@@ -24,7 +24,7 @@ from gaafdex_core.capture.folder import (
     find_color,
     load_capture_folder,
 )
-from gaafdex_core.capture.rgbd import CameraIntrinsics, RGBDCapture
+from gaafdex_core.capture.rgbd import CameraIntrinsics, RGBDCapture, safe_capture_id
 from gaafdex_core.errors import InputError
 from gaafdex_core.geometry import quat_xyzw_to_matrix
 from gaafdex_core.io import read_color, read_depth_png, read_json
@@ -58,7 +58,8 @@ def _import_graspnet(folder: Path) -> RGBDCapture:
     intrinsics = CameraIntrinsics.from_K(meta["intrinsic_matrix"], color.shape[1],
                                          color.shape[0], source=str(meta_path),
                                          field_name="intrinsic_matrix")
-    return RGBDCapture(color, depth, intrinsics, capture_id=folder.name, source=str(meta_path))
+    return RGBDCapture(color, depth, intrinsics, capture_id=safe_capture_id(folder.name),
+                       source=str(meta_path))
 
 
 def _import_realsense_recorder(folder: Path, frame: int) -> RGBDCapture:
@@ -89,7 +90,8 @@ def _import_realsense_recorder(folder: Path, frame: int) -> RGBDCapture:
     check_same_size(depths[frame], depth, color)
     intrinsics = CameraIntrinsics.from_K(K, width, height, source=str(intr_path),
                                          field_name="intrinsic_matrix")
-    return RGBDCapture(color, depth, intrinsics, capture_id=f"{folder.name}_{frame:06d}",
+    return RGBDCapture(color, depth, intrinsics,
+                       capture_id=safe_capture_id(f"{folder.name}_{frame:06d}"),
                        source=str(colors[frame]))
 
 
@@ -155,7 +157,7 @@ def _import_tum(folder: Path, frame: int, intrinsics: dict[str, float] | None) -
                 T[:3, :3] = quat_xyzw_to_matrix(v[3:])
                 T[:3, 3] = v[:3]
     intr = CameraIntrinsics(color.shape[1], color.shape[0], k["fx"], k["fy"], k["cx"], k["cy"])
-    return RGBDCapture(color, depth, intr, T, capture_id=f"{folder.name}_{t:.6f}",
+    return RGBDCapture(color, depth, intr, T, capture_id=safe_capture_id(f"{folder.name}_{t:.6f}"),
                        source=str(folder / color_rel))
 
 
@@ -210,7 +212,8 @@ def _import_npz(path: Path) -> RGBDCapture:
     T = matrix_field(T, (4, 4), path, "T_world_camera")
     intr = CameraIntrinsics.from_K(K, color.shape[1], color.shape[0], source=str(path),
                                    field_name="K")
-    return RGBDCapture(color, depth.astype(np.float32), intr, T, capture_id=path.stem,
+    return RGBDCapture(color, depth.astype(np.float32), intr, T,
+                       capture_id=safe_capture_id(path.stem),
                        source=str(path))
 
 

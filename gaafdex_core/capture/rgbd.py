@@ -8,6 +8,7 @@ NaN where invalid; the camera frame is OpenCV's (x right, y down, z forward);
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -16,8 +17,27 @@ import numpy as np
 from gaafdex_core.errors import InputError
 from gaafdex_core.taxonomy import check_task, check_tool
 
+#: What a capture id may be: it names record, heatmap and export files, so only letters,
+#: digits, ``.``, ``_`` and ``-``, starting with a letter or digit, at most 128 characters.
+CAPTURE_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,127}")
 _LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
 _I3 = np.eye(3)
+
+
+def check_capture_id(capture_id: object, *, source: str | None = None) -> str:
+    """``capture_id`` if it is a safe file-name part (:data:`CAPTURE_ID`), else an
+    :class:`InputError`."""
+    if not isinstance(capture_id, str) or not CAPTURE_ID.fullmatch(capture_id):
+        raise InputError(source, "capture_id", "letters, digits, '.', '_' or '-' (at most 128, "
+                         "starting with a letter or digit)", capture_id)
+    return capture_id
+
+
+def safe_capture_id(name: str) -> str:
+    """A capture id made from any name (a file stem, a folder name): other characters
+    become ``_``."""
+    out = re.sub(r"[^A-Za-z0-9._-]", "_", name).lstrip("._-")[:128]
+    return out or "capture"
 
 
 def check_pose(T: Any, *, source: str | None = None, field_name: str = "T_world_camera"
@@ -121,6 +141,7 @@ class RGBDCapture:
         if self.tool is not None:
             check_tool(self.tool, source=src)
         self.tasks = tuple(check_task(t, source=src, field="tasks") for t in self.tasks)
+        check_capture_id(self.capture_id, source=src)
 
     @property
     def height(self) -> int:

@@ -280,3 +280,35 @@ def test_the_real_checkpoint_is_named_in_the_page_and_the_records(browser, conte
         assert rec["model"].startswith("GAAF-Dex") and rec["checkpoint"].endswith(digest)
     finally:
         app.stop()
+
+
+def test_records_that_cannot_be_read_are_set_aside_and_the_rest_works(browser, contexts,
+                                                                     review):
+    """A truncated record, one of an unknown schema and one whose capture id would leave
+    the folder: the page says they were set aside; the rest is reviewed and exported."""
+    from gaafdex_app.server import ReviewApp
+
+    store = review.store
+    store.path("drill_press_hold__press").write_text('{"schema_version": 3, "grasp"')
+    store.path("mouse_click__click").write_text(json.dumps({"schema_version": 42}))
+    store.path("x__hold").write_text(json.dumps({"schema_version": 3, "record_id": "x__hold",
+                                                 "capture_id": "../../x", "task": "hold"}))
+    review.stop()
+    app = ReviewApp(review.scenes[0].folder.parent, out=store.root, port=free_port(),
+                    max_points=20_000, prefetch=False, verbose=False,
+                    predictor=review.predictions.model)
+    try:
+        page = open_page(contexts, browser, app)
+        for rid in ("drill_press_hold__press", "mouse_click__click", "x__hold"):
+            page.get_by_text(f"record {rid} could not be read", exact=False).first.wait_for(
+                timeout=30_000)
+        assert len(list(store.set_aside_dir.glob("*.json"))) == 3
+        page.get_by_role("button", name="Accept").click()
+        page.get_by_text("Reviewed 1 / 4", exact=False).wait_for(timeout=30_000)
+        with page.expect_download(timeout=30_000) as info:
+            page.get_by_role("button", name="Export").click()
+        info.value.save_as(store.root / "download.parquet")
+        rows = pq.read_table(store.root / "download.parquet").to_pylist()
+        assert [r["status"] for r in rows] == ["accepted"]
+    finally:
+        app.stop()

@@ -1,0 +1,218 @@
+"""Hostile input (issue 10, in progress): what an operator's folder contains after months —
+records that cannot be read, ids that would reach file paths — loses nothing, writes nothing
+outside the review folder, and is named in one clear error."""
+
+import json
+import math
+
+import pytest
+from fakes import FakePredictor
+
+from gaafdex_app.scenes import scan_scenes
+from gaafdex_app.session import UNDO_STEPS, PredictionCache, ReviewSession
+from gaafdex_core.capture import RGBDCapture
+from gaafdex_core.errors import InputError
+from gaafdex_core.records import ReviewStore, export
+
+
+def broken_records(store: ReviewStore, good) -> dict[str, str]:
+    """Beside ``good``: a truncated record, one of an unknown schema, one with an extra key."""
+    text = json.dumps(good.to_json())
+    files = {"trunc__press": text[: len(text) // 2],
+             "future__press": json.dumps(dict(good.to_json(), schema_version=9)),
+             "extra__press": json.dumps(dict(good.to_json(), surprise=1))}
+    for rid, body in files.items():
+        store.path(rid).write_text(body)
+    return files
+
+
+def test_unreadable_records_are_set_aside_never_deleted(tmp_path, record_factory):
+    store = ReviewStore(tmp_path)
+    good = store.save(record_factory("press", "accepted"), expected_revision=0)
+    files = broken_records(store, good)
+    assert store.statuses() == {good.record_id: "accepted"}  # the rest still lists
+    assert set(store.unreadable) == set(files)
+    assert "schema_version" in store.unreadable["future__press"]
+    rows = __import__("pyarrow.parquet").parquet.read_table(export(store)["parquet"])
+    assert rows.column("record_id").to_pylist() == [good.record_id]
+    moved = store.set_aside_unreadable()
+    assert set(moved) == set(files)
+    for rid, body in files.items():
+        assert not store.path(rid).exists()
+        kept = list(store.set_aside_dir.glob(f"{rid}.*.json"))
+        assert len(kept) == 1 and kept[0].read_text() == body  # byte for byte
+        assert kept[0].with_suffix(".reason.txt").read_text().strip() == moved[rid]
+
+
+def test_a_session_sets_aside_the_record_it_cannot_read(sample_scene_copies, tmp_path):
+    scenes = sample_scene_copies(["mouse_click"])
+    store = ReviewStore(tmp_path / "rev")
+    store.path("mouse_click__click").write_text('{"schema_version": 3, "grasp": [')
+    s = ReviewSession(scan_scenes(scenes), store, PredictionCache(FakePredictor()))
+    s.open_scene(0, "click")
+    assert s.state is not None and s.status == "draft" and "set aside" in s.notices[0]
+    assert s.accept().status == "accepted"  # and the record can be reviewed afresh
+    assert len(list(store.set_aside_dir.glob("mouse_click__click.*.json"))) == 1
+
+
+@pytest.mark.parametrize("capture_id", ["../../x", "a[1]", "with space", ".hidden", "x" * 200,
+                                        "", "a/b"])
+def test_capture_ids_that_would_reach_paths_are_refused(capture_id, sample_scene_copies,
+                                                        capture_factory):
+    scenes = sample_scene_copies(["mouse_click"])
+    meta = json.loads((scenes / "mouse_click/camera.json").read_text())
+    (scenes / "mouse_click/camera.json").write_text(json.dumps(dict(meta,
+                                                                    capture_id=capture_id)))
+    entry = scan_scenes(scenes)[0]
+    if capture_id:  # "" falls back to the folder's name, which is safe
+        assert entry.error and "capture_id" in entry.error
+    cap = capture_factory()
+    with pytest.raises(InputError, match="capture_id"):
+        RGBDCapture(cap.color, cap.depth_m, cap.intrinsics, capture_id=capture_id or "/")
+
+
+def test_importers_make_safe_ids(tmp_path):
+    import numpy as np
+
+    from gaafdex_core.capture import import_capture
+
+    src = tmp_path / "my scan [1].npz"
+    np.savez(src, image=np.zeros((4, 4, 3), np.uint8), depth=np.ones((4, 4), np.float32),
+             K=np.array([[5.0, 0, 2], [0, 5.0, 2], [0, 0, 1]]))
+    assert import_capture(src).capture_id == "my_scan__1_"
+
+
+def bad_nan_pose(rec):
+    rec["grasp"]["T_world_hand"][0][3] = math.nan
+
+
+def bad_gesture(rec):
+    rec["grasp"]["gesture_id"] = 99
+
+
+def bad_joints(rec):
+    rec["proposed"]["joints"] = {}
+
+
+def bad_pixel(rec):
+    rec["grasp"]["contact_pixel"] = "12, 40"
+
+
+def bad_revision(rec):
+    rec["revision"] = "3"
+
+
+def bad_heatmap_path(rec):
+    rec["heatmap_path"] = "/etc/passwd"
+
+
+def bad_traversal_heatmap(rec):
+    rec["heatmap_path"] = "heatmaps/../../../outside.png"
+
+
+def bad_record_id(rec):
+    rec["record_id"] = "../elsewhere__press"
+
+
+def bad_seconds(rec):
+    rec["seconds_spent"] = -1
+
+
+@pytest.mark.parametrize("spoil, field", [
+    (bad_nan_pose, "grasp.T_world_hand"), (bad_gesture, "grasp.gesture_id"),
+    (bad_joints, "proposed.joint"), (bad_pixel, "grasp.contact_pixel"),
+    (bad_revision, "revision"), (bad_heatmap_path, "heatmap_path"),
+    (bad_traversal_heatmap, "heatmap_path"), (bad_record_id, "record_id"),
+    (bad_seconds, "seconds_spent")], ids=lambda x: getattr(x, "__name__", x))
+def test_record_fields_are_checked_when_read(spoil, field, tmp_path, record_factory):
+    store = ReviewStore(tmp_path)
+    rec = store.save(record_factory("press", "accepted"), expected_revision=0)
+    obj = json.loads(json.dumps(rec.to_json()))
+    spoil(obj)
+    store.path(rec.record_id).write_text(json.dumps(obj, allow_nan=True))
+    with pytest.raises(InputError, match=f"field '{field}"):
+        store.load(rec.record_id)
+    assert export(store)["parquet"].exists()  # the export goes on without it
+    assert rec.record_id in store.unreadable
+
+
+def test_undo_history_is_bounded(sample_scene_copies, tmp_path):
+    s = ReviewSession(scan_scenes(sample_scene_copies(["mouse_click"])),
+                      ReviewStore(tmp_path / "rev"), PredictionCache(FakePredictor()))
+    s.open_scene(0, "click")
+    for k in range(UNDO_STEPS + 20):
+        s.set_joint("R_index_proximal_joint", 0.2 + 0.001 * k)
+    undone = 0
+    while s.undo():
+        undone += 1
+    assert undone == UNDO_STEPS
+
+
+def png_header_only(width: int, height: int) -> bytes:
+    """A tiny PNG file whose header claims ``width`` × ``height`` (a decompression bomb's)."""
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, body: bytes) -> bytes:
+        return (struct.pack(">I", len(body)) + kind + body
+                + struct.pack(">I", zlib.crc32(kind + body)))
+
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0)
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(b""))
+            + chunk(b"IEND", b""))
+
+
+def test_a_decompression_bomb_is_refused_from_its_header(sample_scene_copies, tmp_path):
+    import cv2
+    import numpy as np
+
+    from gaafdex_core.capture import load_capture_folder
+    from gaafdex_core.io import header_size, read_color
+
+    bomb = tmp_path / "bomb.png"
+    bomb.write_bytes(png_header_only(30_000, 30_000))
+    assert bomb.stat().st_size < 100
+    with pytest.raises(InputError, match=r"bomb.png: field 'color': expected an image of at "
+                       r"most 100,000,000 pixels.*30000×30000"):
+        read_color(bomb)
+    _, jpg = cv2.imencode(".jpg", np.zeros((37, 53, 3), np.uint8))
+    assert header_size(jpg.tobytes()) == (53, 37)
+    scene = sample_scene_copies(["mouse_click"]) / "mouse_click"
+    (scene / "color.png").write_bytes(png_header_only(6_000, 4_000))  # under the limit
+    with pytest.raises(InputError, match=r"color.png: field 'color': expected the capture's "
+                       r"size 640×480 \(W×H\), got '6000×4000'"):
+        load_capture_folder(scene)  # refused before decoding 24 million pixels
+
+
+def test_concurrent_exports_and_a_reader_never_see_a_torn_file(tmp_path, record_factory):
+    import threading
+
+    import pyarrow.parquet as pq
+
+    store = ReviewStore(tmp_path)
+    for task in ("press", "hold", "click"):
+        store.save(record_factory(task, "accepted"), expected_revision=0)
+    export(store)
+    errors: list[BaseException] = []
+
+    def exporter() -> None:
+        try:
+            for _ in range(15):
+                export(ReviewStore(tmp_path))
+        except BaseException as err:
+            errors.append(err)
+
+    def reader() -> None:
+        try:
+            for _ in range(60):
+                assert pq.read_table(tmp_path / "export/corrections.parquet").num_rows == 3
+        except BaseException as err:
+            errors.append(err)
+
+    threads = [threading.Thread(target=f) for f in (exporter, exporter, exporter, reader)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert errors == []
+    assert not [p for p in (tmp_path / "export").rglob(".*") if p.is_file()]  # no temp left
