@@ -8,6 +8,7 @@ hand URDF that lacks an Inspire joint falls back to the bundled hand with a mess
 from __future__ import annotations
 
 import argparse
+import asyncio
 import sys
 import threading
 import traceback
@@ -37,8 +38,9 @@ class ReviewApp:
                  host: str = "127.0.0.1", port: int = 8080,
                  max_points: int = DEFAULT_MAX_POINTS, operator: str = "operator",
                  predictor: ProposalModel | None = None, prefetch: bool = True,
-                 verbose: bool = True) -> None:
+                 allow_origins: Sequence[str] = (), verbose: bool = True) -> None:
         self.messages: list[str] = []
+        self.extra_origins = tuple(o.rstrip("/") for o in allow_origins)
         self.scenes = scan_scenes(Path(scenes))
         for entry in self.scenes:
             if entry.error:
@@ -96,7 +98,34 @@ class ReviewApp:
             self._warn(f"{err}; showing the bundled Inspire hand instead")
             return load_hand()
 
+    def allowed_origins(self) -> set[str]:
+        """The page origins whose websockets may connect: this server's own (by its host,
+        and by both loopback names on loopback) and ``--allow-origin``'s."""
+        host, port = self.server.get_host(), self.server.get_port()
+        hosts = {host, "127.0.0.1", "localhost", "[::1]"} if host in LOOPBACK else {host}
+        return {f"http://{h}:{port}" for h in hosts} | set(self.extra_origins)
+
+    def _origin(self, client: viser.ClientHandle) -> str | None:
+        """The Origin header of a client's websocket handshake (None: not a browser page).
+        viser 1.1.1 (pinned) keeps the connection, with its request, by client id."""
+        ws = self.server._websock_server
+        connection = ws._live_connections.get(client.client_id)
+        request = getattr(connection, "request", None)
+        return None if request is None else request.headers.get("Origin")
+
     def _connect(self, client: viser.ClientHandle) -> None:
+        origin = self._origin(client)
+        if origin is not None and origin not in self.allowed_origins():
+            # a page of another site: it gets no panel, and its connection is closed
+            print(f"gaafdex-review: refused a connection from the page origin {origin} "
+                  "(--allow-origin lets it in)", file=sys.stderr)
+            ws = self.server._websock_server
+            connection = ws._live_connections.get(client.client_id)
+            loop = ws._background_event_loop
+            if connection is not None and loop is not None:
+                asyncio.run_coroutine_threadsafe(
+                    connection.close(1008, "origin not allowed"), loop)
+            return
         self.views[client.client_id] = ClientView(self, client)
 
     def _prefetch(self) -> None:
@@ -137,6 +166,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--port", type=int, default=8080)
     p.add_argument("--allow-remote", action="store_true",
                    help="needed to bind a host other than loopback (viser has no login)")
+    p.add_argument("--allow-origin", action="append", default=[], metavar="URL",
+                   help="another page origin (scheme://host:port) whose browser tabs may "
+                   "connect; by default only this server's own pages can")
     p.add_argument("--max-points", type=int, default=DEFAULT_MAX_POINTS,
                    help="points drawn per cloud (the full cloud is kept for clicks)")
     p.add_argument("--operator", default="operator", help="name written into the records")
@@ -158,6 +190,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         app = ReviewApp(args.scenes, checkpoint=args.checkpoint, out=args.out,
                         hand_urdf=args.hand_urdf, host=args.host, port=args.port,
+                        allow_origins=args.allow_origin,
                         max_points=args.max_points, operator=args.operator)
     except InputError as err:
         print(f"gaafdex-review: error: {err}", file=sys.stderr)

@@ -216,3 +216,60 @@ def test_concurrent_exports_and_a_reader_never_see_a_torn_file(tmp_path, record_
         t.join()
     assert errors == []
     assert not [p for p in (tmp_path / "export").rglob(".*") if p.is_file()]  # no temp left
+
+
+def _handshake(url: str, origin: str | None) -> tuple[int | None, int]:
+    """Connect to the app's websocket as a page of ``origin`` would (viser's protocol): the
+    close code when the server closes it within 10 s (None: still open), and the bytes it
+    sent meanwhile."""
+    import asyncio
+
+    import msgspec
+    import viser
+    import websockets
+
+    received = 0
+
+    async def run() -> int | None:
+        nonlocal received
+        proto = websockets.Subprotocol(f"viser-v{viser.__version__}")
+        headers = {"Origin": origin} if origin else {}
+        async with websockets.connect(url.replace("http://", "ws://"), subprotocols=[proto],
+                                      additional_headers=headers, max_size=None) as ws:
+            await ws.send(msgspec.msgpack.encode({
+                "type": "ViewerCameraMessage", "wxyz": (1.0, 0.0, 0.0, 0.0),
+                "position": (0.0, 0.0, 1.0), "fov": 1.0, "near": 0.01, "far": 100.0,
+                "image_height": 800, "image_width": 1280, "look_at": (0.0, 0.0, 0.0),
+                "up_direction": (0.0, 0.0, 1.0)}))
+            try:
+                async with asyncio.timeout(10):
+                    while True:
+                        received += len(await ws.recv())
+            except TimeoutError:
+                return None
+            except websockets.ConnectionClosed as closed:
+                return closed.rcvd.code if closed.rcvd else -1
+
+    return asyncio.run(run()), received
+
+
+def test_a_page_of_another_origin_is_refused(sample_scene_copies, tmp_path):
+    import socket
+
+    from gaafdex_app.server import ReviewApp
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    app = ReviewApp(sample_scene_copies(["mouse_click"]), out=tmp_path / "rev", port=port,
+                    prefetch=False, verbose=False, predictor=FakePredictor(),
+                    allow_origins=["http://tools.lab.example:9000"])
+    try:
+        code, foreign = _handshake(app.url, "http://evil.example")
+        assert code == 1008 and app.views == {}
+        code, own = _handshake(app.url, f"http://localhost:{port}")  # its own page
+        assert code is None and own > 100_000 > 20 * foreign  # it got the panel and the scene
+        code, allowed = _handshake(app.url, "http://tools.lab.example:9000")
+        assert code is None and allowed > 100_000
+    finally:
+        app.stop()
