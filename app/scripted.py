@@ -16,8 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
+from gaafdex_app.predictions import PredictionCache
 from gaafdex_app.scenes import scan_scenes
-from gaafdex_app.session import PredictionCache, ReviewSession
+from gaafdex_app.session import ReviewSession
 from gaafdex_core.io import read_heatmap
 from gaafdex_core.records import ReviewStore
 from gaafdex_core.taxonomy import gesture_for

@@ -18,10 +18,11 @@ from typing import Any
 
 import viser
 
+from gaafdex_app.predictions import PredictionCache, ProposalModel
 from gaafdex_app.scenes import DEFAULT_MAX_POINTS, CaptureCache, review_pairs, scan_scenes
-from gaafdex_app.session import PredictionCache, ProposalModel
 from gaafdex_app.view import ClientView
 from gaafdex_core.assets import sample_scenes_dir
+from gaafdex_core.cli.common import OneLineParser
 from gaafdex_core.errors import InputError
 from gaafdex_core.hand import InspireHand, load_hand
 from gaafdex_core.records import ReviewStore, export
@@ -154,8 +155,15 @@ class ReviewApp:
         self.server.stop()
 
 
+def _port(text: str) -> int:
+    """An argparse type: a TCP port."""
+    if not text.isdigit() or not 0 <= int(text) <= 65535:
+        raise argparse.ArgumentTypeError(f"expected a port 0 … 65535, got {text!r}")
+    return int(text)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="gaafdex-review", description=(
+    p = OneLineParser(prog="gaafdex-review", description=(
         "Review GAAF-Dex grasp proposals over RGB-D captures in the browser."))
     p.add_argument("--scenes", default=str(SAMPLE_SCENES),
                    help="a folder of capture folders (default: the bundled sample scenes)")
@@ -163,7 +171,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="reviews", help="where records and exports go")
     p.add_argument("--hand-urdf", help="another URDF with the Inspire joint names")
     p.add_argument("--host", default="127.0.0.1")
-    p.add_argument("--port", type=int, default=8080)
+    p.add_argument("--port", type=_port, default=8080, help="0 … 65535 (0: any free one)")
     p.add_argument("--allow-remote", action="store_true",
                    help="needed to bind a host other than loopback (viser has no login)")
     p.add_argument("--allow-origin", action="append", default=[], metavar="URL",

@@ -1,23 +1,24 @@
 """The review session: one operator's state over a folder of captures (one browser tab), with
 every change saved at once as a correction record.
 
-A session opens a scene and a task, gets the model's proposal (from a bounded cache shared by
-every tab), and applies the operator's corrections through the library's own functions: the
-grasp at a pixel (:func:`~gaafdex_core.grasp.grasp_at_pixel`, for a new contact, gesture,
-finger or joint values) and the corrected heatmap. Accept / reject / skip finish a record;
+A session opens a scene and a task, gets the model's proposal (from the bounded cache of
+:mod:`gaafdex_app.predictions`, shared by every tab), and applies the operator's corrections
+through the library's own functions: the grasp at a pixel
+(:func:`~gaafdex_core.grasp.grasp_at_pixel`, for a new contact, gesture, finger or joint
+values) and the corrected heatmap. Accept / reject / skip finish a record;
 undo and reset go back. The app draws what this module holds.
 """
 
 from __future__ import annotations
 
-import threading
 import time
-from collections import OrderedDict, deque
+from collections import deque
 from dataclasses import dataclass, replace
-from typing import Literal, Protocol, cast
+from typing import Literal, cast
 
 import numpy as np
 
+from gaafdex_app.predictions import PredictionCache
 from gaafdex_app.scenes import CaptureCache, SceneCloud, SceneEntry, review_pairs
 from gaafdex_core.capture import RGBDCapture
 from gaafdex_core.errors import InputError
@@ -28,99 +29,8 @@ from gaafdex_core.io import read_heatmap
 from gaafdex_core.records import FINAL_STATUSES, CorrectionRecord, ReviewStore, record_id
 from gaafdex_core.taxonomy import check_task
 
-DEFAULT_CACHED_PROPOSALS = 64
 UNDO_STEPS = 100  # undo history per open record (steps share arrays: each is small)
 HeatmapSource = Literal["model", "corrected"]
-
-
-class ProposalModel(Protocol):
-    """What the session needs of a model (:class:`gaafdex_core.predict.Predictor` is one)."""
-
-    @property
-    def name(self) -> str: ...
-
-    @property
-    def version(self) -> str | None: ...
-
-    def predict(self, capture: RGBDCapture, task: str, *, hand: InspireHand | None = None
-                ) -> tuple[GraspProposal, dict[str, np.ndarray]]: ...
-
-
-class PredictionCache:
-    """Model proposals per (capture id, task), the ``capacity`` most recently used, shared by
-    every session of a server. ``model`` is None when there is none (``unavailable`` says
-    why)."""
-
-    def __init__(self, model: ProposalModel | None, *, hand: InspireHand | None = None,
-                 unavailable: str | None = None,
-                 capacity: int = DEFAULT_CACHED_PROPOSALS, loaded: bool = True) -> None:
-        self.model = model
-        self.hand = hand
-        self.unavailable = unavailable
-        self.capacity = capacity
-        self._loaded = threading.Event()
-        if loaded:
-            self._loaded.set()
-        self._cache: OrderedDict[tuple[str, str], tuple[GraspProposal, np.ndarray]] = \
-            OrderedDict()
-        self._cache_lock = threading.Lock()
-        self._inference_lock = threading.Lock()
-
-    def set_model(self, model: ProposalModel | None, *, unavailable: str | None = None
-                  ) -> None:
-        """The model, once loaded (``loaded=False`` at construction: loading elsewhere), or
-        None with the reason; whoever waits for it goes on."""
-        self.model, self.unavailable = model, unavailable
-        self._loaded.set()
-
-    def wait_loaded(self, timeout: float | None = None) -> bool:
-        """Wait until the model is loaded, or known to be unavailable."""
-        return self._loaded.wait(timeout)
-
-    @property
-    def model_name(self) -> str:
-        """The model's name for people."""
-        return self.model.name if self.model is not None else "no model"
-
-    @property
-    def checkpoint_version(self) -> str | None:
-        """The checkpoint's name and weights hash (None without a model)."""
-        return self.model.version if self.model is not None else None
-
-    def cached(self, capture_id: str, task: str) -> bool:
-        """Whether the proposal is in the cache."""
-        return (capture_id, task) in self._cache
-
-    def __len__(self) -> int:
-        return len(self._cache)
-
-    def _lookup(self, key: tuple[str, str]) -> tuple[GraspProposal, np.ndarray] | None:
-        with self._cache_lock:
-            hit = self._cache.get(key)
-            if hit is not None:
-                self._cache.move_to_end(key)
-            return hit
-
-    def get(self, capture: RGBDCapture, task: str) -> tuple[GraspProposal, np.ndarray]:
-        """The proposal and its fine heatmap (computed once while cached)."""
-        key = (capture.capture_id, task)
-        hit = self._lookup(key)  # a cached answer never waits for a running inference
-        if hit is not None:
-            return hit
-        self.wait_loaded()
-        with self._inference_lock:  # one inference at a time (the prefetch, other tabs)
-            hit = self._lookup(key)
-            if hit is not None:
-                return hit
-            if self.model is None:
-                raise InputError(None, "--checkpoint", "a model checkpoint",
-                                 self.unavailable or "none loaded")
-            proposal, maps = self.model.predict(capture, task, hand=self.hand)
-            with self._cache_lock:
-                self._cache[key] = (proposal, maps["fine"])
-                while len(self._cache) > self.capacity:
-                    self._cache.popitem(last=False)
-            return proposal, maps["fine"]
 
 
 @dataclass(frozen=True)

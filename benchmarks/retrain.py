@@ -19,8 +19,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from gaafdex_app.predictions import PredictionCache
 from gaafdex_app.scripted import scripted_review
-from gaafdex_app.session import PredictionCache
 from gaafdex_core.data.corrections import DEFAULT_HOLDOUT_EVERY
 from gaafdex_core.data.synth.dataset import SCENES, SYNTH_PAIRS, generate_dataset, generate_scenes
 from gaafdex_core.evaluate import evaluate, evaluate_corrections

@@ -194,8 +194,10 @@ def encode_image(image: np.ndarray, suffix: str = ".png", *, quality: int = 92) 
 def write_image(path: str | Path, image: np.ndarray, *, quality: int = 92) -> Path:
     """Write an image atomically: JPEG for ``.jpg``/``.jpeg`` (``quality``), PNG otherwise."""
     suffix = Path(path).suffix.lower()
-    return atomic_write_bytes(path, encode_image(
-        image, suffix if suffix in (".jpg", ".jpeg") else ".png", quality=quality))
+    if suffix not in (".png", ".jpg", ".jpeg"):
+        raise InputError(path, None, "an output file named .png, .jpg or .jpeg", suffix or
+                         "no suffix")
+    return atomic_write_bytes(path, encode_image(image, suffix, quality=quality))
 
 
 def heatmap_u8(heatmap: np.ndarray) -> np.ndarray:
@@ -225,3 +227,9 @@ def read_json(path: str | Path, *, field_name: str | None = None) -> Any:
         raise InputError(path, field_name, "an existing JSON file", "no such file") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise InputError(path, field_name, "valid JSON", str(err)) from None
+    except RecursionError:
+        raise InputError(path, field_name, "JSON nested less deeply",
+                         "more levels than Python can read") from None
+    except OSError as err:  # a folder, unreadable, …
+        raise InputError(path, field_name, "a readable JSON file", err.strerror or str(err)
+                         ) from None

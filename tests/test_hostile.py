@@ -8,8 +8,9 @@ import math
 import pytest
 from fakes import FakePredictor
 
+from gaafdex_app.predictions import PredictionCache
 from gaafdex_app.scenes import scan_scenes
-from gaafdex_app.session import UNDO_STEPS, PredictionCache, ReviewSession
+from gaafdex_app.session import UNDO_STEPS, ReviewSession
 from gaafdex_core.capture import RGBDCapture
 from gaafdex_core.errors import InputError
 from gaafdex_core.records import ReviewStore, export
@@ -273,3 +274,107 @@ def test_a_page_of_another_origin_is_refused(sample_scene_copies, tmp_path):
         assert code is None and allowed > 100_000
     finally:
         app.stop()
+
+
+def _capture(tmp_path):
+    """A small capture folder and a heatmap PNG for the command-line cases."""
+    import cv2
+    import numpy as np
+    from conftest import make_capture
+
+    from gaafdex_core.capture import save_capture
+
+    folder = save_capture(make_capture(160, 120, depth=0.6, tool="drill"), tmp_path / "cap")
+    heat = np.zeros((120, 160), np.uint8)
+    heat[55:65, 75:85] = 255
+    cv2.imwrite(str(tmp_path / "heat.png"), heat)
+    return folder, tmp_path / "heat.png"
+
+
+def _set_camera(folder, text: str) -> None:
+    (folder / "camera.json").write_text(text)
+
+
+def case_top_n_zero(folder, heat, tmp):
+    return ["propose", folder, "--task", "press", "--heatmap", heat, "--top-n", "0"], "--top-n"
+
+
+def case_device_toaster(folder, heat, tmp):
+    return ["predict", folder, "--task", "press", "--device", "toaster"], "--device"
+
+
+def case_camera_json_a_folder(folder, heat, tmp):
+    (folder / "camera.json").unlink()
+    (folder / "camera.json").mkdir()
+    return ["capture", "info", folder], "camera.json"
+
+
+def case_camera_json_nested_deep(folder, heat, tmp):
+    _set_camera(folder, "[" * 100_000 + "]" * 100_000)
+    return ["capture", "info", folder], "nested"
+
+
+def case_a_400_digit_integer(folder, heat, tmp):
+    meta = json.loads((folder / "camera.json").read_text())
+    _set_camera(folder, json.dumps(meta).replace('"fx": 60.0', '"fx": ' + "9" * 400))
+    return ["capture", "info", folder], "field 'fx'"
+
+
+def case_a_tiny_focal_length(folder, heat, tmp):
+    meta = json.loads((folder / "camera.json").read_text())
+    _set_camera(folder, json.dumps(dict(meta, fx=1e-300)))
+    return ["capture", "info", folder], "field 'fx': expected a focal length"
+
+
+def case_render_to_gif(folder, heat, tmp):
+    return (["propose", folder, "--task", "press", "--heatmap", heat, "--render",
+             tmp / "x.gif"], "x.gif")
+
+
+def case_out_is_a_folder(folder, heat, tmp):
+    (tmp / "a_folder").mkdir()
+    return (["propose", folder, "--task", "press", "--heatmap", heat, "--out",
+             tmp / "a_folder"], "a_folder")
+
+
+def case_out_in_a_read_only_folder(folder, heat, tmp):
+    import os
+
+    ro = tmp / "ro"
+    ro.mkdir()
+    os.chmod(ro, 0o555)
+    if os.access(ro, os.W_OK):  # root writes anywhere: make the target's folder a file
+        (tmp / "file").write_text("x")
+        return (["propose", folder, "--task", "press", "--heatmap", heat, "--out",
+                 tmp / "file" / "p.json"], "file")
+    return (["propose", folder, "--task", "press", "--heatmap", heat, "--out",
+             ro / "p.json"], "ro")
+
+
+CLI_CASES = [case_top_n_zero, case_device_toaster, case_camera_json_a_folder,
+             case_camera_json_nested_deep, case_a_400_digit_integer, case_a_tiny_focal_length,
+             case_render_to_gif, case_out_is_a_folder, case_out_in_a_read_only_folder]
+
+
+@pytest.mark.parametrize("case", CLI_CASES, ids=lambda c: c.__name__[5:])
+def test_bad_input_is_one_line_and_exit_2(case, tmp_path, capsys):
+    from gaafdex_core.cli import main
+
+    folder, heat = _capture(tmp_path)
+    args, needle = case(folder, heat, tmp_path)
+    try:
+        code = main([str(a) for a in args])
+    except SystemExit as stop:  # argparse's usage errors
+        code = stop.code
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1, err
+    assert needle in err[0] and err[0].startswith("gaafdex")
+
+
+def test_the_review_command_refuses_a_port_out_of_range(capsys):
+    from gaafdex_app.server import main
+
+    with pytest.raises(SystemExit) as stop:
+        main(["--port", "70000"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert stop.value.code == 2 and len(err) == 1 and "70000" in err[0]

@@ -17,7 +17,12 @@ def number_field(obj: dict, key: str, source: Path, *, positive: bool = False) -
     if key not in obj:
         raise InputError(source, key, "a number", "the field is missing")
     value = obj[key]
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+    try:
+        finite = not isinstance(value, bool) and isinstance(value, int | float) and \
+            math.isfinite(value)
+    except OverflowError:  # an integer of hundreds of digits
+        finite = False
+    if not finite:
         raise InputError(source, key, "a finite number", value)
     if positive and value <= 0:
         raise InputError(source, key, "a positive number", value)

@@ -72,8 +72,8 @@ class CameraIntrinsics:
                 raise InputError(None, name, "a positive integer", value)
         for name in ("fx", "fy"):
             value = getattr(self, name)
-            if not math.isfinite(value) or value <= 0:
-                raise InputError(None, name, "a positive finite number", value)
+            if not math.isfinite(value) or not 1.0 <= value <= 1e6:
+                raise InputError(None, name, "a focal length of 1 … 1,000,000 pixels", value)
         for name in ("cx", "cy"):
             if not math.isfinite(getattr(self, name)):
                 raise InputError(None, name, "a finite number", getattr(self, name))

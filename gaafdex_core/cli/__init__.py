@@ -12,13 +12,14 @@ import sys
 from collections.abc import Sequence
 
 from gaafdex_core.cli import data, grasp, model
+from gaafdex_core.cli.common import OneLineParser
 from gaafdex_core.errors import InputError
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``gaafdex`` and its subcommands."""
-    p = argparse.ArgumentParser(prog="gaafdex", description=(__doc__ or "").splitlines()[0])
-    sub = p.add_subparsers(dest="command", required=True)
+    p = OneLineParser(prog="gaafdex", description=(__doc__ or "").splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
     for module in (data, grasp, model):
         module.add_parsers(sub)
     return p
@@ -31,4 +32,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except InputError as err:
         print(f"gaafdex: error: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:  # writing an output (read-only folder, disk full, a folder …)
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"gaafdex: error: {where}{err.strerror or err}", file=sys.stderr)
         return 2

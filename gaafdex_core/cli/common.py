@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 from collections.abc import Sequence
+from typing import NoReturn
 
 from gaafdex_core.errors import InputError
 
@@ -11,6 +13,32 @@ from gaafdex_core.errors import InputError
 def print_json(obj: object) -> None:
     """Print ``obj`` as indented JSON."""
     print(json.dumps(obj, indent=2))
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one stderr line (and exit code 2), like
+    every other expected failure of the command."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def positive_int(text: str) -> int:
+    """An argparse type: an integer ≥ 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer ≥ 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer ≥ 1, got {value}")
+    return value
+
+
+def device(text: str) -> str:
+    """An argparse type: ``cpu`` or ``cuda`` / ``cuda:N``."""
+    if text == "cpu" or text == "cuda" or (text.startswith("cuda:") and text[5:].isdigit()):
+        return text
+    raise argparse.ArgumentTypeError(f"expected cpu, cuda or cuda:N, got {text!r}")
 
 
 def parse_joints(items: Sequence[str]) -> dict[str, float]:

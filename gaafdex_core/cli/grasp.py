@@ -7,7 +7,7 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from gaafdex_core.cli.common import parse_joints, print_json
+from gaafdex_core.cli.common import device, parse_joints, positive_int, print_json
 from gaafdex_core.errors import InputError
 
 if TYPE_CHECKING:
@@ -169,7 +169,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     pr.add_argument("--task", required=True)
     pr.add_argument("--checkpoint", help="default: the demo checkpoint")
     pr.add_argument("--backbone-weights", help="for a checkpoint trained on dino_vits16")
-    pr.add_argument("--device", default="cpu")
+    pr.add_argument("--device", default="cpu", type=device, help="cpu | cuda | cuda:N")
     pr.add_argument("--out", help="also write the proposal JSON here")
     pr.add_argument("--heatmap-out", metavar="FILE.png", help="write the fine heatmap")
     pr.add_argument("--render", metavar="FILE.png",
@@ -183,7 +183,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     pro.add_argument("--heatmap", required=True, help="grayscale PNG at the capture's size")
     pro.add_argument("--gesture", help="gesture id (default: the published one for the tool)")
     pro.add_argument("--finger", help="functional finger (default: the gesture's)")
-    pro.add_argument("--top-n", type=int, default=50, help="brightest pixels used (default 50)")
+    pro.add_argument("--top-n", type=positive_int, default=50,
+                     help="brightest pixels used (default 50)")
     pro.add_argument("--hand-urdf", help="another URDF with the Inspire joint names")
     pro.add_argument("--out", help="also write the proposal JSON here")
     pro.add_argument("--render", metavar="FILE.png",

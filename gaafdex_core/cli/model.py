@@ -7,6 +7,7 @@ import argparse
 from dataclasses import MISSING, fields
 from pathlib import Path
 
+from gaafdex_core.cli.common import device
 from gaafdex_core.data.corrections import DEFAULT_HOLDOUT_EVERY
 from gaafdex_core.errors import InputError
 from gaafdex_core.io import write_json
@@ -87,7 +88,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     ev.add_argument("--holdout-every", type=int, default=DEFAULT_HOLDOUT_EVERY)
     ev.add_argument("--part", default="held-out", help="held-out | train | all")
     ev.add_argument("--checkpoint", help="default: the demo checkpoint")
-    ev.add_argument("--device", default="cpu")
+    ev.add_argument("--device", default="cpu", type=device, help="cpu | cuda | cuda:N")
     ev.add_argument("--json", metavar="FILE", help="also write the result as JSON")
     ev.add_argument("--grid", metavar="FILE.png", help="write a grid of heatmap overlays")
     ev.add_argument("--quiet", action="store_true")

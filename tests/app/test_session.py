@@ -10,8 +10,9 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from gaafdex_app.predictions import PredictionCache
 from gaafdex_app.scenes import SceneCloud, scan_scenes
-from gaafdex_app.session import PredictionCache, ReviewSession
+from gaafdex_app.session import ReviewSession
 from gaafdex_core.capture import load_capture_folder
 from gaafdex_core.errors import InputError
 from gaafdex_core.records import ConflictError, ReviewStore, export, record_id

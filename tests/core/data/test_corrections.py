@@ -10,8 +10,9 @@ import pyarrow.parquet as pq
 import pytest
 from fakes import FakePredictor
 
+from gaafdex_app.predictions import PredictionCache
 from gaafdex_app.scenes import SceneCloud, scan_scenes
-from gaafdex_app.session import PredictionCache, ReviewSession
+from gaafdex_app.session import ReviewSession
 from gaafdex_core.assets import sample_scenes_dir
 from gaafdex_core.cli import main
 from gaafdex_core.data.corrections import CorrectionSet
