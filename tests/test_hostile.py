@@ -351,9 +351,110 @@ def case_out_in_a_read_only_folder(folder, heat, tmp):
              ro / "p.json"], "ro")
 
 
+def test_the_review_command_refuses_a_port_out_of_range(capsys):
+    from gaafdex_app.server import main
+
+    with pytest.raises(SystemExit) as stop:
+        main(["--port", "70000"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert stop.value.code == 2 and len(err) == 1 and "70000" in err[0]
+
+
+def case_realsense_without_depth(folder, heat, tmp):
+    src = tmp / "rs"
+    (src / "color").mkdir(parents=True)
+    (src / "camera_intrinsic.json").write_text(json.dumps(
+        {"width": 4, "height": 4, "intrinsic_matrix": [5, 0, 0, 0, 5, 0, 2, 2, 1]}))
+    return ["capture", "import", src, "--out", tmp / "o"], "depth/"
+
+
+def case_tum_line_without_a_file(folder, heat, tmp):
+    src = tmp / "tum"
+    src.mkdir()
+    (src / "rgb.txt").write_text("1.0\n")
+    (src / "depth.txt").write_text("1.0 depth/1.png\n")
+    return ["capture", "import", src, "--out", tmp / "o"], "rgb.txt: field 'line 1'"
+
+
+def case_tum_not_utf8(folder, heat, tmp):
+    src = tmp / "tum"
+    src.mkdir()
+    (src / "rgb.txt").write_bytes(b"\xff\xfe\x00garbage")
+    (src / "depth.txt").write_text("1.0 depth/1.png\n")
+    return ["capture", "import", src, "--out", tmp / "o"], "rgb.txt"
+
+
+def case_graspnet_meta_as_text(folder, heat, tmp):
+    (folder / "meta.mat").write_text("not a mat file")
+    (folder / "camera.json").unlink()
+    return ["capture", "import", folder, "--out", tmp / "o"], "meta.mat"
+
+
+def case_npz_corrupt_zip(folder, heat, tmp):
+    (tmp / "x.npz").write_bytes(b"PK\x03\x04 broken")
+    return ["capture", "import", tmp / "x.npz", "--out", tmp / "o"], "x.npz"
+
+
+def case_npz_0d_depth(folder, heat, tmp):
+    import numpy as np
+
+    np.savez(tmp / "x.npz", image=np.zeros((4, 4, 3), np.uint8), depth=np.float32(1.0),
+             K=np.array([[5.0, 0, 2], [0, 5.0, 2], [0, 0, 1]]))
+    return ["capture", "import", tmp / "x.npz", "--out", tmp / "o"], "field 'depth'"
+
+
+def case_npz_colours_over_255(folder, heat, tmp):
+    import numpy as np
+
+    np.savez(tmp / "x.npz", image=np.full((4, 4, 3), 300.0), depth=np.ones((4, 4), np.float32),
+             K=np.array([[5.0, 0, 2], [0, 5.0, 2], [0, 0, 1]]))
+    return ["capture", "import", tmp / "x.npz", "--out", tmp / "o"], "field 'image'"
+
+
+def _checkpoint_with(tmp, **changes):
+    from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT
+
+    meta = json.loads(DEMO_CHECKPOINT.with_suffix(".json").read_text())
+    for key, value in changes.items():
+        if key == "width":
+            meta["heads"]["width"] = value
+        else:
+            meta[key] = value
+    (tmp / "ck.json").write_text(json.dumps(meta))
+    (tmp / "ck.safetensors").write_bytes(DEMO_CHECKPOINT.with_suffix(".safetensors")
+                                         .read_bytes())
+    return tmp / "ck"
+
+
+def case_checkpoint_image_size_text(folder, heat, tmp):
+    return (["predict", folder, "--task", "press", "--checkpoint",
+             _checkpoint_with(tmp, image_size="abc")], "field 'image_size'")
+
+
+def case_checkpoint_image_size_huge(folder, heat, tmp):
+    return (["predict", folder, "--task", "press", "--checkpoint",
+             _checkpoint_with(tmp, image_size=20000)], "field 'image_size'")
+
+
+def case_checkpoint_heads_too_wide(folder, heat, tmp):
+    return (["predict", folder, "--task", "press", "--checkpoint",
+             _checkpoint_with(tmp, width=200000)], "field 'heads.width'")
+
+
+def case_backbone_weights_not_onnx(folder, heat, tmp):
+    (tmp / "w.onnx").write_bytes(b"\x00\x01 not onnx at all" * 10)
+    return (["predict", folder, "--task", "press", "--backbone-weights", tmp / "w.onnx"],
+            "w.onnx")
+
+
 CLI_CASES = [case_top_n_zero, case_device_toaster, case_camera_json_a_folder,
              case_camera_json_nested_deep, case_a_400_digit_integer, case_a_tiny_focal_length,
-             case_render_to_gif, case_out_is_a_folder, case_out_in_a_read_only_folder]
+             case_render_to_gif, case_out_is_a_folder, case_out_in_a_read_only_folder,
+             case_realsense_without_depth, case_tum_line_without_a_file, case_tum_not_utf8,
+             case_graspnet_meta_as_text, case_npz_corrupt_zip, case_npz_0d_depth,
+             case_npz_colours_over_255, case_checkpoint_image_size_text,
+             case_checkpoint_image_size_huge, case_checkpoint_heads_too_wide,
+             case_backbone_weights_not_onnx]
 
 
 @pytest.mark.parametrize("case", CLI_CASES, ids=lambda c: c.__name__[5:])
@@ -369,12 +470,3 @@ def test_bad_input_is_one_line_and_exit_2(case, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1, err
     assert needle in err[0] and err[0].startswith("gaafdex")
-
-
-def test_the_review_command_refuses_a_port_out_of_range(capsys):
-    from gaafdex_app.server import main
-
-    with pytest.raises(SystemExit) as stop:
-        main(["--port", "70000"])
-    err = capsys.readouterr().err.strip().splitlines()
-    assert stop.value.code == 2 and len(err) == 1 and "70000" in err[0]

@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import zipfile
 from pathlib import Path
 from typing import Literal
 
@@ -44,8 +45,9 @@ def _import_graspnet(folder: Path) -> RGBDCapture:
     meta_path = folder / "meta.mat"
     try:
         meta = scipy.io.loadmat(str(meta_path))
-    except (ValueError, OSError, TypeError) as err:
-        raise InputError(meta_path, None, "a MATLAB v5 .mat file", str(err)) from None
+    except Exception as err:  # scipy raises many kinds for a file that is not a .mat
+        raise InputError(meta_path, None, "a MATLAB v5 .mat file",
+                         f"{type(err).__name__}: {err}") from None
     for key in ("intrinsic_matrix", "factor_depth"):
         if key not in meta:
             raise InputError(meta_path, key, "a variable in the .mat file", "it is missing")
@@ -77,6 +79,10 @@ def _import_realsense_recorder(folder: Path, frame: int) -> RGBDCapture:
     depth_scale = DEFAULT_DEPTH_SCALE
     if "depth_scale" in meta:
         depth_scale = number_field(meta, "depth_scale", intr_path, positive=True)
+    for sub in ("color", "depth"):
+        if not (folder / sub).is_dir():
+            raise InputError(folder, f"{sub}/", "a folder of frames (Open3D's recorder layout)",
+                             "no such folder")
     colors = sorted(p for p in (folder / "color").iterdir() if p.suffix.lower() in
                     (".jpg", ".jpeg", ".png"))
     depths = sorted(p for p in (folder / "depth").iterdir() if p.suffix.lower() == ".png")
@@ -101,15 +107,20 @@ def _read_tum_list(path: Path) -> list[tuple[float, list[str]]]:
         lines = path.read_text().splitlines()
     except FileNotFoundError:
         raise InputError(path, None, "an existing TUM list file", "no such file") from None
+    except UnicodeDecodeError as err:
+        raise InputError(path, None, "a text (UTF-8) TUM list file", str(err)) from None
     for lineno, line in enumerate(lines, 1):
         line = line.strip()
         if not line or line.startswith("#"):
             continue
         parts = line.split()
         try:
-            rows.append((float(parts[0]), parts[1:]))
+            stamp = float(parts[0])
         except ValueError:
             raise InputError(path, f"line {lineno}", "a timestamp then values", line) from None
+        if len(parts) < 2:
+            raise InputError(path, f"line {lineno}", "a timestamp then values", line)
+        rows.append((stamp, parts[1:]))
     return rows
 
 
@@ -169,7 +180,7 @@ _NPZ_K_KEYS = ("intrinsics_matrix", "K", "intrinsics", "camera_matrix")
 def _import_npz(path: Path) -> RGBDCapture:
     try:
         data = np.load(path, allow_pickle=False)
-    except (ValueError, OSError, EOFError) as err:
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as err:
         raise InputError(path, None, "a NumPy .npz archive (no pickled objects)",
                          str(err)) from None
     with data:
@@ -194,16 +205,22 @@ def _import_npz(path: Path) -> RGBDCapture:
     if color.ndim != 3 or color.shape[2] not in (3, 4):
         raise InputError(path, "image", "an H×W×3 RGB image", f"shape {color.shape}")
     if color.dtype != np.uint8:
-        if np.issubdtype(color.dtype, np.floating) and np.nanmax(color) <= 1.0:
-            color = np.round(np.clip(color, 0, 1) * 255)
-        color = color.astype(np.uint8)
+        if not np.issubdtype(color.dtype, np.number):
+            raise InputError(path, "image", "numbers", str(color.dtype))
+        finite = color[np.isfinite(color)] if np.issubdtype(color.dtype, np.floating) else color
+        top = float(finite.max()) if finite.size else 0.0
+        if np.issubdtype(color.dtype, np.floating) and top <= 1.0:
+            color = np.round(np.clip(np.nan_to_num(color), 0, 1) * 255)
+        elif top > 255 or (finite.size and float(finite.min()) < 0):
+            raise InputError(path, "image", "colour values 0…255 (or 0…1 as floats)",
+                             f"{float(finite.min()):g}…{top:g}")
+        color = np.nan_to_num(color).astype(np.uint8)
     color = np.ascontiguousarray(color[:, :, :3])
     if depth.ndim == 3 and depth.shape[2] == 1:
         depth = depth[:, :, 0]
-    if depth.shape != color.shape[:2]:
-        raise InputError(path, "depth", f"the colour image's size {color.shape[1]}×"
-                         f"{color.shape[0]} (W×H)",
-                         f"{depth.shape[1] if depth.ndim > 1 else '?'}×{depth.shape[0]}")
+    if depth.ndim != 2 or depth.shape != color.shape[:2]:
+        raise InputError(path, "depth", f"an H×W depth map of the colour image's size "
+                         f"{color.shape[1]}×{color.shape[0]} (W×H)", f"shape {depth.shape}")
     if np.issubdtype(depth.dtype, np.integer):
         if depth_scale is None:
             raise InputError(path, "depth_scale", "a depth_scale entry for integer depth",

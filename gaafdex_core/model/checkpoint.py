@@ -133,6 +133,14 @@ def load_checkpoint(path: str | Path, *, device: str = "cpu") -> Checkpoint:
     for key in ("backbone", "image_size"):
         if key not in meta:
             raise InputError(json_path, key, "a value", "the field is missing")
+    size = meta["image_size"]
+    if isinstance(size, bool) or not isinstance(size, int) or not 14 <= size <= 2048:
+        raise InputError(json_path, "image_size", "an input side of 14 … 2048 pixels", size)
+    for key, (lo, hi) in (("dim", (1, 4096)), ("width", (1, 4096)), ("num_tasks", (1, 64)),
+                          ("num_gestures", (1, 64))):
+        value = getattr(config, key)
+        if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+            raise InputError(json_path, f"heads.{key}", f"an integer {lo} … {hi}", value)
     try:
         tensors = load_file(str(tensor_path))
     except (SafetensorError, OSError, RuntimeError, ValueError) as err:
