@@ -228,6 +228,31 @@ def memory_over_switches(app: ReviewApp, switches: int) -> None:
           f"by switch {rows[-1][0]}")
 
 
+def memory_over_edits(app: ReviewApp, edits: int) -> None:
+    """Resident memory while one tab moves a joint slider ``edits`` times on one record
+    (each a saved revision and an undo step)."""
+    counter, view = connect(app)
+    me = psutil.Process()
+    slider = view.panel.sliders["R_index_proximal_joint"]
+    lo, hi = app.hand.limits("R_index_proximal_joint")
+    rows = []
+    t0 = time.perf_counter()
+    for k in range(1, edits + 1):
+        slider.value = lo + (hi - lo) * (0.2 + 0.6 * (k % 97) / 97)  # the panel's callback
+        if k in (1, 10, 100, 250, 500, 750, edits):
+            rows.append((k, me.memory_info().rss / 2**20))
+    seconds = time.perf_counter() - t0
+    counter.stop()
+    print(f"\nmemory over {edits} slider edits on one record ({seconds:.0f} s; the record "
+          f"is at revision {view.session.revision})\n")
+    print("| edits | resident MB |")
+    print("| --- | --- |")
+    for k, rss in rows:
+        print(f"| {k} | {rss:.0f} |")
+    print(f"\nfrom edit {rows[1][0]} to {rows[-1][0]}: {rows[-1][1] - rows[1][1]:+.0f} MB "
+          "(target ± 50)")
+
+
 @contextlib.contextmanager
 def serving(scenes: Path, out: Path) -> Iterator[ReviewApp]:
     """A review server in this process (the demo model, no prefetch), stopped after."""
@@ -243,11 +268,15 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=10)
     ap.add_argument("--sizes", type=int, nargs="*", default=[10, 1_000, 10_000])
     ap.add_argument("--switches", type=int, default=200)
+    ap.add_argument("--slider-edits", type=int, default=1000)
     args = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="gaafdex_app_bench_"))
     try:
         with serving(SAMPLE_SCENES, work / "rev") as app:
             switch_table(app, args.repeat)
+        if args.slider_edits:
+            with serving(SAMPLE_SCENES, work / "rev_edits") as app:
+                memory_over_edits(app, args.slider_edits)
         folders = {n: linked_folder(work, n) for n in args.sizes}
         print("\nstart-up (`gaafdex-review --scenes DIR`, a new process, the demo model; a "
               "browser-like client connects once the page is served)\n")

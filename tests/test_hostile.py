@@ -470,3 +470,36 @@ def test_bad_input_is_one_line_and_exit_2(case, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1, err
     assert needle in err[0] and err[0].startswith("gaafdex")
+
+
+def test_an_import_swaps_the_whole_folder_in_when_complete(tmp_path, capture_factory,
+                                                          monkeypatch):
+    import cv2
+    import numpy as np
+
+    from gaafdex_core import io
+    from gaafdex_core.capture import load_capture_folder, save_capture
+
+    old = capture_factory(capture_id="cap", seed=1)
+    folder = save_capture(old, tmp_path / "cap")
+    (folder / "gt_press.png").write_bytes(b"a file of the previous capture")
+    new = capture_factory(capture_id="cap", seed=2, depth=0.8)
+    real = io.atomic_write_bytes
+    calls = []
+
+    def dies_on_the_depth(path, data):
+        calls.append(path)
+        if len(calls) == 2:  # after the colour image, before the depth and camera.json
+            raise OSError(28, "No space left on device", str(path))
+        return real(path, data)
+
+    monkeypatch.setattr("gaafdex_core.io.atomic_write_bytes", dies_on_the_depth)
+    with pytest.raises(OSError, match="No space left"):
+        save_capture(new, tmp_path / "cap")
+    monkeypatch.undo()
+    kept = load_capture_folder(folder)  # the previous capture, whole
+    assert np.array_equal(kept.color, old.color) and np.allclose(kept.depth_m, 0.5)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cap"]  # no half-written folder
+    save_capture(new, tmp_path / "cap")
+    assert not (folder / "gt_press.png").exists()  # nothing stale of the previous one
+    assert np.array_equal(cv2.imread(str(folder / "color.png"))[:, :, ::-1], new.color)

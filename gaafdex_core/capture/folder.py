@@ -6,6 +6,8 @@ needs); :func:`load_capture_folder` also decodes the images.
 
 from __future__ import annotations
 
+import os
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -106,9 +108,44 @@ def load_capture_folder(folder: str | Path, meta: CaptureMeta | None = None) -> 
 
 def save_capture(capture: RGBDCapture, folder: str | Path, *,
                  depth_scale: float = DEFAULT_DEPTH_SCALE) -> Path:
-    """Write ``capture`` as a capture folder (colour PNG, 16-bit depth PNG, camera.json)."""
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
+    """Write ``capture`` as a capture folder (colour PNG, 16-bit depth PNG, camera.json).
+
+    The folder is written beside its place and swapped in whole when complete: an
+    interrupted save leaves the previous folder as it was, and no file of a previous capture
+    is left in the new one.
+    """
+    final = Path(folder)
+    if final.exists() and not final.is_dir():
+        raise InputError(final, None, "a capture folder to write", "an existing file")
+    final.parent.mkdir(parents=True, exist_ok=True)
+    folder = _folder_beside(final, "new")
+    try:
+        _write_capture(capture, folder, depth_scale)
+        if final.exists():
+            old = _folder_beside(final, "old")
+            os.replace(final, old / final.name)
+            os.replace(folder, final)
+            shutil.rmtree(old)
+        else:
+            os.replace(folder, final)
+    except BaseException:
+        shutil.rmtree(folder, ignore_errors=True)
+        raise
+    return final
+
+
+def _folder_beside(final: Path, tag: str) -> Path:
+    """A new, empty, hidden folder next to ``final`` (made with the usual permissions)."""
+    while True:
+        path = final.parent / f".{final.name}.{tag}.{os.urandom(4).hex()}"
+        try:
+            path.mkdir()
+            return path
+        except FileExistsError:
+            continue
+
+
+def _write_capture(capture: RGBDCapture, folder: Path, depth_scale: float) -> None:
     scaled = np.nan_to_num(capture.depth_m, nan=0.0) * depth_scale
     depth_u16 = np.where((scaled > 0.5) & (scaled < 65535.5), np.round(scaled), 0).astype(
         np.uint16)
@@ -127,4 +164,3 @@ def save_capture(capture: RGBDCapture, folder: str | Path, *,
     if capture.tasks:
         meta["tasks"] = list(capture.tasks)
     write_json(folder / CAMERA_JSON, meta)
-    return folder
