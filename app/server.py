@@ -9,12 +9,15 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import hmac
+import secrets
 import sys
 import threading
 import traceback
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+from urllib.parse import parse_qs, urlencode, urlsplit
 
 import viser
 
@@ -39,9 +42,11 @@ class ReviewApp:
                  host: str = "127.0.0.1", port: int = 8080,
                  max_points: int = DEFAULT_MAX_POINTS, operator: str = "operator",
                  predictor: ProposalModel | None = None, prefetch: bool = True,
-                 allow_origins: Sequence[str] = (), verbose: bool = True) -> None:
+                 allow_origins: Sequence[str] = (), token: str | None = None,
+                 verbose: bool = True) -> None:
         self.messages: list[str] = []
         self.extra_origins = tuple(o.rstrip("/") for o in allow_origins)
+        self.token = token
         self.scenes = scan_scenes(Path(scenes))
         for entry in self.scenes:
             if entry.error:
@@ -106,26 +111,36 @@ class ReviewApp:
         hosts = {host, "127.0.0.1", "localhost", "[::1]"} if host in LOOPBACK else {host}
         return {f"http://{h}:{port}" for h in hosts} | set(self.extra_origins)
 
-    def _origin(self, client: viser.ClientHandle) -> str | None:
-        """The Origin header of a client's websocket handshake (None: not a browser page).
-        viser 1.1.1 (pinned) keeps the connection, with its request, by client id."""
-        ws = self.server._websock_server
-        connection = ws._live_connections.get(client.client_id)
+    def _refusal(self, client: viser.ClientHandle) -> str | None:
+        """Why a new connection may not drive the app (None: it may): a page of another
+        origin, or a missing or wrong ``--token``."""
+        origin, path = self._handshake(client)
+        if origin is not None and origin not in self.allowed_origins():
+            return f"the page origin {origin} (--allow-origin lets it in)"
+        if self.token is not None:
+            given = parse_qs(urlsplit(path or "").query).get("token", [""])[0]
+            if not hmac.compare_digest(given.encode(), self.token.encode()):
+                return "a connection without the right token (open the printed URL)"
+        return None
+
+    def _handshake(self, client: viser.ClientHandle) -> tuple[str | None, str | None]:
+        """The Origin header and the path of a client's websocket handshake. viser 1.1.1
+        (pinned) keeps each connection, with its request, by client id."""
+        connection = self.server._websock_server._live_connections.get(client.client_id)
         request = getattr(connection, "request", None)
-        return None if request is None else request.headers.get("Origin")
+        if request is None:
+            return None, None
+        return request.headers.get("Origin"), request.path
 
     def _connect(self, client: viser.ClientHandle) -> None:
-        origin = self._origin(client)
-        if origin is not None and origin not in self.allowed_origins():
-            # a page of another site: it gets no panel, and its connection is closed
-            print(f"gaafdex-review: refused a connection from the page origin {origin} "
-                  "(--allow-origin lets it in)", file=sys.stderr)
+        why = self._refusal(client)
+        if why is not None:  # it gets no panel, and its connection is closed
+            print(f"gaafdex-review: refused {why}", file=sys.stderr)
             ws = self.server._websock_server
             connection = ws._live_connections.get(client.client_id)
             loop = ws._background_event_loop
             if connection is not None and loop is not None:
-                asyncio.run_coroutine_threadsafe(
-                    connection.close(1008, "origin not allowed"), loop)
+                asyncio.run_coroutine_threadsafe(connection.close(1008, "refused"), loop)
             return
         self.views[client.client_id] = ClientView(self, client)
 
@@ -140,7 +155,12 @@ class ReviewApp:
 
     @property
     def url(self) -> str:
-        return f"http://{self.server.get_host()}:{self.server.get_port()}"
+        """The page to open (with ``--token``, a URL that carries it to the websocket)."""
+        base = f"http://{self.server.get_host()}:{self.server.get_port()}"
+        if self.token is None:
+            return base
+        ws = base.replace("http://", "ws://") + "/?" + urlencode({"token": self.token})
+        return f"{base}/?{urlencode({'websocket': ws})}"
 
     def export(self) -> dict[str, Any]:
         """Export the store (one export at a time); returns the paths and the row count."""
@@ -177,6 +197,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--allow-origin", action="append", default=[], metavar="URL",
                    help="another page origin (scheme://host:port) whose browser tabs may "
                    "connect; by default only this server's own pages can")
+    p.add_argument("--token", nargs="?", const="auto", metavar="TOKEN",
+                   help="only pages opened with this token (in the printed URL) may connect; "
+                   "'auto' or no value makes one; on by default with a --host other than "
+                   "loopback, 'none' turns it off")
     p.add_argument("--max-points", type=int, default=DEFAULT_MAX_POINTS,
                    help="points drawn per cloud (the full cloud is kept for clicks)")
     p.add_argument("--operator", default="operator", help="name written into the records")
@@ -186,19 +210,22 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``gaafdex-review`` until interrupted."""
     args = build_parser().parse_args(argv)
+    token = args.token or ("auto" if args.host not in LOOPBACK else "none")
+    token = secrets.token_urlsafe(16) if token == "auto" else None if token == "none" else token
     if args.host not in LOOPBACK:
         if not args.allow_remote:
             print(f"gaafdex-review: error: --host {args.host} would let anyone on the network "
                   "edit the records (viser has no authentication); add --allow-remote to do "
                   "it anyway", file=sys.stderr)
             return 2
-        print(f"gaafdex-review: WARNING: serving on {args.host}: viser has no "
-              "authentication, anyone who can reach this port can edit the records",
+        print(f"gaafdex-review: WARNING: serving on {args.host}: "
+              + ("anyone who can reach this port can edit the records" if token is None else
+                 "anyone with the printed URL (its token) can edit the records"),
               file=sys.stderr)
     try:
         app = ReviewApp(args.scenes, checkpoint=args.checkpoint, out=args.out,
                         hand_urdf=args.hand_urdf, host=args.host, port=args.port,
-                        allow_origins=args.allow_origin,
+                        allow_origins=args.allow_origin, token=token,
                         max_points=args.max_points, operator=args.operator)
     except InputError as err:
         print(f"gaafdex-review: error: {err}", file=sys.stderr)

@@ -219,7 +219,7 @@ def test_concurrent_exports_and_a_reader_never_see_a_torn_file(tmp_path, record_
     assert not [p for p in (tmp_path / "export").rglob(".*") if p.is_file()]  # no temp left
 
 
-def _handshake(url: str, origin: str | None) -> tuple[int | None, int]:
+def _handshake(url: str, origin: str | None, path: str = "") -> tuple[int | None, int]:
     """Connect to the app's websocket as a page of ``origin`` would (viser's protocol): the
     close code when the server closes it within 10 s (None: still open), and the bytes it
     sent meanwhile."""
@@ -235,7 +235,8 @@ def _handshake(url: str, origin: str | None) -> tuple[int | None, int]:
         nonlocal received
         proto = websockets.Subprotocol(f"viser-v{viser.__version__}")
         headers = {"Origin": origin} if origin else {}
-        async with websockets.connect(url.replace("http://", "ws://"), subprotocols=[proto],
+        async with websockets.connect(url.replace("http://", "ws://") + path,
+                                      subprotocols=[proto],
                                       additional_headers=headers, max_size=None) as ws:
             await ws.send(msgspec.msgpack.encode({
                 "type": "ViewerCameraMessage", "wxyz": (1.0, 0.0, 0.0, 0.0),
@@ -503,3 +504,48 @@ def test_an_import_swaps_the_whole_folder_in_when_complete(tmp_path, capture_fac
     save_capture(new, tmp_path / "cap")
     assert not (folder / "gt_press.png").exists()  # nothing stale of the previous one
     assert np.array_equal(cv2.imread(str(folder / "color.png"))[:, :, ::-1], new.color)
+
+
+def test_with_a_token_only_the_printed_url_connects(sample_scene_copies, tmp_path):
+    from urllib.parse import parse_qs, urlsplit
+
+    from gaafdex_app.server import ReviewApp
+
+    app = ReviewApp(sample_scene_copies(["mouse_click"]), out=tmp_path / "rev", port=0,
+                    prefetch=False, verbose=False, predictor=FakePredictor(),
+                    token="s3cret-t0ken")
+    try:
+        base = f"http://127.0.0.1:{app.server.get_port()}"
+        ws = parse_qs(urlsplit(app.url).query)["websocket"][0]
+        assert ws == base.replace("http", "ws") + "/?token=s3cret-t0ken"
+        assert _handshake(base, None)[0] == 1008
+        assert _handshake(base, None, "/?token=guess")[0] == 1008
+        code, sent = _handshake(base, None, "/?token=s3cret-t0ken")
+        assert code is None and sent > 100_000
+    finally:
+        app.stop()
+
+
+def test_off_loopback_the_token_is_on_by_default(monkeypatch, sample_scene_copies, capsys):
+    import gaafdex_app.server as server
+
+    made = {}
+
+    class StopError(Exception):
+        pass
+
+    def fake_app(*args, **kwargs):  # no server on a non-loopback address in a test
+        made.update(kwargs)
+        raise StopError
+
+    monkeypatch.setattr(server, "ReviewApp", fake_app)
+    scenes = sample_scene_copies(["mouse_click"])
+    with pytest.raises(StopError):
+        server.main(["--scenes", str(scenes), "--host", "0.0.0.0", "--allow-remote"])
+    assert made["token"] and len(made["token"]) >= 16
+    with pytest.raises(StopError):
+        server.main(["--scenes", str(scenes)])
+    assert made["token"] is None
+    with pytest.raises(StopError):
+        server.main(["--scenes", str(scenes), "--token", "mine"])
+    assert made["token"] == "mine"

@@ -312,3 +312,14 @@ def test_records_that_cannot_be_read_are_set_aside_and_the_rest_works(browser, c
         assert [r["status"] for r in rows] == ["accepted"]
     finally:
         app.stop()
+
+
+def test_the_printed_url_with_a_token_opens_the_panel(browser, contexts, sample_scene_copies,
+                                                      tmp_path, fake_predictor):
+    app = start_app(sample_scene_copies(["mouse_click"]), tmp_path / "reviews", fake_predictor,
+                    token="page-t0ken")
+    try:
+        page = open_page(contexts, browser, app)  # app.url carries the token
+        assert value(page, "Task") == "click"
+    finally:
+        app.stop()
