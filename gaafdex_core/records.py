@@ -221,7 +221,10 @@ class ReviewStore:
         p = self.path(rid)
         if not p.exists():
             return None
-        return CorrectionRecord.from_json(read_json(p), source=str(p))
+        rec = CorrectionRecord.from_json(read_json(p), source=str(p))
+        if rec.record_id != rid:
+            raise InputError(p, "record_id", f"'{rid}' (the file's name)", rec.record_id)
+        return rec
 
     def status(self, rid: str) -> str | None:
         """A record's saved status (None without one, or when it cannot be read: see

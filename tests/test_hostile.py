@@ -549,3 +549,35 @@ def test_off_loopback_the_token_is_on_by_default(monkeypatch, sample_scene_copie
     with pytest.raises(StopError):
         server.main(["--scenes", str(scenes), "--token", "mine"])
     assert made["token"] == "mine"
+
+
+def test_nothing_is_written_outside_the_review_folder(sample_scene_copies, tmp_path,
+                                                      record_factory):
+    scenes = sample_scene_copies(["mouse_click", "drill_press_hold"])
+    out = tmp_path / "deep" / "rev"
+    store = ReviewStore(out)
+    good = record_factory("press", "accepted")
+    hostile = []
+    for change in ({"capture_id": "../../escape", "record_id": "../../escape__press"},
+                   {"heatmap_path": "/etc/passwd", "status": "accepted"},
+                   {"heatmap_path": "heatmaps/../../../../outside.png"},
+                   {"record_id": "x__press", "capture_id": "x/../../y"}):
+        obj = dict(good.to_json(), **change)
+        name = f"hostile{len(hostile)}__press"
+        store.path(name).write_text(json.dumps(obj))
+        hostile.append(name)
+
+    def outside() -> set:
+        return {p for p in tmp_path.rglob("*") if out not in p.parents and p != out}
+
+    before = {p: p.stat().st_mtime_ns for p in outside() if p.is_file()}
+    s = ReviewSession(scan_scenes(scenes), ReviewStore(out), PredictionCache(FakePredictor()))
+    assert s.next_unreviewed() is not None
+    s.accept()
+    s.next_unreviewed()
+    s.skip()
+    export(ReviewStore(out))
+    assert {p: p.stat().st_mtime_ns for p in outside() if p.is_file()} == before
+    fresh = ReviewStore(out)
+    fresh.statuses()
+    assert set(hostile) <= set(fresh.unreadable)
