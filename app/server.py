@@ -53,11 +53,7 @@ class ReviewApp:
                 self._warn(f"unreadable capture {entry.folder.name}: {entry.error}")
         self.hand = self._load_hand(hand_urdf)
         self.store = ReviewStore(out)
-        for rid, why in self.store.set_aside_unreadable().items():
-            self._warn(f"record {rid} could not be read and was set aside in "
-                       f"{self.store.set_aside_dir} ({why})")
-        self.predictions = PredictionCache(predictor, hand=self.hand,
-                                           loaded=predictor is not None)
+        self.predictions = PredictionCache(None, hand=self.hand, loaded=False)
         self.captures = CaptureCache()
         self.max_points = max_points
         self.operator = operator
@@ -67,8 +63,9 @@ class ReviewApp:
         self.server.gui.configure_theme(control_width="large")
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(lambda c: self.views.pop(c.client_id, None))
-        # the page is served at once; the model loads meanwhile (tabs wait for it)
-        threading.Thread(target=self._load_model, args=(checkpoint, prefetch),
+        # the page is served at once; the records are checked and the model loads meanwhile
+        # (tabs wait for both)
+        threading.Thread(target=self._prepare, args=(predictor, checkpoint, prefetch),
                          daemon=True).start()
 
     @property
@@ -80,19 +77,27 @@ class ReviewApp:
         self.messages.append(message)
         print(f"gaafdex-review: warning: {message}", file=sys.stderr)
 
-    def _load_model(self, checkpoint: str | Path | None, prefetch: bool) -> None:
-        if self.predictions.model is None:
+    def _prepare(self, predictor: ProposalModel | None, checkpoint: str | Path | None,
+                 prefetch: bool) -> None:
+        """In the background: set aside the records that cannot be read (one pass over the
+        records, which may be thousands), load the model, then prefetch."""
+        for rid, why in self.store.set_aside_unreadable().items():
+            self._warn(f"record {rid} could not be read and was set aside in "
+                       f"{self.store.set_aside_dir} ({why})")
+        if predictor is None:
             from gaafdex_core.predict import Predictor
 
             try:
-                self.predictions.set_model(Predictor(checkpoint))
+                predictor = Predictor(checkpoint)
             except Exception as err:  # tabs wait for the model: they must hear why not
                 if not isinstance(err, InputError):
                     traceback.print_exc()
                 why = f"no model ({err}): clouds are shown, proposals are not"
                 self._warn(why)
                 self.predictions.set_model(None, unavailable=why)
-        if prefetch and self.predictions.model is not None:
+                return
+        self.predictions.set_model(predictor)
+        if prefetch:
             self._prefetch()
 
     def _load_hand(self, urdf: str | Path | None) -> InspireHand:

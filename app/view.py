@@ -70,7 +70,7 @@ class ClientView:
         self.cloud_handle: Any = None
         self._lock = threading.RLock()
         self._colour_key: tuple | None = None
-        app.predictions.wait_loaded()  # the title names the model
+        app.predictions.wait_loaded()  # the title names the model; records are checked
         version = app.predictions.checkpoint_version
         self.panel = Panel(client.gui, app.hand, title=(
             f"**GAAF-Dex review** · model: {app.predictions.model_name}"

@@ -283,7 +283,7 @@ def test_the_real_checkpoint_is_named_in_the_page_and_the_records(browser, conte
 
 
 def test_records_that_cannot_be_read_are_set_aside_and_the_rest_works(browser, contexts,
-                                                                     review):
+                                                                     review, fake_predictor):
     """A truncated record, one of an unknown schema and one whose capture id would leave
     the folder: the page says they were set aside; the rest is reviewed and exported."""
     from gaafdex_app.server import ReviewApp
@@ -296,7 +296,7 @@ def test_records_that_cannot_be_read_are_set_aside_and_the_rest_works(browser, c
     review.stop()
     app = ReviewApp(review.scenes[0].folder.parent, out=store.root, port=free_port(),
                     max_points=20_000, prefetch=False, verbose=False,
-                    predictor=review.predictions.model)
+                    predictor=fake_predictor)
     try:
         page = open_page(contexts, browser, app)
         for rid in ("drill_press_hold__press", "mouse_click__click", "x__hold"):
