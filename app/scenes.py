@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 
 from gaafdex_core.capture import (
-    CAMERA_JSON,
     CaptureMeta,
     RGBDCapture,
+    is_capture_folder,
     load_capture_folder,
     read_capture_meta,
 )
@@ -77,7 +77,7 @@ def scan_scenes(folder: Path) -> list[SceneEntry]:
     seen: dict[str, Path] = {}
     with os.scandir(folder) as it:  # os.scandir: a stat less per entry than Path.iterdir
         names = sorted(e.name for e in it if e.is_dir())
-    for sub in (folder / n for n in names if os.path.isfile(os.path.join(folder, n, CAMERA_JSON))):
+    for sub in (folder / n for n in names if is_capture_folder(folder / n)):
         try:
             meta = read_capture_meta(sub)
         except InputError as err:

@@ -128,11 +128,13 @@ class ReviewApp:
                 return "a connection without the right token (open the printed URL)"
         return None
 
+    def _connection(self, client: viser.ClientHandle) -> Any:
+        """A client's websocket connection: viser 1.1.1 (pinned) keeps each by client id."""
+        return self.server._websock_server._live_connections.get(client.client_id)
+
     def _handshake(self, client: viser.ClientHandle) -> tuple[str | None, str | None]:
-        """The Origin header and the path of a client's websocket handshake. viser 1.1.1
-        (pinned) keeps each connection, with its request, by client id."""
-        connection = self.server._websock_server._live_connections.get(client.client_id)
-        request = getattr(connection, "request", None)
+        """The Origin header and the path of a client's websocket handshake."""
+        request = getattr(self._connection(client), "request", None)
         if request is None:
             return None, None
         return request.headers.get("Origin"), request.path
@@ -141,9 +143,8 @@ class ReviewApp:
         why = self._refusal(client)
         if why is not None:  # it gets no panel, and its connection is closed
             print(f"gaafdex-review: refused {why}", file=sys.stderr)
-            ws = self.server._websock_server
-            connection = ws._live_connections.get(client.client_id)
-            loop = ws._background_event_loop
+            connection = self._connection(client)
+            loop = self.server._websock_server._background_event_loop
             if connection is not None and loop is not None:
                 asyncio.run_coroutine_threadsafe(connection.close(1008, "refused"), loop)
             return

@@ -65,6 +65,7 @@ class ReviewSession:
         self.revision = 0
         self.notices: list[str] = []  # what the operator should be told (the view shows them)
         self._undo: deque[Draft] = deque(maxlen=UNDO_STEPS)
+        self._pairs: list[tuple[int, str]] | None = None
         self._opened = time.monotonic()
         self._spent_before = 0.0
 
@@ -242,8 +243,11 @@ class ReviewSession:
     # ------------------------------------------------------------------ progress
 
     def pairs(self) -> list[tuple[int, str]]:
-        """Every (scene index, task) to review (:func:`~gaafdex_app.scenes.review_pairs`)."""
-        return review_pairs(self.scenes)
+        """Every (scene index, task) to review (:func:`~gaafdex_app.scenes.review_pairs`;
+        the scene list is fixed, so they are listed once)."""
+        if self._pairs is None:
+            self._pairs = review_pairs(self.scenes)
+        return self._pairs
 
     def status_of(self, index: int, task: str, statuses: dict[str, str] | None = None
                   ) -> str:

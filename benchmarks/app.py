@@ -21,6 +21,7 @@ import asyncio
 import contextlib
 import json
 import shutil
+import socket
 import statistics
 import subprocess
 import sys
@@ -102,7 +103,9 @@ def linked_folder(root: Path, count: int) -> Path:
 def startup(scenes: Path, out: Path) -> dict[str, float]:
     """``gaafdex-review`` started as a person starts it: seconds until the page is served,
     until a connected browser has its first proposal drawn, and the server's memory then."""
-    port = 8700 + (hash(str(scenes)) % 200)
+    with socket.socket() as sock:  # a free port
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
     exe = Path(sys.executable).with_name("gaafdex-review")
     t0 = time.monotonic()
     proc = subprocess.Popen([str(exe), "--scenes", str(scenes), "--out", str(out),

@@ -62,11 +62,6 @@ def axis_angle_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
     ])
 
 
-def rotation_about(axis: Literal["x", "y", "z"], angle: float) -> np.ndarray:
-    """3×3 rotation by ``angle`` radians about a coordinate axis."""
-    return Rotation.from_euler(axis, angle).as_matrix()
-
-
 # ---------------------------------------------------------------------------- cameras
 
 

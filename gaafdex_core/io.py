@@ -200,14 +200,10 @@ def write_image(path: str | Path, image: np.ndarray, *, quality: int = 92) -> Pa
     return atomic_write_bytes(path, encode_image(image, suffix, quality=quality))
 
 
-def heatmap_u8(heatmap: np.ndarray) -> np.ndarray:
-    """A heatmap in [0, 1] as the AGD20K convention's 8-bit grayscale (0–255)."""
-    return np.round(np.clip(np.nan_to_num(heatmap), 0, 1) * 255).astype(np.uint8)
-
-
 def write_heatmap(path: str | Path, heatmap: np.ndarray) -> Path:
     """Write a heatmap in [0, 1] as an 8-bit grayscale PNG (AGD20K: 0–255), atomically."""
-    return atomic_write_bytes(path, encode_image(heatmap_u8(heatmap)))
+    u8 = np.round(np.clip(np.nan_to_num(heatmap), 0, 1) * 255).astype(np.uint8)
+    return atomic_write_bytes(path, encode_image(u8))
 
 
 # ---------------------------------------------------------------------------- JSON

@@ -5,6 +5,7 @@ outside the review folder, and is named in one clear error."""
 import json
 import math
 
+import pyarrow.parquet as pq
 import pytest
 from fakes import FakePredictor
 
@@ -34,7 +35,7 @@ def test_unreadable_records_are_set_aside_never_deleted(tmp_path, record_factory
     assert store.statuses() == {good.record_id: "accepted"}  # the rest still lists
     assert set(store.unreadable) == set(files)
     assert "schema_version" in store.unreadable["future__press"]
-    rows = __import__("pyarrow.parquet").parquet.read_table(export(store)["parquet"])
+    rows = pq.read_table(export(store)["parquet"])
     assert rows.column("record_id").to_pylist() == [good.record_id]
     moved = store.set_aside_unreadable()
     assert set(moved) == set(files)
@@ -187,8 +188,6 @@ def test_a_decompression_bomb_is_refused_from_its_header(sample_scene_copies, tm
 
 def test_concurrent_exports_and_a_reader_never_see_a_torn_file(tmp_path, record_factory):
     import threading
-
-    import pyarrow.parquet as pq
 
     store = ReviewStore(tmp_path)
     for task in ("press", "hold", "click"):

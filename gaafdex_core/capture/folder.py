@@ -37,7 +37,7 @@ def find_color(folder: Path) -> Path:
 
 def is_capture_folder(path: Path) -> bool:
     """Whether ``path`` is a folder holding a ``camera.json``."""
-    return (Path(path) / CAMERA_JSON).is_file()
+    return os.path.isfile(os.path.join(path, CAMERA_JSON))
 
 
 @dataclass(frozen=True)
