@@ -289,6 +289,7 @@ def test_records_that_cannot_be_read_are_set_aside_and_the_rest_works(browser, c
     from gaafdex_app.server import ReviewApp
 
     store = review.store
+    assert review.predictions.wait_loaded(60)  # the first server has checked its records
     store.path("drill_press_hold__press").write_text('{"schema_version": 3, "grasp"')
     store.path("mouse_click__click").write_text(json.dumps({"schema_version": 42}))
     store.path("x__hold").write_text(json.dumps({"schema_version": 3, "record_id": "x__hold",
