@@ -250,9 +250,11 @@ def robust_contact(capture: RGBDCapture, heatmap: np.ndarray,
     heat = check_heatmap(heatmap, capture, source=source)
     valid = capture.valid_depth & (heat > 0)
     if not valid.any():
-        raise InputError(source or capture.source, "depth",
-                         "valid depth under the heatmap's non-zero pixels",
-                         "no valid (finite, positive) depth there")
+        heat_file = f" ({source})" if source and source != capture.source else ""
+        raise InputError(capture.depth_source or capture.source, "depth",
+                         f"valid depth under the heatmap's non-zero pixels{heat_file}",
+                         f"no valid (finite, positive) depth there "
+                         f"({capture.valid_depth.mean():.1%} of the image has depth)")
     flat = np.flatnonzero(valid)
     n = min(params.top_n, flat.size)
     top = flat[np.argpartition(-heat.ravel()[flat], n - 1)[:n]]

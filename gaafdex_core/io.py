@@ -5,8 +5,10 @@ target, fsync, rename over the target, fsync of the folder, so that a crash leav
 file or the new one, never a torn one. The temporary file is created with mode 0666 and the
 process umask applies as for any new file (no umask is read or changed).
 
-Reading checks a PNG's or JPEG's start and end markers before decoding (OpenCV returns a
-partial image or prints to stderr on a truncated file), so errors name the file.
+Reading checks a PNG's or JPEG's start and end markers and the size its header claims
+before decoding, then decodes PNGs with Pillow and JPEGs with simplejpeg (libjpeg-turbo) in
+strict mode: both raise on corrupt data where OpenCV prints a libpng/libjpeg line to stderr
+and returns garbage (a corrupt JPEG that keeps its end marker decodes "fine" in OpenCV).
 """
 
 from __future__ import annotations
@@ -15,11 +17,14 @@ import json
 import os
 import threading
 from collections.abc import Callable
+from io import BytesIO
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
+import simplejpeg
+from PIL import Image, PngImagePlugin
 
 from gaafdex_core.errors import InputError
 
@@ -97,11 +102,12 @@ def header_size(data: bytes) -> tuple[int, int] | None:
     return None
 
 
-def read_image_file(path: str | Path, *, field_name: str, flags: int,
+def read_image_file(path: str | Path, *, field_name: str,
                     expect_size: tuple[int, int] | None = None) -> np.ndarray:
-    """Decode a PNG or JPEG with OpenCV ``flags`` after checking that the file is whole and
-    that the size its header claims is below :func:`max_image_pixels` and, when given, is
-    ``expect_size`` (width, height): a decompression bomb is refused before it is decoded."""
+    """Decode a PNG or JPEG (H×W uint8/uint16, or H×W×3/4 in RGB(A) order) after checking
+    that the file is whole and that the size its header claims is below
+    :func:`max_image_pixels` and, when given, is ``expect_size`` (width, height): a
+    decompression bomb is refused before it is decoded, corrupt data is refused when decoded."""
     path = Path(path)
     try:
         data = path.read_bytes()
@@ -129,30 +135,65 @@ def read_image_file(path: str | Path, *, field_name: str, flags: int,
     if expect_size is not None and tuple(size) != tuple(expect_size):
         raise InputError(path, field_name, f"the capture's size {expect_size[0]}×"
                          f"{expect_size[1]} (W×H)", f"{size[0]}×{size[1]}")
-    image = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
-    if image is None:
-        raise InputError(path, field_name, "an image OpenCV can decode", "undecodable data")
-    return image
+    decode = _decode_png if data.startswith(_PNG_MAGIC) else _decode_jpeg
+    return decode(data, path, field_name)
+
+
+def _decode_png(data: bytes, path: Path, field_name: str) -> np.ndarray:
+    bit_depth, colour_type = data[24], data[25]
+    if bit_depth == 16 and colour_type != 0:  # Pillow would quietly drop to 8 bits
+        raise InputError(path, field_name, "an 8-bit colour PNG or a grayscale PNG",
+                         f"a 16-bit PNG of colour type {colour_type}")
+    try:
+        # The class itself, not Image.open: our own size check above replaces Pillow's
+        # decompression-bomb check (which warns on stderr between its limit and twice it).
+        image: Image.Image = PngImagePlugin.PngImageFile(BytesIO(data))
+        if image.mode == "P":
+            image = image.convert("RGBA" if "transparency" in image.info else "RGB")
+        elif image.mode in ("1", "LA", "PA"):
+            image = image.convert("L" if image.mode == "1" else "RGBA")
+        array = np.asarray(image)
+    except (OSError, SyntaxError, ValueError) as err:
+        raise InputError(path, field_name, "a PNG that decodes",
+                         f"corrupt data ({err})") from None
+    if bit_depth == 16:
+        return array.astype(np.uint16)
+    return np.ascontiguousarray(array)
+
+
+def _decode_jpeg(data: bytes, path: Path, field_name: str) -> np.ndarray:
+    try:
+        colorspace = simplejpeg.decode_jpeg_header(data)[2]
+    except ValueError as err:
+        raise InputError(path, field_name, "a JPEG that decodes",
+                         f"corrupt data ({err})") from None
+    if colorspace not in ("Gray", "YCbCr", "RGB"):
+        raise InputError(path, field_name, "a colour or grayscale JPEG", f"a {colorspace} JPEG")
+    gray = colorspace == "Gray"
+    try:
+        image = simplejpeg.decode_jpeg(data, colorspace="GRAY" if gray else "RGB",
+                                       strict=True)
+    except ValueError as err:
+        raise InputError(path, field_name, "a JPEG that decodes",
+                         f"corrupt data ({err})") from None
+    return image[:, :, 0] if gray else image
 
 
 def read_color(path: str | Path, *, expect_size: tuple[int, int] | None = None) -> np.ndarray:
-    """An 8-bit colour image file as H×W×3 uint8 RGB (``expect_size``: its width, height)."""
-    image = read_image_file(path, field_name="color", flags=cv2.IMREAD_UNCHANGED,
-                            expect_size=expect_size)
+    """An 8-bit colour image file as H×W×3 uint8 RGB (``expect_size``: its width, height;
+    grayscale is repeated, an alpha channel dropped)."""
+    image = read_image_file(path, field_name="color", expect_size=expect_size)
     if image.dtype != np.uint8:
         raise InputError(path, "color", "an 8-bit colour image", f"{image.dtype} pixels")
     if image.ndim == 2:
         return np.ascontiguousarray(np.repeat(image[:, :, None], 3, axis=2))
-    if image.shape[2] == 4:
-        return cv2.cvtColor(image, cv2.COLOR_BGRA2RGB)
-    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+    return np.ascontiguousarray(image[:, :, :3])
 
 
 def read_depth_png(path: str | Path, depth_scale: float, *,
                    expect_size: tuple[int, int] | None = None) -> np.ndarray:
     """A 16-bit depth PNG (value / depth_scale = metres, 0 = invalid) as float32 metres."""
-    image = read_image_file(path, field_name="depth", flags=cv2.IMREAD_UNCHANGED,
-                            expect_size=expect_size)
+    image = read_image_file(path, field_name="depth", expect_size=expect_size)
     if image.ndim != 2:
         raise InputError(path, "depth", "a single-channel 16-bit depth image",
                          f"{image.shape[2]} channels")
@@ -169,9 +210,9 @@ def read_heatmap(path: str | Path, *, size: tuple[int, int] | None = None) -> np
 
     ``size`` (width, height), when given, is the size the heatmap must have.
     """
-    image = read_image_file(path, field_name="heatmap", flags=cv2.IMREAD_UNCHANGED)
+    image = read_image_file(path, field_name="heatmap")
     if image.ndim == 3:
-        image = cv2.cvtColor(image[:, :, :3], cv2.COLOR_BGR2GRAY)
+        image = cv2.cvtColor(np.ascontiguousarray(image[:, :, :3]), cv2.COLOR_RGB2GRAY)
     scale = 65535.0 if image.dtype == np.uint16 else 255.0
     heat = image.astype(np.float32) / np.float32(scale)
     if size is not None and (heat.shape[1], heat.shape[0]) != tuple(size):

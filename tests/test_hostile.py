@@ -1,6 +1,7 @@
-"""Hostile input (issue 10, in progress): what an operator's folder contains after months —
-records that cannot be read, ids that would reach file paths — loses nothing, writes nothing
-outside the review folder, and is named in one clear error."""
+"""Hostile input (issue 10): what an operator's folder contains after months — records that
+cannot be read, ids that would reach file paths, corrupt images, broken checkpoints — and
+what any web page can send: nothing is lost, nothing is written outside the review folder,
+nobody else drives the app, and each bad input is named in one clear line."""
 
 import json
 import math
@@ -447,6 +448,131 @@ def case_backbone_weights_not_onnx(folder, heat, tmp):
             "w.onnx")
 
 
+
+def case_checkpoint_image_size_zero(folder, heat, tmp):
+    return (["predict", folder, "--task", "press", "--checkpoint",
+             _checkpoint_with(tmp, image_size=0)], "field 'image_size'")
+
+
+def case_checkpoint_nan_weights(folder, heat, tmp):
+    """Was: a proposal from NaN maps, or an error blaming the capture's camera.json."""
+    import numpy as np
+    from safetensors.numpy import load_file, save_file
+
+    stem = _checkpoint_with(tmp)
+    tensors = load_file(str(stem.with_suffix(".safetensors")))
+    name = sorted(tensors)[0]
+    tensors[name] = np.full_like(tensors[name], np.nan)
+    save_file(tensors, str(stem.with_suffix(".safetensors")))
+    return (["predict", folder, "--task", "press", "--checkpoint", stem],
+            f"ck.safetensors: field '{name}': expected finite weights")
+
+
+def case_npz_object_arrays(folder, heat, tmp):
+    import numpy as np
+
+    np.savez(tmp / "x.npz", image=np.array([object(), 1], dtype=object),
+             depth=np.ones((4, 4), np.float32), K=np.eye(3))
+    return ["capture", "import", tmp / "x.npz", "--out", tmp / "o"], "allow_pickle=False"
+
+
+def case_corrupt_jpeg_with_its_end_marker(folder, heat, tmp):
+    """Was: decoded into garbage by OpenCV, with a libjpeg line on stderr."""
+    import cv2
+    import numpy as np
+
+    image = (np.random.default_rng(0).random((120, 160, 3)) * 255).astype(np.uint8)
+    data = bytearray(cv2.imencode(".jpg", image)[1].tobytes())
+    data[1000:3000] = bytes(2000)  # zeros inside the entropy-coded data; FF D9 kept
+    (folder / "color.png").unlink()
+    (folder / "color.jpg").write_bytes(bytes(data))
+    return ["capture", "info", folder], "color.jpg: field 'color': expected a JPEG that decodes"
+
+
+def case_png_with_corrupt_data(folder, heat, tmp):
+    """Was: a "libpng error" line on stderr before ours."""
+    data = bytearray((folder / "depth.png").read_bytes())
+    data[data.find(b"IDAT") + 20] ^= 0xFF
+    (folder / "depth.png").write_bytes(bytes(data))
+    return ["capture", "info", folder], "depth.png: field 'depth': expected a PNG that decodes"
+
+
+def case_image_over_opencvs_pixel_limit(folder, heat, tmp):
+    """An image over OpenCV's 2^30-pixel limit, with our own limit raised above it."""
+    meta = json.loads((folder / "camera.json").read_text())
+    _set_camera(folder, json.dumps(dict(meta, width=40_000, height=30_000, cx=20_000.0,
+                                        cy=15_000.0)))
+    (folder / "color.png").write_bytes(png_header_only(40_000, 30_000))
+    return (["capture", "info", folder], "color.png: field 'color': expected a PNG that decodes",
+            lambda mp: mp.setenv("GAAFDEX_MAX_IMAGE_PIXELS", "2000000000"))
+
+
+def case_urdf_not_well_formed(folder, heat, tmp):
+    """Was: two lines from yourdfpy's lxml parse, then an error saying joints were missing."""
+    (tmp / "bad.urdf").write_text("<robot name='x'><link name='a'></robot")
+    return ["hand", "--gesture", "0", "--urdf", tmp / "bad.urdf"], "expected well-formed XML"
+
+
+def case_no_depth_under_the_heat(folder, heat, tmp):
+    """Was: blamed on camera.json; the depth file is named."""
+    import cv2
+
+    depth = cv2.imread(str(folder / "depth.png"), cv2.IMREAD_UNCHANGED)
+    depth[50:70, 70:90] = 0  # a hole under the heat
+    cv2.imwrite(str(folder / "depth.png"), depth)
+    return (["propose", folder, "--task", "press", "--heatmap", heat],
+            "cap/depth.png: field 'depth': expected valid depth")
+
+
+def case_disk_full_on_output(folder, heat, tmp):
+    import errno
+
+    def full(path, data):
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+    return (["propose", folder, "--task", "press", "--heatmap", heat, "--out", tmp / "p.json"],
+            "No space left on device",
+            lambda mp: mp.setattr("gaafdex_core.io.atomic_write_bytes", full))
+
+
+
+def _npz(tmp, **arrays):
+    import numpy as np
+
+    base = {"image": np.zeros((4, 4, 3), np.uint8), "depth": np.ones((4, 4), np.float32),
+            "K": np.array([[5.0, 0, 2], [0, 5.0, 2], [0, 0, 1]])}
+    np.savez(tmp / "x.npz", **dict(base, **arrays))
+    return ["capture", "import", tmp / "x.npz", "--out", tmp / "o"]
+
+
+def case_npz_complex_depth(folder, heat, tmp):
+    """Was: numpy's ComplexWarning (two stderr lines), and the import went on."""
+    import numpy as np
+
+    return _npz(tmp, depth=np.ones((4, 4), np.complex128)), "field 'depth': expected an array of"
+
+
+def case_npz_depth_beyond_float32(folder, heat, tmp):
+    """Was: numpy's "overflow encountered in cast" on stderr; such depth is simply invalid."""
+    import numpy as np
+
+    return _npz(tmp, depth=np.full((4, 4), 1e300)), "field 'depth': expected some valid depth"
+
+
+def case_npz_camera_matrix_of_strings(folder, heat, tmp):
+    """Was: a ValueError traceback."""
+    import numpy as np
+
+    return _npz(tmp, K=np.full((3, 3), "a")), "field 'K': expected an array of real numbers"
+
+
+def case_npz_nan_colours(folder, heat, tmp):
+    """Was: NaN colours written as black."""
+    import numpy as np
+
+    return _npz(tmp, image=np.full((4, 4, 3), np.nan)), "field 'image': expected finite colour"
+
+
 CLI_CASES = [case_top_n_zero, case_device_toaster, case_camera_json_a_folder,
              case_camera_json_nested_deep, case_a_400_digit_integer, case_a_tiny_focal_length,
              case_render_to_gif, case_out_is_a_folder, case_out_in_a_read_only_folder,
@@ -454,22 +580,31 @@ CLI_CASES = [case_top_n_zero, case_device_toaster, case_camera_json_a_folder,
              case_graspnet_meta_as_text, case_npz_corrupt_zip, case_npz_0d_depth,
              case_npz_colours_over_255, case_checkpoint_image_size_text,
              case_checkpoint_image_size_huge, case_checkpoint_heads_too_wide,
-             case_backbone_weights_not_onnx]
+             case_backbone_weights_not_onnx, case_checkpoint_image_size_zero,
+             case_checkpoint_nan_weights, case_npz_object_arrays,
+             case_corrupt_jpeg_with_its_end_marker, case_png_with_corrupt_data,
+             case_image_over_opencvs_pixel_limit, case_urdf_not_well_formed,
+             case_no_depth_under_the_heat, case_disk_full_on_output, case_npz_complex_depth,
+             case_npz_depth_beyond_float32, case_npz_camera_matrix_of_strings,
+             case_npz_nan_colours]
 
 
 @pytest.mark.parametrize("case", CLI_CASES, ids=lambda c: c.__name__[5:])
-def test_bad_input_is_one_line_and_exit_2(case, tmp_path, capsys):
+def test_bad_input_is_one_line_and_exit_2(case, tmp_path, capfd, monkeypatch):
+    """One stderr line at the file-descriptor level too (a C library's own line counts)."""
     from gaafdex_core.cli import main
 
     folder, heat = _capture(tmp_path)
-    args, needle = case(folder, heat, tmp_path)
+    args, needle, *setup = case(folder, heat, tmp_path)
+    for apply in setup:
+        apply(monkeypatch)
     try:
         code = main([str(a) for a in args])
     except SystemExit as stop:  # argparse's usage errors
         code = stop.code
-    err = capsys.readouterr().err.strip().splitlines()
+    err = capfd.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1, err
-    assert needle in err[0] and err[0].startswith("gaafdex")
+    assert needle in err[0] and err[0].startswith("gaafdex"), err[0]
 
 
 def test_an_import_swaps_the_whole_folder_in_when_complete(tmp_path, capture_factory,
@@ -580,3 +715,39 @@ def test_nothing_is_written_outside_the_review_folder(sample_scene_copies, tmp_p
     fresh = ReviewStore(out)
     fresh.statuses()
     assert set(hostile) <= set(fresh.unreadable)
+
+
+def test_an_all_zero_gt_heatmap_is_refused_not_scored_as_zero(tmp_path):
+    import cv2
+    import numpy as np
+
+    from gaafdex_core.data.fah import FAHImage, read_gt
+
+    gt = tmp_path / "GT" / "press" / "drill" / "drill_000000.png"
+    gt.parent.mkdir(parents=True)
+    cv2.imwrite(str(gt), np.zeros((8, 8), np.uint8))
+    image = FAHImage(tmp_path / "drill_000000.jpg", "press", "drill", gt_path=gt)
+    with pytest.raises(InputError, match=r"drill_000000.png: field 'GT': expected a GT heatmap "
+                       "with some positive heat"):
+        read_gt(image)
+
+
+def test_a_capture_too_large_to_decode_does_not_stop_the_app(sample_scene_copies, tmp_path):
+    """The scan reads camera.json only; the bomb is refused from its header when opened, and
+    listed with the reason, while the other scenes are reviewed."""
+    from gaafdex_app.server import ReviewApp
+
+    scenes = sample_scene_copies(["mouse_click", "cup_hold"])
+    (scenes / "cup_hold" / "color.png").write_bytes(png_header_only(30_000, 30_000))
+    app = ReviewApp(scenes, out=tmp_path / "rev", port=0, prefetch=True, verbose=False,
+                    predictor=FakePredictor())
+    try:
+        assert app.url.startswith("http://127.0.0.1:")
+        bomb = next(e for e in app.scenes if e.folder.name == "cup_hold")
+        with pytest.raises(InputError, match="at most 100,000,000 pixels"):
+            app.captures.get(bomb)
+        assert "30000×30000" in app.captures.error(bomb)
+        good = next(e for e in app.scenes if e.folder.name == "mouse_click")
+        assert app.captures.get(good).width == 640
+    finally:
+        app.stop()

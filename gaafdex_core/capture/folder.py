@@ -103,7 +103,8 @@ def load_capture_folder(folder: str | Path, meta: CaptureMeta | None = None) -> 
     color = read_color(find_color(meta.folder), expect_size=size)
     depth = read_depth_png(meta.folder / DEPTH_PNG, meta.depth_scale, expect_size=size)
     return RGBDCapture(color, depth, intr, meta.T_world_camera, meta.tool, meta.tasks,
-                       capture_id=meta.capture_id, source=str(meta.camera_path))
+                       capture_id=meta.capture_id, source=str(meta.camera_path),
+                       depth_source=str(meta.folder / DEPTH_PNG))
 
 
 def save_capture(capture: RGBDCapture, folder: str | Path, *,

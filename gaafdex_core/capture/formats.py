@@ -200,21 +200,30 @@ def _import_npz(path: Path) -> RGBDCapture:
         color = pick(_NPZ_COLOR_KEYS, "colour image")
         depth = pick(_NPZ_DEPTH_KEYS, "depth map")
         K = pick(_NPZ_K_KEYS, "3×3 camera matrix")
-        depth_scale = float(data["depth_scale"]) if "depth_scale" in keys else None
+        scale = data["depth_scale"] if "depth_scale" in keys else None
         T = data["T_world_camera"] if "T_world_camera" in keys else np.eye(4)
+    for name, array in (("image", color), ("depth", depth), ("K", K), ("T_world_camera", T),
+                        ("depth_scale", scale)):
+        if array is not None and array.dtype.kind not in "iuf":  # no bool, complex, str
+            raise InputError(path, name, "an array of real numbers", f"dtype {array.dtype}")
+    depth_scale = None
+    if scale is not None:
+        if scale.size != 1 or not (np.isfinite(scale).all() and float(scale.ravel()[0]) > 0):
+            raise InputError(path, "depth_scale", "one positive number", scale.tolist())
+        depth_scale = float(scale.ravel()[0])
     if color.ndim != 3 or color.shape[2] not in (3, 4):
         raise InputError(path, "image", "an H×W×3 RGB image", f"shape {color.shape}")
     if color.dtype != np.uint8:
-        if not np.issubdtype(color.dtype, np.number):
-            raise InputError(path, "image", "numbers", str(color.dtype))
-        finite = color[np.isfinite(color)] if np.issubdtype(color.dtype, np.floating) else color
-        top = float(finite.max()) if finite.size else 0.0
-        if np.issubdtype(color.dtype, np.floating) and top <= 1.0:
-            color = np.round(np.clip(np.nan_to_num(color), 0, 1) * 255)
-        elif top > 255 or (finite.size and float(finite.min()) < 0):
+        if color.dtype.kind == "f" and not np.isfinite(color).all():
+            raise InputError(path, "image", "finite colour values",
+                             f"{int((~np.isfinite(color)).sum())} NaN or infinite")
+        low, top = (float(color.min()), float(color.max())) if color.size else (0.0, 0.0)
+        if color.dtype.kind == "f" and low >= 0 and top <= 1.0:
+            color = np.round(color.astype(np.float64) * 255)
+        elif low < 0 or top > 255:
             raise InputError(path, "image", "colour values 0…255 (or 0…1 as floats)",
-                             f"{float(finite.min()):g}…{top:g}")
-        color = np.nan_to_num(color).astype(np.uint8)
+                             f"{low:g}…{top:g}")
+        color = color.astype(np.uint8)
     color = np.ascontiguousarray(color[:, :, :3])
     if depth.ndim == 3 and depth.shape[2] == 1:
         depth = depth[:, :, 0]
@@ -226,11 +235,12 @@ def _import_npz(path: Path) -> RGBDCapture:
             raise InputError(path, "depth_scale", "a depth_scale entry for integer depth",
                              f"{depth.dtype} depth and no depth_scale")
         depth = np.where(depth > 0, depth.astype(np.float32) / depth_scale, np.nan)
+    with np.errstate(over="ignore"):  # beyond float32: infinite, so invalid depth
+        depth = depth.astype(np.float32)
     T = matrix_field(T, (4, 4), path, "T_world_camera")
     intr = CameraIntrinsics.from_K(K, color.shape[1], color.shape[0], source=str(path),
                                    field_name="K")
-    return RGBDCapture(color, depth.astype(np.float32), intr, T,
-                       capture_id=safe_capture_id(path.stem),
+    return RGBDCapture(color, depth, intr, T, capture_id=safe_capture_id(path.stem),
                        source=str(path))
 
 
@@ -262,17 +272,24 @@ def import_capture(src: Path, *, frame: int = 0,
                    tum_intrinsics: dict[str, float] | None = None) -> RGBDCapture:
     """Read any supported capture source (see the module docstring) into an RGBDCapture.
 
-    ``frame`` picks the frame of a multi-frame source (RealSense recorder, TUM).
+    ``frame`` picks the frame of a multi-frame source (RealSense recorder, TUM). A source
+    without a single valid depth pixel is refused: nothing could be proposed on it.
     """
     src = Path(src)
     fmt = detect_format(src)
     if fmt == "capture":
-        return load_capture_folder(src)
-    if fmt == "graspnet":
-        return _import_graspnet(src)
-    if fmt == "realsense":
-        return _import_realsense_recorder(src, frame)
-    if fmt == "tum":
-        return _import_tum(src, frame, tum_intrinsics)
-    return _import_npz(src)
+        capture = load_capture_folder(src)
+    elif fmt == "graspnet":
+        capture = _import_graspnet(src)
+    elif fmt == "realsense":
+        capture = _import_realsense_recorder(src, frame)
+    elif fmt == "tum":
+        capture = _import_tum(src, frame, tum_intrinsics)
+    else:
+        capture = _import_npz(src)
+    if not capture.valid_depth.any():
+        raise InputError(capture.depth_source or capture.source, "depth",
+                         "some valid depth (finite, positive)",
+                         f"none of its {capture.depth_m.size:,} pixels")
+    return capture
 

@@ -117,7 +117,8 @@ class RGBDCapture:
     tool: str | None = None
     tasks: tuple[str, ...] = ()
     capture_id: str = "capture"
-    source: str | None = None
+    source: str | None = None  # the file errors about the capture name (its camera.json)
+    depth_source: str | None = None  # the file the depth came from, when not ``source``
 
     def __post_init__(self) -> None:
         src = self.source

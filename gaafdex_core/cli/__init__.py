@@ -18,7 +18,8 @@ from gaafdex_core.errors import InputError
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``gaafdex`` and its subcommands."""
-    p = OneLineParser(prog="gaafdex", description=(__doc__ or "").splitlines()[0])
+    summary = (__doc__ or "").split("\n\n")[0].replace("\n", " ")
+    p = OneLineParser(prog="gaafdex", description=summary)
     sub = p.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
     for module in (data, grasp, model):
         module.add_parsers(sub)

@@ -41,7 +41,11 @@ def read_gt(image: FAHImage) -> np.ndarray:
     """A test image's GT heatmap (AGD20K: 0–255 grayscale) as H×W float32 in [0, 1]."""
     if image.gt_path is None:
         raise InputError(image.path, "GT", "a test image with a GT heatmap", "none")
-    return read_heatmap(image.gt_path)
+    gt = read_heatmap(image.gt_path)
+    if not gt.max() > 0:  # KLD/SIM/NSS of an empty GT are 0/0: it would score as a zero
+        raise InputError(image.gt_path, "GT", "a GT heatmap with some positive heat",
+                         "an all-zero heatmap")
+    return gt
 
 
 def read_landmarks(path: Path | None) -> np.ndarray | None:

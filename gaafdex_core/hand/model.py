@@ -78,6 +78,14 @@ class InspireHand:
         path = self.urdf_path
         if not path.exists():
             raise InputError(path, None, "an existing URDF file", "no such file")
+        from lxml import etree
+
+        try:  # strictly first: yourdfpy logs a failed parse to stderr and retries leniently
+            etree.parse(str(path), etree.XMLParser(remove_blank_text=True))
+        except etree.XMLSyntaxError as err:
+            raise InputError(path, f"line {err.lineno}", "well-formed XML", err.msg) from None
+        except OSError as err:
+            raise InputError(path, None, "a readable URDF file", str(err)) from None
         try:
             urdf = yourdfpy.URDF.load(str(path), load_meshes=False, build_scene_graph=False,
                                       load_collision_meshes=False)

@@ -19,6 +19,7 @@ from gaafdex_core.assets import demo_checkpoint
 from gaafdex_core.errors import InputError
 from gaafdex_core.io import atomic_write, write_json
 from gaafdex_core.model.heads import ARCHITECTURE, GAAFDexHeads, HeadsConfig
+from gaafdex_core.model.state import load_state_checked
 from gaafdex_core.taxonomy import TASKS
 
 DEMO_CHECKPOINT = demo_checkpoint()
@@ -146,18 +147,7 @@ def load_checkpoint(path: str | Path, *, device: str = "cpu") -> Checkpoint:
     except (SafetensorError, OSError, RuntimeError, ValueError) as err:
         raise InputError(tensor_path, None, "a safetensors file", str(err)) from None
     heads = GAAFDexHeads(config)
-    expected = heads.state_dict()
-    for key, want in expected.items():
-        if key not in tensors:
-            raise InputError(tensor_path, key, f"a tensor of shape {tuple(want.shape)}",
-                             "it is missing")
-        if tuple(tensors[key].shape) != tuple(want.shape):
-            raise InputError(tensor_path, key, f"shape {tuple(want.shape)}",
-                             tuple(tensors[key].shape))
-    extra = sorted(set(tensors) - set(expected))
-    if extra:
-        raise InputError(tensor_path, extra[0], "only the heads' tensors", "an unknown tensor")
-    heads.load_state_dict({k: v.float() for k, v in tensors.items()})
+    load_state_checked(heads, tensors, tensor_path)
     heads.to(device).eval()
     import hashlib
 

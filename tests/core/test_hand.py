@@ -107,7 +107,7 @@ def test_urdf_missing_a_joint_is_refused(tmp_path):
     with pytest.raises(InputError, match=r"bad.urdf: field 'joint R_ring_proximal_joint'"):
         InspireHand(bad)
     (tmp_path / "junk.urdf").write_text("<robot name='x'><link name=")
-    with pytest.raises(InputError, match="well-formed URDF"):
+    with pytest.raises(InputError, match="well-formed XML"):
         InspireHand(tmp_path / "junk.urdf")
 
 
