@@ -26,9 +26,10 @@ from gaafdex_core.data.synth.dataset import SCENES, SYNTH_PAIRS, generate_datase
 from gaafdex_core.evaluate import evaluate, evaluate_corrections
 from gaafdex_core.io import read_json
 from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT
+from gaafdex_core.model.config import OUR_RECIPE, TrainConfig
 from gaafdex_core.predict import Predictor
 from gaafdex_core.records import ReviewStore, export
-from gaafdex_core.train import TrainConfig, train
+from gaafdex_core.train import train
 
 
 def retrain_check(work: str | Path, *, weak_per_pair: int = 12, eval_per_pair: int = 4,
@@ -67,10 +68,13 @@ def retrain_check(work: str | Path, *, weak_per_pair: int = 12, eval_per_pair: i
         "test": evaluate(test, DEMO_CHECKPOINT, latency_runs=1)}
     for name, corrections in (("after", review), ("control", None))[: 2 if control else 1]:
         folder = run if corrections else work / "run_control"
-        cfg = TrainConfig(data=str(weak), out=str(folder), epochs=epochs, lr=lr, seed=seed,
+        # fine-tuned with the recipe the demo checkpoint was trained with
+        recipe = dict(OUR_RECIPE, lr=lr)
+        cfg = TrainConfig(data=str(weak), out=str(folder), epochs=epochs, seed=seed,
                           corrections=str(corrections) if corrections else None,
                           correction_weight=correction_weight, holdout_every=holdout_every,
-                          bf16=False, progress=progress)
+                          bf16=False, progress=progress, val_every=min(10, weak_per_pair),
+                          **recipe)
         train(cfg, init=str(DEMO_CHECKPOINT))
         tuned = folder / read_json(folder / "last.json")["last"]
         out[name] = {

@@ -17,7 +17,7 @@ from gaafdex_core.data.corrections import DEFAULT_HOLDOUT_EVERY, CorrectionSet
 from gaafdex_core.data.fah import FAHDataset, read_gt
 from gaafdex_core.errors import InputError
 from gaafdex_core.io import read_color, write_image
-from gaafdex_core.metrics import centred_gaussian, score_maps
+from gaafdex_core.metrics import Protocol, centred_gaussian, score_maps
 from gaafdex_core.model.features import cached_features
 from gaafdex_core.model.inference import heads_maps, upsample
 from gaafdex_core.predict import Predictor
@@ -29,10 +29,46 @@ def _overlay(rgb: np.ndarray, heat: np.ndarray) -> np.ndarray:
     return blend_heat(rgb, np.clip(heat, 0, 1), "heat_over_rgb", 0.6)
 
 
+def gesture_table(pairs: list[tuple[str, str]], right: list[bool]) -> dict[str, Any]:
+    """The paper's gesture table: accuracy per task × tool cell, AA (the mean of the cells'
+    accuracies) per task, per tool and overall, and the plain accuracy over images."""
+    cells: dict[str, dict[str, list[int]]] = {}
+    for (task, tool), ok in zip(pairs, right, strict=True):
+        cell = cells.setdefault(task, {}).setdefault(tool, [0, 0])
+        cell[0] += int(ok)
+        cell[1] += 1
+    acc = {t: {o: c / n for o, (c, n) in row.items()} for t, row in cells.items()}
+    tools = sorted({o for row in acc.values() for o in row})
+    return {
+        "cells": {t: {o: {"correct": c, "n": n, "accuracy": c / n}
+                      for o, (c, n) in sorted(row.items())} for t, row in sorted(cells.items())},
+        "aa_per_task": {t: float(np.mean(list(row.values()))) for t, row in sorted(acc.items())},
+        "aa_per_tool": {o: float(np.mean([row[o] for row in acc.values() if o in row]))
+                        for o in tools},
+        "aa": float(np.mean([a for row in acc.values() for a in row.values()])),
+        "overall": float(np.mean(right)),
+    }
+
+
+def format_gesture_table(table: dict[str, Any]) -> list[str]:
+    """:func:`gesture_table` as Markdown: tasks down, tools across, AA last (— no images)."""
+    tools = list(table["aa_per_tool"])
+    lines = ["| task \\ tool | " + " | ".join(tools) + " | AA |",
+             "| --- |" + " --- |" * (len(tools) + 1)]
+    for task, row in table["cells"].items():
+        cells = [f"{100 * row[o]['accuracy']:.0f}" if o in row else "—" for o in tools]
+        lines.append(f"| {task} | " + " | ".join(cells)
+                     + f" | {100 * table['aa_per_task'][task]:.1f} |")
+    lines.append("| AA | " + " | ".join(f"{100 * table['aa_per_tool'][o]:.1f}" for o in tools)
+                 + f" | **{100 * table['aa']:.1f}** |")
+    return lines
+
+
 def evaluate(data: str | Path, checkpoint: str | Path | None = None, *, device: str = "cpu",
              grid_png: str | Path | None = None, latency_runs: int = 10,
-             progress: bool = False) -> dict[str, Any]:
-    """Score a checkpoint (default: the demo one) on ``data``'s test split."""
+             progress: bool = False, protocol: Protocol = "crop") -> dict[str, Any]:
+    """Score a checkpoint (default: the demo one) on ``data``'s test split; heatmaps by
+    ``protocol`` (:mod:`gaafdex_core.metrics`; the crop is the checkpoint's input size)."""
     ds = FAHDataset.load(data, need_train=False)
     predictor = Predictor(checkpoint, device=device)
     feats = cached_features(predictor.backbone, predictor.backbone_id,
@@ -43,26 +79,23 @@ def evaluate(data: str | Path, checkpoint: str | Path | None = None, *, device: 
     fine, coarse, gesture = heads_maps(predictor.heads, feats.keys[:, 0], task, device)
     gts = [read_gt(im) for im in ds.test]
     prior = [centred_gaussian(g.shape) for g in gts]
+    crop = predictor.image_size
+
+    def score(maps: list[np.ndarray]) -> dict[str, float]:
+        return score_maps(maps, gts, protocol=protocol, crop_size=crop)
+
     result: dict[str, Any] = {
         "checkpoint": predictor.checkpoint.name,
         "images": len(ds.test),
-        "fine": score_maps(list(fine), gts),
-        "coarse_only_baseline": score_maps(list(coarse), gts),
-        "centred_prior_baseline": score_maps(prior, gts),
+        "protocol": protocol if protocol == "gt-size" else f"crop {crop}",
+        "fine": score(list(fine)),
+        "coarse_only_baseline": score(list(coarse)),
+        "centred_prior_baseline": score(prior),
     }
     pred_g = gesture.argmax(1)
-    per_pair: dict[str, dict[str, float]] = {}
-    for im, p in zip(ds.test, pred_g, strict=True):
-        counts = per_pair.setdefault(f"{im.task}/{im.tool}", {"n": 0, "correct": 0})
-        counts["n"] += 1
-        counts["correct"] += int(p == im.gesture)
-    for counts in per_pair.values():
-        counts["accuracy"] = counts["correct"] / counts["n"]
-    result["gesture_accuracy"] = {
-        "overall": float(np.mean([p == im.gesture for im, p in zip(ds.test, pred_g,
-                                                                  strict=True)])),
-        "per_pair": dict(sorted(per_pair.items())),
-    }
+    result["gesture_accuracy"] = gesture_table(
+        [(im.task, im.tool) for im in ds.test],
+        [bool(p == im.gesture) for im, p in zip(ds.test, pred_g, strict=True)])
     # latency: one capture-sized image, backbone + heads, batch 1
     img = read_color(ds.test[0].path)
     times = []
@@ -102,17 +135,18 @@ def format_table(result: dict[str, Any]) -> str:
     """The evaluation as a Markdown table, in the published table's form."""
     lines = [f"Checkpoint: {result['checkpoint']} — {result['images']} test images, "
              f"median latency {result['latency_ms_median']:.1f} ms ({result['device']})", "",
-             "| map | KLD ↓ | SIM ↑ | NSS ↑ |", "| --- | --- | --- | --- |"]
+             f"Heatmaps (protocol: {result['protocol']}):", "",
+             "| map | KLD ↓ | SIM ↑ | NSS ↑ | degenerate |", "| --- | --- | --- | --- | --- |"]
     for key, name in (("fine", "GAAF-Dex fine map"),
                       ("coarse_only_baseline", "coarse only (LOCATE-style)"),
                       ("centred_prior_baseline", "centred Gaussian prior")):
         s = result[key]
-        lines.append(f"| {name} | {s['KLD']:.3f} | {s['SIM']:.3f} | {s['NSS']:.3f} |")
+        lines.append(f"| {name} | {s['KLD']:.3f} | {s['SIM']:.3f} | {s['NSS']:.3f} | "
+                     f"{s['degenerate']} of {s['scored'] + s['degenerate']} |")
     ga = result["gesture_accuracy"]
-    lines += ["", f"Gesture accuracy: {100 * ga['overall']:.1f} % overall", "",
-              "| task / tool | images | gesture accuracy |", "| --- | --- | --- |"]
-    for pair, row in ga["per_pair"].items():
-        lines.append(f"| {pair} | {row['n']} | {100 * row['accuracy']:.1f} % |")
+    lines += ["", f"Gesture accuracy (%, per task × tool; AA = mean of the cells): "
+              f"AA {100 * ga['aa']:.1f} %, {100 * ga['overall']:.1f} % of all images", "",
+              *format_gesture_table(ga)]
     return "\n".join(lines)
 
 
@@ -131,14 +165,15 @@ def evaluate_corrections(review_dir: str | Path, checkpoint: str | Path | None =
     if not len(chosen):
         raise InputError(full.root, part, "some accepted or corrected records", "none")
     predictor = predictor or Predictor(checkpoint, device=device)
-    preds, gts, right = [], [], []
+    preds, gts, right = [], [], []  # scored at the heatmaps' own size (records vary)
     for i, s in enumerate(chosen.samples):
         m = predictor.maps(chosen.image(i), s.task)
         preds.append(m["fine"])
         gts.append(chosen.heatmap(i))
         right.append(int(np.argmax(m["gesture_scores"])) == s.gesture_id)
     return {"checkpoint": predictor.checkpoint.name, "part": part, "records": len(chosen),
-            "fine": score_maps(preds, gts), "gesture_accuracy": float(np.mean(right))}
+            "fine": score_maps(preds, gts, protocol="gt-size"),
+            "gesture_accuracy": float(np.mean(right))}
 
 
 def format_corrections(result: dict[str, Any]) -> str:

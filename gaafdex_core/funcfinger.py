@@ -3,41 +3,54 @@
 Landmarks are MediaPipe's 21 points (0 wrist; thumb 1–4 = CMC, MCP, IP, TIP; then index,
 middle, ring, little = MCP, PIP, DIP, TIP each), in pixels or any consistent 2-D/3-D units.
 
-The rule (τ = ``tau_deg``):
+``rule="paper"`` (the default) is the paper's two equations, τ a cosine threshold:
 
-1. no hand, a wrong shape, non-finite or degenerate landmarks (a zero-length finger or hand)
-   → the index finger, with that reason;
-2. each finger's bend is the angle between its first and its last segment (MCP→PIP vs
-   DIP→TIP; thumb: CMC→MCP vs IP→TIP), computed from that finger's own joints; a finger is
-   extended when its bend is below τ;
-3. if some but not all of index, middle, ring and little are extended, the first of them
-   (pointing → index; a "victory" → index);
-4. else, if the thumb is extended and not parallel to the index — the angle between their
-   directions (MCP→TIP vectors, not positions) exceeds τ — the thumb (a thumbs-up, a thumb on
-   a switch);
-5. else, if one of the four fingers is less bent than the median of the other three by more
-   than τ, that finger (a half-bent index on a trigger);
-6. else the index finger (a fist or a flat hand: the default of a grasp).
+1. the four non-thumb fingers are *parallel* when the cosine between every adjacent pair of
+   their direction vectors (index–middle, middle–ring, ring–little; a finger's direction is
+   MCP→TIP) exceeds τ: then the **thumb** is the functional finger;
+2. otherwise the functional finger is
+   ``argmin_{i ∈ index..little} 1 − cos(p_i2 − p_i1, p_i3 − p_i2)`` over each finger's
+   first three joints (MCP, PIP, DIP): the least bent finger at its PIP joint.
+
+``rule="first-extended"`` is the rule we used before (kept as a named option and measured in
+``benchmarks/funcextract.py``): τ in degrees; a finger is extended when the angle between
+its first and last segment (MCP→PIP vs DIP→TIP) is below τ; some but not all of the four
+extended → the first of them in index→little order; else a straight thumb not parallel to
+the index → the thumb; else a finger less bent than the median of the others by τ; else the
+index.
+
+Both rules give a defined answer for every input: no hand, a wrong shape, non-finite or
+degenerate landmarks (a zero-length segment) → the index finger, with that reason.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
 from gaafdex_core.hand.landmarks import FINGER_LANDMARKS
 
 FOUR = ("index", "middle", "ring", "pinky")
+FuncRule = Literal["paper", "first-extended"]
+FUNC_RULES: tuple[str, ...] = ("paper", "first-extended")
 
 
 @dataclass(frozen=True)
 class FuncExtractConfig:
-    """τ (degrees) for "extended" and "parallel"; the fine ROI radius as a fraction of the
-    image's shorter side."""
+    """Which rule, and its threshold: ``tau`` is the paper's cosine threshold for "parallel";
+    ``tau_deg`` the angle of the ``first-extended`` rule."""
 
+    rule: FuncRule = "paper"
+    tau: float = 0.9
     tau_deg: float = 30.0
-    roi_radius_frac: float = 0.06
+
+    def __post_init__(self) -> None:
+        if self.rule not in FUNC_RULES:
+            raise ValueError(f"FuncExtract rule: expected one of {FUNC_RULES}, got {self.rule!r}")
+        if not -1.0 <= self.tau <= 1.0:
+            raise ValueError(f"FuncExtract tau: expected a cosine in [-1, 1], got {self.tau}")
 
 
 @dataclass(frozen=True)
@@ -50,22 +63,34 @@ class FunctionalFinger:
     reason: str
 
 
-def _angle(a: np.ndarray, b: np.ndarray) -> float:
-    na, nb = np.linalg.norm(a), np.linalg.norm(b)
-    return float(np.degrees(np.arccos(np.clip(np.dot(a, b) / (na * nb), -1.0, 1.0))))
+def _cos(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.clip(np.dot(a, b) / (np.linalg.norm(a) * np.linalg.norm(b)), -1.0, 1.0))
 
 
 def finger_bends(landmarks: np.ndarray) -> dict[str, float]:
-    """Bend angle (degrees, 0 = straight) of each finger from its own joints."""
-    bends = {}
-    for finger, (a, b, c, d) in FINGER_LANDMARKS.items():
-        bends[finger] = _angle(landmarks[b] - landmarks[a], landmarks[d] - landmarks[c])
-    return bends
+    """Bend angle (degrees, 0 = straight) of each finger, first vs last segment."""
+    return {finger: float(np.degrees(np.arccos(_cos(landmarks[b] - landmarks[a],
+                                                    landmarks[d] - landmarks[c]))))
+            for finger, (a, b, c, d) in FINGER_LANDMARKS.items()}
+
+
+def pip_bend(landmarks: np.ndarray, finger: str) -> float:
+    """The paper's bend of a finger: 1 − cos(p2 − p1, p3 − p2) over MCP, PIP, DIP."""
+    p1, p2, p3 = (landmarks[i] for i in FINGER_LANDMARKS[finger][:3])
+    return 1.0 - _cos(p2 - p1, p3 - p2)
+
+
+def adjacent_cosines(landmarks: np.ndarray) -> list[float]:
+    """Cos between adjacent non-thumb fingers' directions (MCP→TIP): index–middle,
+    middle–ring, ring–little."""
+    direction = [landmarks[FINGER_LANDMARKS[f][3]] - landmarks[FINGER_LANDMARKS[f][0]]
+                 for f in FOUR]
+    return [_cos(direction[i], direction[i + 1]) for i in range(3)]
 
 
 def func_extract(landmarks: np.ndarray | None,
                  config: FuncExtractConfig = FuncExtractConfig()) -> FunctionalFinger:
-    """The functional finger of a hand (rule in the module docstring)."""
+    """The functional finger of a hand (the rules in the module docstring)."""
     if landmarks is None:
         return FunctionalFinger("index", None, "no hand")
     lm = np.asarray(landmarks, dtype=np.float64)
@@ -80,17 +105,29 @@ def func_extract(landmarks: np.ndarray | None,
         return FunctionalFinger("index", tuple(lm[8]), "degenerate landmarks")
 
     def answer(finger: str, reason: str) -> FunctionalFinger:
-        return FunctionalFinger(finger, tuple(float(x) for x in lm[FINGER_LANDMARKS[finger][3]]),
-                                reason)
+        tip = lm[FINGER_LANDMARKS[finger][3]]
+        return FunctionalFinger(finger, tuple(float(x) for x in tip), reason)
 
-    tau = config.tau_deg
+    if config.rule == "paper":
+        cosines = adjacent_cosines(lm)
+        if min(cosines) > config.tau:
+            return answer("thumb", f"four fingers parallel (min adjacent cos "
+                          f"{min(cosines):.3f} > τ {config.tau})")
+        bends = {f: pip_bend(lm, f) for f in FOUR}
+        finger = min(FOUR, key=lambda f: bends[f])
+        return answer(finger, f"{finger} least bent (1 − cos = {bends[finger]:.3f})")
+    return _first_extended(lm, config.tau_deg, answer)
+
+
+def _first_extended(lm: np.ndarray, tau: float, answer) -> FunctionalFinger:
+    """The ``first-extended`` rule (module docstring), τ in degrees."""
     bends = finger_bends(lm)
     extended = [f for f in FOUR if bends[f] < tau]
     if 0 < len(extended) < 4:
         return answer(extended[0], f"{extended[0]} extended, others bent")
     direction = {f: lm[ids[3]] - lm[ids[0] if f != "thumb" else ids[1]]
                  for f, ids in FINGER_LANDMARKS.items()}
-    thumb_apart = _angle(direction["thumb"], direction["index"]) > tau
+    thumb_apart = np.degrees(np.arccos(_cos(direction["thumb"], direction["index"]))) > tau
     if bends["thumb"] < tau and thumb_apart:
         return answer("thumb", "thumb extended, not parallel to the index")
     for f in FOUR:

@@ -17,8 +17,8 @@ def prototype_loss(embedding: torch.Tensor, prototype: torch.Tensor, alpha: floa
 
 
 def concentration_loss(cam: torch.Tensor) -> torch.Tensor:
-    """Spatial spread of each map around its centroid (B×h×w → scalar), in grid cells²
-    divided by the grid area so it does not depend on the resolution."""
+    """Ours (``--concentration task``): the spatial spread of the task's map around its
+    centroid (B×h×w → scalar), in grid cells² divided by the grid area."""
     _, h, w = cam.shape
     flat = cam.flatten(1)
     flat = flat - flat.min(dim=1, keepdim=True).values
@@ -29,6 +29,26 @@ def concentration_loss(cam: torch.Tensor) -> torch.Tensor:
     cx, cy = (p * xx).sum(1, keepdim=True), (p * yy).sum(1, keepdim=True)
     var = (p * ((xx - cx) ** 2 + (yy - cy) ** 2)).sum(1)
     return (var / (h * w)).mean()
+
+
+def class_concentration_loss(cams: torch.Tensor) -> torch.Tensor:
+    """The paper's concentration loss (after LOCATE/SCOPS), B×T×h×w → scalar: each class's
+    map min–max normalised, + 10⁻³, divided by its sum (a spatial pdf); its variance about
+    its centre in coordinates spanning [−1, 1); **summed over the T classes** (the paper's
+    text; LOCATE's code averages them), averaged over the batch."""
+    h, w = cams.shape[2:]
+    flat = cams.flatten(2)
+    lo = flat.min(dim=2, keepdim=True).values
+    hi = flat.max(dim=2, keepdim=True).values
+    p = (flat - lo) / (hi - lo + 1e-10) + 1e-3
+    p = p / p.sum(dim=2, keepdim=True)
+    yy, xx = torch.meshgrid(torch.arange(h, dtype=cams.dtype, device=cams.device) / h * 2 - 1,
+                            torch.arange(w, dtype=cams.dtype, device=cams.device) / w * 2 - 1,
+                            indexing="ij")
+    xx, yy = xx.reshape(1, 1, -1), yy.reshape(1, 1, -1)
+    cx, cy = (p * xx).sum(2, keepdim=True), (p * yy).sum(2, keepdim=True)
+    var = (p * ((xx - cx) ** 2 + (yy - cy) ** 2)).sum(2)  # B×T
+    return var.sum(1).mean()
 
 
 def task_ce(logits: torch.Tensor, task: torch.Tensor) -> torch.Tensor:

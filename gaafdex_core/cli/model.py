@@ -11,6 +11,7 @@ from gaafdex_core.cli.common import device
 from gaafdex_core.data.corrections import DEFAULT_HOLDOUT_EVERY
 from gaafdex_core.errors import InputError
 from gaafdex_core.io import write_json
+from gaafdex_core.metrics import PROTOCOLS
 from gaafdex_core.model.config import TrainConfig
 
 
@@ -66,7 +67,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if not args.data:
         raise InputError(None, "--data", "a dataset folder (or --corrections REVIEW_DIR)", "none")
     result = evaluate(args.data, args.checkpoint, device=args.device, grid_png=args.grid,
-                      progress=not args.quiet)
+                      progress=not args.quiet, protocol=args.protocol)
     if args.json:
         write_json(Path(args.json), result)
     print(format_table(result))
@@ -91,5 +92,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     ev.add_argument("--device", default="cpu", type=device, help="cpu | cuda | cuda:N")
     ev.add_argument("--json", metavar="FILE", help="also write the result as JSON")
     ev.add_argument("--grid", metavar="FILE.png", help="write a grid of heatmap overlays")
+    ev.add_argument("--protocol", default="crop", choices=PROTOCOLS,
+                    help="crop: both maps at the model's input size (the published "
+                         "evaluation); gt-size: the prediction at the GT's size")
     ev.add_argument("--quiet", action="store_true")
     ev.set_defaults(func=cmd_evaluate)

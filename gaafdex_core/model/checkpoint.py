@@ -128,9 +128,11 @@ def load_checkpoint(path: str | Path, *, device: str = "cpu") -> Checkpoint:
         raise InputError(json_path, "tasks", f"the task order {list(TASKS)}", meta.get("tasks"))
     try:
         config = HeadsConfig(**meta["heads"])
-    except (KeyError, TypeError) as err:
-        raise InputError(json_path, "heads", "dim, width, num_tasks, num_gestures",
-                         str(err)) from None
+    except (KeyError, TypeError, ValueError) as err:
+        raise InputError(json_path, "heads", "dim, width, num_tasks, num_gestures (and "
+                         "optionally norm, gesture_head)", str(err)) from None
+    if not isinstance(config.norm, bool):
+        raise InputError(json_path, "heads.norm", "true or false", config.norm)
     for key in ("backbone", "image_size"):
         if key not in meta:
             raise InputError(json_path, key, "a value", "the field is missing")

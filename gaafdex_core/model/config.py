@@ -9,9 +9,23 @@ from typing import Any
 
 from gaafdex_core.data.corrections import DEFAULT_HOLDOUT_EVERY
 from gaafdex_core.errors import InputError
+from gaafdex_core.funcfinger import FUNC_RULES
 
 #: The backbones a run can use (gaafdex_core.model.backbone loads them).
 BACKBONES = ("dinov2_vits14", "dino_vits16")
+OPTIMIZERS = ("sgd", "adamw")
+CONCENTRATIONS = ("all-classes", "task")
+PROTO_SPACES = ("frozen", "projected")
+PART_SELECT_MODES = ("locate", "soft", "cam")  # the modes of gaafdex_core.model.prototypes
+GESTURE_HEADS = ("fc", "mlp")  # the gesture heads of gaafdex_core.model.heads
+
+#: Our recipe before issue 11, which trained the first demo checkpoint: every departure from
+#: the paper is a named option of TrainConfig, and this is all of them at once.
+OUR_RECIPE: dict[str, Any] = {
+    "image_size": 224, "resize": 224, "optimizer": "adamw", "lr": 5e-4, "weight_decay": 1e-4,
+    "batch_size": 8, "concentration": "task", "proto_space": "projected", "part_select": "soft",
+    "func_rule": "first-extended", "roi_radius_px": 0.06 * 16 * 14, "width": 128,
+    "norm": False, "gesture_head": "mlp"}
 
 
 def _setting(default: Any, help: str, **metadata: Any) -> Any:
@@ -28,22 +42,46 @@ class TrainConfig:
     out: str = field(metadata={"help": "the run folder (checkpoints, log)"})
     backbone: str = _setting("dinov2_vits14", " | ".join(BACKBONES), choices=BACKBONES)
     backbone_weights: str | None = _setting(None, "dino_vits16: the official checkpoint file")
-    image_size: int = _setting(224, "input side in pixels (a multiple of the patch size)")
+    image_size: int = _setting(448, "input side in pixels: the random crop's in training, "
+                               "and inference's (a multiple of the patch size)")
+    resize: int = _setting(512, "side the images are resized to before the random crop "
+                           "(cached at the nearest multiple of the patch; = --image-size: "
+                           "no crop)")
     epochs: int = _setting(8, "epochs to train")
-    batch_size: int = _setting(8, "egocentric images per step")
-    lr: float = _setting(5e-4, "AdamW learning rate")
-    weight_decay: float = _setting(1e-4, "AdamW weight decay")
+    batch_size: int = _setting(16, "egocentric images per step")
+    optimizer: str = _setting("sgd", "sgd (the paper's, momentum 0.9) | adamw (ours)",
+                              choices=OPTIMIZERS)
+    lr: float = _setting(1e-3, "learning rate")
+    weight_decay: float = _setting(5e-4, "weight decay")
     num_exo: int = _setting(3, "exocentric images per egocentric one")
     views: int = _setting(2, "cached views per image (plain, flipped)", choices=(1, 2))
     seed: int = _setting(0, "seed of every random choice")
     device: str = _setting("cpu", "cpu | cuda")
     alpha: float = _setting(0.5, "margin of the prototype losses (α)")
-    lam: float = _setting(0.07, "weight of the concentration loss (λ)")
+    lam: float = _setting(0.07, "weight of the concentration loss (λc)")
+    concentration: str = _setting("all-classes", "all-classes (the paper's: summed over the "
+                                  "classes' maps) | task (ours: the task's map only)",
+                                  choices=CONCENTRATIONS)
     proto_from_epoch: int = _setting(1, "first epoch (from 0) with the prototype losses")
+    proto_space: str = _setting("frozen", "features L_cos pools and compares: frozen (the "
+                                "paper's: the backbone keys) | projected (ours: the centred "
+                                "output of the trainable MLP)", choices=PROTO_SPACES)
+    part_select: str = _setting("locate", "PartSelect: locate (the paper's) | soft (ours) | "
+                                "cam (no PartSelect: the CAM-weighted mean)",
+                                choices=PART_SELECT_MODES)
     kmeans_k: int = _setting(3, "PartSelect's k-means clusters")
-    tau_deg: float = _setting(30.0, "FuncExtract's τ in degrees")
-    roi_radius_frac: float = _setting(0.06, "fine ROI radius, fraction of the feature grid")
-    width: int = _setting(128, "the heads' conv width")
+    func_rule: str = _setting("paper", "FuncExtract's rule: paper | first-extended (ours)",
+                              choices=FUNC_RULES)
+    tau: float = _setting(0.9, "FuncExtract's τ, the paper's cosine threshold for parallel "
+                          "fingers")
+    tau_deg: float = _setting(30.0, "τ in degrees of the first-extended rule")
+    roi_radius_px: float = _setting(60.0, "fine ROI radius r in pixels at the input size")
+    width: int = _setting(384, "the conv width of P()")
+    norm: bool = _setting(True, "no BatchNorm in P() (ours)", flag="--no-norm")
+    gesture_head: str = _setting("fc", "fc (the paper's: one layer on f_hand-ego) | mlp (ours)",
+                                 choices=GESTURE_HEADS)
+    val_every: int = _setting(10, "hold out every N-th egocentric training image per task × "
+                              "tool for checkpoint selection")
     bf16: bool = _setting(True, "no bf16 autocast for the heads", flag="--fp32")
     cache: str | None = _setting(None, "feature cache folder (default "
                                  "~/.cache/gaafdex/features)")
@@ -57,16 +95,18 @@ class TrainConfig:
                                   "per task × tool (0: none)")
 
     def __post_init__(self) -> None:
-        positive = ("image_size", "epochs", "batch_size", "num_exo", "views", "kmeans_k",
-                    "width", "correction_batch")
+        positive = ("image_size", "resize", "epochs", "batch_size", "num_exo", "views",
+                    "kmeans_k", "width", "correction_batch", "val_every")
         for name in positive:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
                 raise InputError(None, name, "a positive integer", value)
-        for name in ("lr", "tau_deg", "roi_radius_frac", "correction_weight"):
+        for name in ("lr", "tau_deg", "roi_radius_px", "correction_weight"):
             value = getattr(self, name)
             if not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
                 raise InputError(None, name, "a positive number", value)
+        if not isinstance(self.tau, int | float) or not -1 <= self.tau <= 1:
+            raise InputError(None, "tau", "a cosine in [-1, 1]", self.tau)
         for name in ("weight_decay", "alpha", "lam"):
             value = getattr(self, name)
             if not isinstance(value, int | float) or not math.isfinite(value) or value < 0:
@@ -79,5 +119,8 @@ class TrainConfig:
             if "choices" in meta and getattr(self, name) not in meta["choices"]:
                 raise InputError(None, name, f"one of {', '.join(map(str, meta['choices']))}",
                                  getattr(self, name))
+        if self.resize < self.image_size:
+            raise InputError(None, "resize", f"at least --image-size ({self.image_size})",
+                             self.resize)
         if not (self.device == "cpu" or self.device.startswith("cuda")):
             raise InputError(None, "device", "cpu or cuda[:N]", self.device)

@@ -1,9 +1,14 @@
 """Backbone features of image lists, per augmented view, computed once and cached.
 
-Because the backbone is frozen, training only ever needs its keys and saliency for each
-image and view; they are stored as fp16 safetensors keyed by the backbone, input size,
-views and the images' paths, sizes and modification times.
+Because the backbone is frozen, training only ever needs its keys and CLS attention (per
+head) for each image and view; they are stored as fp16 safetensors keyed by the backbone,
+input size, views and the images' paths, sizes and modification times.
 Views: 0 = the image resized to S×S; 1 = view 0 flipped left–right.
+
+The paper's training images are resized to 512 and randomly cropped to 448; with a frozen
+backbone that is done in feature space: the views are cached at S ≈ 512 (the nearest
+multiple of the patch) and each step takes a random crop of the grid
+(:func:`crop_cells` cells, 448 px worth) from them (:func:`crop_grid`).
 """
 
 from __future__ import annotations
@@ -26,10 +31,33 @@ VIEWS = ("plain", "flip")
 
 @dataclass
 class FeatureSet:
-    """``keys`` N×V×C×h×w and ``saliency`` N×V×h×w (mean CLS attention), fp16."""
+    """``keys`` N×V×C×h×w and ``attention`` N×V×heads×h×w (the last block's CLS attention),
+    fp16."""
 
     keys: torch.Tensor
-    saliency: torch.Tensor
+    attention: torch.Tensor
+
+    @property
+    def saliency(self) -> torch.Tensor:
+        """N×V×h×w: the CLS attention's mean over heads (DINO's saliency map)."""
+        return self.attention.float().mean(dim=2)
+
+
+def cached_side(resize: int, patch: int) -> int:
+    """The side at which a view is cached for a resize of ``resize`` px: the nearest multiple
+    of the patch (512 → 518 at patch 14, 512 at patch 16)."""
+    return max(1, round(resize / patch)) * patch
+
+
+def crop_cells(image_size: int, patch: int) -> int:
+    """Grid cells of a crop of ``image_size`` px (448 → 32 at patch 14, 28 at patch 16)."""
+    return image_size // patch
+
+
+def crop_grid(x: torch.Tensor, offsets: torch.Tensor, cells: int) -> torch.Tensor:
+    """Crop each map of ``x`` (B×…×h×w) to cells×cells at its (x, y) cell offset (B×2)."""
+    return torch.stack([x[b, ..., int(oy):int(oy) + cells, int(ox):int(ox) + cells]
+                        for b, (ox, oy) in enumerate(offsets.tolist())])
 
 
 def view_image(rgb: np.ndarray, size: int, view: int) -> np.ndarray:
@@ -38,26 +66,15 @@ def view_image(rgb: np.ndarray, size: int, view: int) -> np.ndarray:
     return np.ascontiguousarray(out[:, ::-1]) if view == 1 else out
 
 
-def view_points(points_px: np.ndarray, image_wh: tuple[int, int], size: int, view: int,
-                patch: int) -> np.ndarray:
-    """Pixel points of the original image → feature-grid coordinates (x, y) of a view."""
-    w, h = image_wh
-    x = (points_px[..., 0] + 0.5) * size / w
-    y = (points_px[..., 1] + 0.5) * size / h
-    if view == 1:
-        x = size - x
-    return np.stack([x / patch - 0.5, y / patch - 0.5], axis=-1)
-
-
 @torch.no_grad()
 def backbone_outputs(backbone: ViT, images: Sequence[np.ndarray], device: str,
                      *, autocast: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
-    """Keys (B×C×h×w) and saliency (B×h×w) of S×S RGB images."""
+    """Keys (B×C×h×w) and CLS attention per head (B×heads×h×w) of S×S RGB images."""
     x = normalise(torch.from_numpy(np.stack(images))).to(device)
     dev = "cuda" if device.startswith("cuda") else "cpu"
     with torch.autocast(dev, dtype=torch.bfloat16, enabled=autocast):
         out = backbone(x)
-    return out["keys"].float(), out["cls_attention"].float().mean(dim=1)
+    return out["keys"].float(), out["cls_attention"].float()
 
 
 def extract_features(backbone: ViT, paths: Sequence[Path], *, size: int, views: int,
@@ -67,7 +84,7 @@ def extract_features(backbone: ViT, paths: Sequence[Path], *, size: int, views: 
     n = len(paths)
     grid = size // backbone.patch_size
     keys = torch.zeros((n, views, backbone.dim, grid, grid), dtype=torch.float16)
-    sal = torch.zeros((n, views, grid, grid), dtype=torch.float16)
+    att = torch.zeros((n, views, backbone.heads, grid, grid), dtype=torch.float16)
     jobs = [(i, v) for i in range(n) for v in range(views)]
     bar = None
     if progress:
@@ -82,19 +99,19 @@ def extract_features(backbone: ViT, paths: Sequence[Path], *, size: int, views: 
             if i not in cache:
                 cache = {i: read_color(paths[i])}
             imgs.append(view_image(cache[i], size, v))
-        k, s = backbone_outputs(backbone, imgs, device)
+        k, a = backbone_outputs(backbone, imgs, device)
         for j, (i, v) in enumerate(chunk):
             keys[i, v] = k[j].cpu().half()
-            sal[i, v] = s[j].cpu().half()
+            att[i, v] = a[j].cpu().half()
         if bar is not None:
             bar.update(len(chunk))
     if bar is not None:
         bar.close()
-    return FeatureSet(keys, sal)
+    return FeatureSet(keys, att)
 
 
 def _cache_key(backbone_id: str, paths: Sequence[Path], size: int, views: int) -> str:
-    h = hashlib.sha1(json.dumps([backbone_id, size, views]).encode())
+    h = hashlib.sha1(json.dumps([backbone_id, size, views, "attention-per-head"]).encode())
     for p in paths:
         st = p.stat()
         h.update(f"{p.resolve()}:{st.st_size}:{st.st_mtime_ns}".encode())
@@ -111,11 +128,11 @@ def cached_features(backbone: ViT, backbone_id: str, paths: Sequence[Path], *, s
     if path.exists():
         try:
             t = load_file(str(path))
-            return FeatureSet(t["keys"], t["saliency"])
+            return FeatureSet(t["keys"], t["attention"])
         except (OSError, RuntimeError, KeyError):
             path.unlink(missing_ok=True)
     feats = extract_features(backbone, paths, size=size, views=views, device=device,
                              progress=progress, desc=desc)
-    tensors = {"keys": feats.keys.contiguous(), "saliency": feats.saliency.contiguous()}
+    tensors = {"keys": feats.keys.contiguous(), "attention": feats.attention.contiguous()}
     atomic_write(path, lambda tmp: save_file(tensors, str(tmp)))
     return feats

@@ -140,7 +140,7 @@ def test_fine_tune_and_evaluate_on_corrections(review, tmp_path, capsys, backbon
     assert "--init" in capsys.readouterr().err
     assert main(["train", "--data", str(weak), "--out", str(run), "--epochs", "1",
                  "--corrections", str(review / "review"), "--holdout-every", "0",
-                 "--init", str(DEMO_CHECKPOINT), "--quiet"]) == 0
+                 "--init", str(DEMO_CHECKPOINT), "--quiet", "--val-every", "2"]) == 0
     log = json.loads((run / "log.jsonl").read_text().splitlines()[-1])
     assert log["losses"]["corr_fine"] > 0 and log["losses"]["corr_gesture"] > 0
     assert main(["evaluate", "--corrections", str(review / "review"), "--part", "all",

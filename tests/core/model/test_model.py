@@ -13,7 +13,8 @@ from gaafdex_core.cli import main
 from gaafdex_core.data.synth.dataset import generate_dataset
 from gaafdex_core.errors import InputError
 from gaafdex_core.model.checkpoint import load_checkpoint, save_checkpoint
-from gaafdex_core.model.heads import GAAFDexHeads, HeadsConfig, fine_prototype, kmeans, part_select
+from gaafdex_core.model.heads import GAAFDexHeads, HeadsConfig
+from gaafdex_core.model.prototypes import fine_prototype, kmeans, part_select, roi_weights
 from gaafdex_core.train import TrainConfig, train
 
 REPO = Path(__file__).resolve().parents[2]
@@ -30,7 +31,8 @@ def tiny(tmp_path_factory):
 
 def config(tiny, out, **kw):
     base = dict(data=str(tiny / "data"), out=str(out), epochs=2, batch_size=4, views=2,
-                cache=str(tiny / "cache"), progress=False)
+                cache=str(tiny / "cache"), progress=False, image_size=112, resize=140,
+                width=32, val_every=2)  # small: a 10×10 cached grid, 8×8 crops
     base.update(kw)
     return TrainConfig(**base)
 
@@ -39,8 +41,9 @@ def test_kmeans_and_part_select():
     g = torch.Generator().manual_seed(0)
     centres = torch.eye(8)[:3] * 5
     x = torch.cat([c + 0.05 * torch.randn(30, 8, generator=g) for c in centres])
-    _, labels = kmeans(x, 3, generator=g)
-    assert sorted(torch.bincount(labels).tolist()) == [30, 30, 30]
+    for cosine in (True, False):
+        _, labels = kmeans(x, 3, cosine=cosine, generator=g)
+        assert sorted(torch.bincount(labels).tolist()) == [30, 30, 30]
     # PartSelect: the cluster whose similarity map matches the egocentric saliency wins
     C, h, w = 8, 4, 4
     exo = torch.zeros(1, C, h, w)
@@ -52,12 +55,41 @@ def test_kmeans_and_part_select():
     ego[:, :, 2:] = centres[2].view(C, 1, 1)
     sal = torch.zeros(h, w)
     sal[:, :2] = 1.0  # the object is salient
-    proto = part_select(exo, torch.ones(1, h, w), ego, sal, k=3, top_frac=1.0, generator=g)
-    assert torch.nn.functional.cosine_similarity(proto, centres[1], dim=0) > 0.99
+    cam = torch.rand(1, h, w, generator=g) * 0.1 + 1.0  # every exocentric cell is active
+    for mode in ("locate", "soft"):
+        proto = part_select(exo, cam, ego, sal, k=3, mode=mode, generator=g)
+        assert proto is not None
+        assert torch.nn.functional.cosine_similarity(proto, centres[1], dim=0) > 0.99
+    # w/o PartSelect: the CAM-weighted mean of the exocentric features
+    cam_proto = part_select(exo, cam, ego, sal, mode="cam")
+    want = (exo[0] * (cam[0] - cam.min()) / (cam.max() - cam.min())).sum((1, 2))
+    assert torch.allclose(cam_proto, want / ((cam[0] - cam.min()) / (cam.max() - cam.min())).sum(),
+                          atol=1e-5)
+    # LOCATE's rejection: no centroid's map agrees with the saliency well enough
+    flat = torch.zeros(h, w)
+    flat[0, 0] = 1.0
+    assert part_select(exo, cam, ego, flat, k=3, mode="locate", generator=g) is None
     # the fine prototype: the mean feature around the fingertip
-    fp = fine_prototype(exo, torch.tensor([[0.5, 3.0]]), radius=0.8)
-    assert torch.allclose(fp, centres[1])
-    assert fine_prototype(exo, torch.tensor([[float("nan")] * 2]), 1.0) is None
+    weights = torch.zeros(1, h, w)
+    weights[0, 3, 0] = 1.0
+    assert torch.allclose(fine_prototype(exo, weights), centres[1])
+    assert fine_prototype(exo, torch.zeros(1, h, w)) is None
+
+
+def test_roi_weights_are_the_mean_of_the_upsampled_features_in_the_disc():
+    g = torch.Generator().manual_seed(1)
+    feats = torch.randn(6, 5, 7, generator=g, dtype=torch.float64)  # C×h×w
+    W, H = 70, 50
+    up = torch.nn.functional.interpolate(feats[None], size=(H, W), mode="bilinear",
+                                         align_corners=False)[0]
+    for tip, r in (((20.3, 31.0), 9.0), ((2.0, 1.0), 6.0), ((69.0, 49.0), 15.0)):
+        yy, xx = np.mgrid[0:H, 0:W]
+        disc = torch.from_numpy((xx - tip[0]) ** 2 + (yy - tip[1]) ** 2 <= r ** 2)
+        want = up[:, disc].mean(1)
+        wts = torch.from_numpy(roi_weights(tip, r, (5, 7), (W, H)))
+        assert float(wts.sum()) == pytest.approx(1.0)
+        assert torch.allclose(torch.einsum("chw,hw->c", feats, wts), want, atol=1e-10)
+    assert not roi_weights((-50.0, -50.0), 5.0, (5, 7), (W, H)).any()  # off the image
 
 
 @pytest.fixture
@@ -103,7 +135,8 @@ def test_ddp_two_gloo_processes(tiny, tmp_path, backbone_weights):
            "--master_addr", "127.0.0.1", "--master_port", str(port),
            "-m", "gaafdex_core.cli", "train", "--data",
            str(tiny / "data"), "--out", str(tmp_path / "ddp"), "--epochs", "1",
-           "--batch-size", "2", "--cache", str(tiny / "cache"), "--quiet"]
+           "--batch-size", "2", "--cache", str(tiny / "cache"), "--quiet", "--image-size", "112",
+           "--resize", "140", "--width", "32", "--val-every", "2"]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env, cwd=REPO)
     assert proc.returncode == 0, proc.stderr[-3000:]
     ck = load_checkpoint(tmp_path / "ddp" / "epoch_000")
@@ -161,3 +194,29 @@ def test_the_config_validates_itself_and_the_flags_come_from_it(tmp_path, capsys
     assert not args.bf16 and not args.progress and args.lam == 0.1
     assert main(["train", "--data", "d", "--out", str(tmp_path / "r"), "--epochs", "0"]) == 2
     assert "field 'epochs'" in capsys.readouterr().err
+
+
+def test_the_paper_image_pipeline_in_feature_space_and_the_validation_split():
+    from gaafdex_core.data.fah import FAHImage
+    from gaafdex_core.losses import class_concentration_loss
+    from gaafdex_core.model.features import cached_side, crop_cells, crop_grid
+    from gaafdex_core.train_data import validation_split
+
+    assert (cached_side(512, 14), crop_cells(448, 14)) == (518, 32)  # 37 cells, 32 cropped
+    assert (cached_side(512, 16), crop_cells(448, 16)) == (512, 28)
+    x = torch.arange(2 * 3 * 6 * 6, dtype=torch.float32).view(2, 3, 6, 6)
+    out = crop_grid(x, torch.tensor([[1, 2], [0, 0]]), 4)
+    assert out.shape == (2, 3, 4, 4)
+    assert torch.equal(out[0], x[0, :, 2:6, 1:5]) and torch.equal(out[1], x[1, :, :4, :4])
+    ego = ([FAHImage(Path(f"a{i}.jpg"), "press", "drill") for i in range(25)]
+           + [FAHImage(Path(f"b{i}.jpg"), "hold", "cup") for i in range(5)])
+    train_part, val = validation_split(ego, 10)
+    assert [im.path.name for im in val] == ["a9.jpg", "a19.jpg"]
+    assert len(train_part) == 28 and not set(val) & set(train_part)
+    # the paper's concentration loss: per class, summed over the classes
+    yy, xx = torch.meshgrid(torch.arange(16.0), torch.arange(16.0), indexing="ij")
+    peak = torch.exp(-((xx - 8) ** 2 + (yy - 5) ** 2) / 4.0)
+    spread = torch.exp(-((xx - 8) ** 2 + (yy - 5) ** 2) / 60.0)
+    one = class_concentration_loss(peak[None, None])
+    assert one < class_concentration_loss(spread[None, None])
+    assert class_concentration_loss(torch.stack([peak, peak])[None]) == pytest.approx(2 * one)

@@ -6,7 +6,7 @@ import pytest
 from gaafdex_core.assets import sample_scenes_dir
 from gaafdex_core.cli import main
 from gaafdex_core.data.synth.dataset import generate_dataset
-from gaafdex_core.evaluate import evaluate
+from gaafdex_core.evaluate import evaluate, format_table
 from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT
 
 SAMPLE_SCENES = sample_scenes_dir()
@@ -84,5 +84,12 @@ def test_demo_checkpoint_beats_the_baselines(tmp_path, backbone_weights):
     fine, coarse, prior = r["fine"], r["coarse_only_baseline"], r["centred_prior_baseline"]
     assert fine["KLD"] < prior["KLD"] and fine["NSS"] > prior["NSS"]
     assert fine["NSS"] > coarse["NSS"]
-    assert len(r["gesture_accuracy"]["per_pair"]) == 17
+    ga = r["gesture_accuracy"]  # the paper's table: task × tool cells, AA rows and columns
+    assert sum(len(row) for row in ga["cells"].values()) == 17
+    assert len(ga["aa_per_task"]) == 6 and len(ga["aa_per_tool"]) == 12
+    assert ga["aa"] == pytest.approx(np.mean([c["accuracy"] for row in ga["cells"].values()
+                                              for c in row.values()]))
+    assert fine["degenerate"] == 0 and fine["scored"] == r["images"]
+    table = format_table(r)
+    assert "| AA |" in table and "task \\ tool" in table
     assert (tmp_path / "grid.png").stat().st_size > 10_000

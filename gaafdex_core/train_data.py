@@ -1,0 +1,222 @@
+"""What training reads: the dataset's labels, the cached backbone features of every view,
+the validation split, the fine ROI weights of every exocentric view, and each epoch's plan.
+
+Views are cached at the resize side (the paper's 512, at the nearest multiple of the patch:
+518 with the ViT-S/14) and each step crops them in feature space to the input side (448 →
+32×32 cells): a random crop offset per image from the epoch plan, as the paper's random
+448 crop of the 512 image; view 1 is the flipped image. The validation images (every
+``val_every``-th egocentric training image per task × tool) and the test images are cached
+at the input side, as inference sees them. The fine ROI weights are computed on the whole
+cached view, in its pixels (:func:`~gaafdex_core.model.prototypes.roi_weights`), and
+cropped with the features.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+
+from gaafdex_core.data.corrections import CorrectionSet
+from gaafdex_core.data.fah import FAHDataset, FAHImage, read_landmarks
+from gaafdex_core.errors import InputError
+from gaafdex_core.funcfinger import FuncExtractConfig, func_extract
+from gaafdex_core.io import read_color
+from gaafdex_core.model.backbone import ViT, cache_dir, load_backbone
+from gaafdex_core.model.config import TrainConfig
+from gaafdex_core.model.features import (
+    FeatureSet,
+    cached_features,
+    cached_side,
+    crop_cells,
+    crop_grid,
+)
+from gaafdex_core.model.prototypes import roi_weights
+from gaafdex_core.taxonomy import TASKS
+
+
+@dataclass
+class TrainData:
+    """The dataset's labels and cached features (``full`` cells a side for the training
+    views, ``crop`` cells a side for what the heads see)."""
+
+    exo: list[FAHImage]
+    ego: list[FAHImage]
+    val: list[FAHImage]
+    test: list[FAHImage]
+    exo_feats: FeatureSet
+    ego_feats: FeatureSet
+    val_feats: FeatureSet
+    test_feats: FeatureSet
+    exo_roi: torch.Tensor  # N_exo×V×full×full fine ROI weights (all zero: no hand)
+    exo_task: torch.Tensor
+    ego_task: torch.Tensor
+    ego_gesture: torch.Tensor
+    full: int
+    crop: int
+    partners: list[np.ndarray] = field(default_factory=list)  # exo candidates per ego image
+    corr_keys: torch.Tensor | None = None  # N×C×h×w corrections' features (view 0)
+    corr_task: torch.Tensor | None = None
+    corr_heat: torch.Tensor | None = None  # N×h×w corrected heatmaps on the feature grid
+    corr_gesture: torch.Tensor | None = None
+
+
+def rank_world() -> tuple[int, int]:
+    """The rank of this process and the number of processes (0, 1 without torchrun)."""
+    if dist.is_available() and dist.is_initialized():
+        return dist.get_rank(), dist.get_world_size()
+    return 0, 1
+
+
+def validation_split(ego: list[FAHImage], every: int) -> tuple[list[FAHImage], list[FAHImage]]:
+    """(training, validation): every ``every``-th egocentric image of each task × tool
+    (in file order, starting with the last of each block) is held out for validation."""
+    train: list[FAHImage] = []
+    val: list[FAHImage] = []
+    seen: dict[tuple[str, str], int] = {}
+    for im in ego:
+        k = seen.get((im.task, im.tool), 0)
+        seen[(im.task, im.tool)] = k + 1
+        (val if (k + 1) % every == 0 else train).append(im)
+    return train, val
+
+
+def exo_roi_weights(exo: list[FAHImage], cfg: TrainConfig, side: int, cells: int
+                    ) -> torch.Tensor:
+    """Each exocentric view's fine ROI weights on its cached grid (N×V×cells×cells)."""
+    out = torch.zeros((len(exo), cfg.views, cells, cells), dtype=torch.float32)
+    fx = FuncExtractConfig(rule=cfg.func_rule, tau=cfg.tau,  # type: ignore[arg-type]
+                           tau_deg=cfg.tau_deg)
+    for i, im in enumerate(exo):
+        lm = read_landmarks(im.landmarks_path)
+        tip = func_extract(lm, fx).tip if lm is not None else None
+        if tip is None:
+            continue
+        h, w = read_color(im.path).shape[:2]
+        x, y = (tip[0] + 0.5) * side / w - 0.5, (tip[1] + 0.5) * side / h - 0.5
+        for v in range(cfg.views):
+            vx = side - 1 - x if v == 1 else x
+            out[i, v] = torch.from_numpy(roi_weights((vx, y), cfg.roi_radius_px,
+                                                     (cells, cells), (side, side)))
+    return out
+
+
+def prepare(cfg: TrainConfig, backbone: ViT | None = None) -> tuple[TrainData, ViT]:
+    """Scan the dataset and compute (or read) the backbone features of every view."""
+    ds = FAHDataset.load(cfg.data)
+    backbone = backbone or load_backbone(cfg.backbone, cfg.backbone_weights).to(cfg.device)
+    backbone_id = f"{cfg.backbone}:{cfg.backbone_weights or 'embedded'}"
+    root = Path(cfg.cache) if cfg.cache else cache_dir() / "features"
+    rank, world = rank_world()
+    patch = backbone.patch_size
+    side = cached_side(cfg.resize, patch) if cfg.resize > cfg.image_size else cfg.image_size
+    full, crop = side // patch, crop_cells(cfg.image_size, patch)
+
+    def feats(images: list[FAHImage], size: int, views: int, desc: str) -> FeatureSet:
+        if world > 1 and rank != 0:
+            dist.barrier()  # process 0 computes first
+        f = cached_features(backbone, backbone_id, [im.path for im in images], size=size,
+                            views=views, cache_root=root, device=cfg.device,
+                            progress=cfg.progress and rank == 0, desc=desc)
+        if world > 1 and rank == 0:
+            dist.barrier()
+        return f
+
+    ego, val = validation_split(ds.ego, cfg.val_every)
+    if not val:
+        raise InputError(ds.root, "egocentric", f"at least {cfg.val_every} egocentric training "
+                         f"images of one task × tool (every {cfg.val_every}th is held out for "
+                         "validation; --val-every)", f"{len(ds.ego)} images")
+    data = TrainData(
+        ds.exo, ego, val, ds.test,
+        feats(ds.exo, side, cfg.views, "exocentric features"),
+        feats(ego, side, cfg.views, "egocentric features"),
+        feats(val, cfg.image_size, 1, "validation features"),
+        feats(ds.test, cfg.image_size, 1, "test features"),
+        exo_roi_weights(ds.exo, cfg, side, full),
+        torch.tensor([TASKS.index(im.task) for im in ds.exo]),
+        torch.tensor([TASKS.index(im.task) for im in ego]),
+        torch.tensor([im.gesture for im in ego]),
+        full, crop,
+    )
+    by_pair: dict[tuple[str, str], list[int]] = {}
+    by_task: dict[str, list[int]] = {}
+    for i, im in enumerate(ds.exo):
+        by_pair.setdefault((im.task, im.tool), []).append(i)
+        by_task.setdefault(im.task, []).append(i)
+    for im in ego:
+        cand = by_pair.get((im.task, im.tool)) or by_task.get(im.task)
+        if not cand:
+            raise InputError(ds.root, f"exocentric/{im.task}",
+                             "exocentric images for every egocentric task", "none")
+        data.partners.append(np.asarray(cand))
+    if cfg.corrections:
+        _add_corrections(data, cfg, lambda ims, d: feats(ims, cfg.image_size, 1, d), crop)
+    return data, backbone
+
+
+def _add_corrections(data: TrainData, cfg: TrainConfig, feats, grid: int) -> None:
+    """The export's training part: features, tasks, heatmaps pooled to the grid, gestures."""
+    import cv2
+
+    assert cfg.corrections is not None
+    train_part, held = CorrectionSet.load(cfg.corrections, quiet=not cfg.progress).split(
+        cfg.holdout_every)
+    if not len(train_part):
+        raise InputError(cfg.corrections, "records", "accepted or corrected records to train "
+                         "on (after the held-out part)", "none")
+    if cfg.progress:
+        print(f"corrections: {len(train_part)} for training, {len(held)} held out")
+    images = [FAHImage(s.image_path, s.task, s.tool or "unknown") for s in train_part.samples]
+    data.corr_keys = feats(images, "correction features").keys[:, 0]
+    data.corr_task = torch.tensor([TASKS.index(s.task) for s in train_part.samples])
+    data.corr_heat = torch.from_numpy(np.stack([
+        cv2.resize(train_part.heatmap(i), (grid, grid), interpolation=cv2.INTER_AREA)
+        for i in range(len(train_part))])).float()
+    data.corr_gesture = torch.tensor([s.gesture_id for s in train_part.samples])
+
+
+def epoch_plan(data: TrainData, cfg: TrainConfig, epoch: int) -> dict[str, torch.Tensor]:
+    """The epoch's order, views, crop offsets and exocentric picks, the same on every
+    process."""
+    g = torch.Generator().manual_seed(cfg.seed * 100_003 + epoch)
+    n = len(data.ego)
+    order = torch.randperm(n, generator=g)
+    ego_view = torch.randint(cfg.views, (n,), generator=g)
+    exo_view = torch.randint(cfg.views, (n, cfg.num_exo), generator=g)
+    pick = torch.rand((n, cfg.num_exo), generator=g)
+    exo_idx = torch.stack([torch.from_numpy(data.partners[i][
+        (pick[i] * len(data.partners[i])).long().clamp_max(len(data.partners[i]) - 1).numpy()])
+        for i in range(n)])
+    room = data.full - data.crop + 1
+    plan = {"order": order, "ego_view": ego_view, "exo_view": exo_view, "exo_idx": exo_idx,
+            "kmeans_seed": torch.randint(2**31 - 1, (1,), generator=g),
+            "ego_crop": torch.randint(room, (n, 2), generator=g),
+            "exo_crop": torch.randint(room, (n, cfg.num_exo, 2), generator=g)}
+    if data.corr_keys is not None:
+        plan["corr_order"] = torch.randperm(len(data.corr_keys), generator=g)
+    return plan
+
+
+def correction_batch(plan: dict, step: int, size: int) -> torch.Tensor:
+    """The step's correction indices: consecutive slices of the epoch's order, wrapping."""
+    order = plan["corr_order"]
+    return order[(torch.arange(size) + step * size) % len(order)]
+
+
+def batch_features(data: TrainData, plan: dict, idx: torch.Tensor
+                   ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """A batch's cropped backbone outputs in the epoch's views: egocentric keys and CLS
+    attention (B×C×c×c, B×heads×c×c), its exocentric partners' keys ((B·E)×C×c×c) and their
+    fine ROI weights ((B·E)×c×c)."""
+    ev = plan["ego_view"][idx]
+    xi, xv = plan["exo_idx"][idx].reshape(-1), plan["exo_view"][idx].reshape(-1)
+    eo, xo = plan["ego_crop"][idx], plan["exo_crop"][idx].reshape(-1, 2)
+    c = data.crop
+    return (crop_grid(data.ego_feats.keys[idx, ev], eo, c).float(),
+            crop_grid(data.ego_feats.attention[idx, ev], eo, c).float(),
+            crop_grid(data.exo_feats.keys[xi, xv], xo, c).float(),
+            crop_grid(data.exo_roi[xi, xv], xo, c))
