@@ -102,6 +102,21 @@ def header_size(data: bytes) -> tuple[int, int] | None:
     return None
 
 
+def image_size(path: str | Path) -> tuple[int, int]:
+    """(width, height) of a PNG or JPEG from its header, without decoding it."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            head = f.read(1 << 16)  # a JPEG's frame header follows its EXIF/ICC segments
+    except OSError as err:
+        raise InputError(path, None, "a readable image file", str(err)) from None
+    size = header_size(head)
+    if size is None:
+        raise InputError(path, None, "a PNG or JPEG whose header gives its size",
+                         "no readable size in the first 64 KiB")
+    return size
+
+
 def read_image_file(path: str | Path, *, field_name: str,
                     expect_size: tuple[int, int] | None = None) -> np.ndarray:
     """Decode a PNG or JPEG (H×W uint8/uint16, or H×W×3/4 in RGB(A) order) after checking

@@ -24,7 +24,7 @@ from gaafdex_core.data.corrections import CorrectionSet
 from gaafdex_core.data.fah import FAHDataset, FAHImage, read_landmarks
 from gaafdex_core.errors import InputError
 from gaafdex_core.funcfinger import FuncExtractConfig, func_extract
-from gaafdex_core.io import read_color
+from gaafdex_core.io import image_size
 from gaafdex_core.model.backbone import ViT, cache_dir, load_backbone
 from gaafdex_core.model.config import TrainConfig
 from gaafdex_core.model.features import (
@@ -95,7 +95,7 @@ def exo_roi_weights(exo: list[FAHImage], cfg: TrainConfig, side: int, cells: int
         tip = func_extract(lm, fx).tip if lm is not None else None
         if tip is None:
             continue
-        h, w = read_color(im.path).shape[:2]
+        w, h = image_size(im.path)
         x, y = (tip[0] + 0.5) * side / w - 0.5, (tip[1] + 0.5) * side / h - 0.5
         for v in range(cfg.views):
             vx = side - 1 - x if v == 1 else x

@@ -3,8 +3,9 @@
 # SGD, P() 384 wide with BatchNorm, LOCATE's PartSelect, FuncExtract's two equations) on
 # synthetic data (seed 0, 40 per pair), 12 epochs, fp32 heads, the best epoch by validation
 # loss exported as fp16 to checkpoints/demo/, then docs/model_eval.md and docs/model_eval.jpg.
-# About 2½ hours on the 2-core dev machine (518-px features ≈ 1.4 s a view); the checkpoint
-# shipped now predates this recipe (docs/model.md, "The demo checkpoint").
+# About 3½ hours on the 2-core dev machine (518-px features ≈ 1.4 s a view, training ≈ 3.8
+# images/s); the checkpoint shipped now predates this recipe (docs/model.md, "The demo
+# checkpoint").
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh

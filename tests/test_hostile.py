@@ -170,11 +170,12 @@ def test_a_decompression_bomb_is_refused_from_its_header(sample_scene_copies, tm
     import numpy as np
 
     from gaafdex_core.capture import load_capture_folder
-    from gaafdex_core.io import header_size, read_color
+    from gaafdex_core.io import header_size, image_size, read_color
 
     bomb = tmp_path / "bomb.png"
     bomb.write_bytes(png_header_only(30_000, 30_000))
     assert bomb.stat().st_size < 100
+    assert image_size(bomb) == (30_000, 30_000)  # from the header, nothing decoded
     with pytest.raises(InputError, match=r"bomb.png: field 'color': expected an image of at "
                        r"most 100,000,000 pixels.*30000×30000"):
         read_color(bomb)
