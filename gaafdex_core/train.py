@@ -56,7 +56,7 @@ from gaafdex_core.model.checkpoint import (
 from gaafdex_core.model.config import TrainConfig
 from gaafdex_core.model.heads import GAAFDexHeads, HeadsConfig
 from gaafdex_core.model.inference import heads_maps
-from gaafdex_core.model.prototypes import fine_prototype, part_select
+from gaafdex_core.model.prototypes import fine_prototype, locate_saliency, part_select
 from gaafdex_core.taxonomy import TASKS
 from gaafdex_core.train_data import (
     TrainData,
@@ -66,17 +66,6 @@ from gaafdex_core.train_data import (
     prepare,
     rank_world,
 )
-
-
-def locate_saliency(attention: torch.Tensor, backbone: str) -> torch.Tensor:
-    """LOCATE's egocentric saliency (B×heads×h×w CLS attention → B×h×w): each head's map
-    binarised at its mean, the heads averaged (DINO ViT-S/16: heads 0, 1, 3, as LOCATE;
-    other backbones: all), min–max normalised."""
-    heads = [0, 1, 3] if backbone == "dino_vits16" else list(range(attention.shape[1]))
-    a = attention[:, heads].flatten(2)
-    sal = (a > a.mean(dim=2, keepdim=True)).float().mean(1)
-    lo, hi = sal.min(1, keepdim=True).values, sal.max(1, keepdim=True).values
-    return ((sal - lo) / (hi - lo + 1e-15)).view(attention.shape[0], *attention.shape[2:])
 
 
 def train_step(model: torch.nn.Module, heads: GAAFDexHeads, data: TrainData, plan: dict,

@@ -74,6 +74,17 @@ def _minmax(x: torch.Tensor) -> torch.Tensor:
     return (x - x.min()) / (x.max() - x.min() + 1e-12)
 
 
+def locate_saliency(attention: torch.Tensor, backbone: str) -> torch.Tensor:
+    """LOCATE's egocentric saliency (B×heads×h×w CLS attention → B×h×w): each head's map
+    binarised at its mean, the heads averaged (DINO ViT-S/16: heads 0, 1, 3, as LOCATE;
+    other backbones: all), min–max normalised."""
+    heads = [0, 1, 3] if backbone == "dino_vits16" else list(range(attention.shape[1]))
+    a = attention[:, heads].flatten(2)
+    sal = (a > a.mean(dim=2, keepdim=True)).float().mean(1)
+    lo, hi = sal.min(1, keepdim=True).values, sal.max(1, keepdim=True).values
+    return ((sal - lo) / (hi - lo + 1e-15)).view(attention.shape[0], *attention.shape[2:])
+
+
 def part_select(exo_feats: torch.Tensor, exo_cam_task: torch.Tensor, ego_feats: torch.Tensor,
                 ego_saliency: torch.Tensor, *, k: int = 3, mode: PartSelectMode = "locate",
                 generator: torch.Generator | None = None) -> torch.Tensor | None:

@@ -14,7 +14,13 @@ from gaafdex_core.data.synth.dataset import generate_dataset
 from gaafdex_core.errors import InputError
 from gaafdex_core.model.checkpoint import load_checkpoint, save_checkpoint
 from gaafdex_core.model.heads import GAAFDexHeads, HeadsConfig
-from gaafdex_core.model.prototypes import fine_prototype, kmeans, part_select, roi_weights
+from gaafdex_core.model.prototypes import (
+    fine_prototype,
+    kmeans,
+    locate_saliency,
+    part_select,
+    roi_weights,
+)
 from gaafdex_core.train import TrainConfig, train
 
 REPO = Path(__file__).resolve().parents[2]
@@ -65,6 +71,12 @@ def test_kmeans_and_part_select():
     want = (exo[0] * (cam[0] - cam.min()) / (cam.max() - cam.min())).sum((1, 2))
     assert torch.allclose(cam_proto, want / ((cam[0] - cam.min()) / (cam.max() - cam.min())).sum(),
                           atol=1e-5)
+    # LOCATE's saliency: each head binarised at its mean; DINO ViT-S/16 uses heads 0, 1, 3
+    att = torch.zeros(1, 6, 2, 2)
+    att[0, :, 0, 0] = 1.0
+    att[0, 2, 1, 1] = 5.0  # head 2 alone also sees (1, 1)
+    assert torch.equal(locate_saliency(att, "dino_vits16")[0], torch.tensor([[1.0, 0], [0, 0]]))
+    assert locate_saliency(att, "dinov2_vits14")[0, 1, 1] == pytest.approx((1 / 6) / (5 / 6))
     # LOCATE's rejection: no centroid's map agrees with the saliency well enough
     flat = torch.zeros(h, w)
     flat[0, 0] = 1.0
