@@ -43,8 +43,7 @@ FULL, PROJECTED = "full (the paper's defaults)", "L_cos in the projected space"
 
 def runs(scale: float) -> dict[str, dict[str, Any]]:
     """Each run's changes to the paper's defaults (r scaled from 448 to the input)."""
-    ours = {k: v for k, v in OUR_RECIPE.items() if k not in ("image_size", "resize")}
-    ours["roi_radius_px"] = OUR_RECIPE["roi_radius_px"]  # already at 224
+    ours = {k: v for k, v in OUR_RECIPE.items() if k not in ("image_size", "resize")}  # r: at 224
     study = {"proto_space": "projected"}
     out: dict[str, dict[str, Any]] = {
         FULL: {},
@@ -134,7 +133,7 @@ def figure(results: dict[str, Any], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     name = PROJECTED
-    full = results[name]
+    base = results[name]
     studies = [("r (px at 448)", [(r, name if r == 60.0 else f"r = {r:g} px") for r in R_AT_448]),
                ("τ (cosine)", [(t, name if t == 0.9 else f"τ = {t:g}") for t in TAUS]),
                ("K", [(k, name if k == 3 else f"K = {k}") for k in KS])]
@@ -148,7 +147,7 @@ def figure(results: dict[str, Any], path: Path) -> None:
                                            ("gesture AA %", lambda r: 100 * r["gesture_aa"]))):
             ax = axes[i, j]
             ax.plot(xs, [get(r) for _, r in have], "o-")
-            ax.axhline(get(full), color="grey", lw=0.5)
+            ax.axhline(get(base), color="grey", lw=0.5)
             if j == 0:
                 ax.set_ylabel(metric)
             if i == 3:

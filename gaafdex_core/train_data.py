@@ -91,8 +91,7 @@ def exo_roi_weights(exo: list[FAHImage], cfg: TrainConfig, side: int, cells: int
     fx = FuncExtractConfig(rule=cfg.func_rule, tau=cfg.tau,  # type: ignore[arg-type]
                            tau_deg=cfg.tau_deg)
     for i, im in enumerate(exo):
-        lm = read_landmarks(im.landmarks_path)
-        tip = func_extract(lm, fx).tip if lm is not None else None
+        tip = func_extract(read_landmarks(im.landmarks_path), fx).tip  # None without a hand
         if tip is None:
             continue
         w, h = image_size(im.path)
