@@ -8,14 +8,28 @@ from typing import Any, Literal
 
 import viser
 
+from gaafdex_app.predictions import AUTO, WHOLE
 from gaafdex_app.session import ReviewSession
 from gaafdex_core.hand import ACTUATED_JOINTS, FINGERS, InspireHand, default_gestures
+from gaafdex_core.objects import ObjectCandidate
 from gaafdex_core.records import FINAL_STATUSES
 from gaafdex_core.render import ColorMode
+from gaafdex_core.taxonomy import tools_for_task
 
 #: The colour modes as the panel names them.
 COLOR_LABELS: dict[ColorMode, str] = {"rgb": "RGB", "heat_over_rgb": "Heatmap over RGB",
                                       "heat": "Heatmap only"}
+
+
+#: The object choices that are not a candidate, as the panel names them.
+OBJECT_LABELS = {AUTO: "auto (best for the task)", WHOLE: "whole image"}
+UNKNOWN_TOOL = "unknown"
+
+
+def object_label(obj: ObjectCandidate) -> str:
+    """A candidate's label in the Object dropdown: its id, box size and place."""
+    u0, v0, u1, v1 = obj.box
+    return f"{obj.id} · {u1 - u0}×{v1 - v0} px at ({u0}, {v0})"
 
 
 class Panel:
@@ -29,6 +43,9 @@ class Panel:
         self.message = gui.add_markdown("")
         self.scene = gui.add_dropdown("Scene", ["…"])
         self.task = gui.add_dropdown("Task", ["hold"])
+        self.object = gui.add_dropdown("Object", [OBJECT_LABELS[AUTO], OBJECT_LABELS[WHOLE]])
+        self.click_selects = gui.add_checkbox("Click selects object", initial_value=False)
+        self.tool = gui.add_dropdown("Tool", [UNKNOWN_TOOL])
         self.gesture_labels = [f"{g.id} · {g.name}" for g in self.gestures.values()]
         self.gesture = gui.add_dropdown("Gesture", self.gesture_labels)
         self.finger = gui.add_dropdown("Functional finger", list(FINGERS))
@@ -71,6 +88,20 @@ class Panel:
     def gesture_id(self) -> int:
         """The gesture chosen in the dropdown."""
         return list(self.gestures)[self.gesture_labels.index(self.gesture.value)]
+
+    @property
+    def object_choice(self) -> str:
+        """The object chosen in the dropdown: auto, whole or a candidate id."""
+        value = self.object.value
+        for choice, label in OBJECT_LABELS.items():
+            if value == label:
+                return choice
+        return value.split(" ·", 1)[0]
+
+    @property
+    def tool_choice(self) -> str | None:
+        """The tool chosen in the dropdown (None: unknown)."""
+        return None if self.tool.value == UNKNOWN_TOOL else self.tool.value
 
     def scene_index(self) -> int | None:
         """The scene chosen in the dropdown."""
@@ -115,6 +146,18 @@ class Panel:
                     self.task.options = s.scene.task_choices()
             if s.task:
                 self.task.value = s.task  # type: ignore[misc]
+            if s.capture is not None:
+                labels = [OBJECT_LABELS[AUTO], OBJECT_LABELS[WHOLE],
+                          *(object_label(o) for o in s.objects().objects)]
+                if tuple(labels) != tuple(self.object.options):
+                    self.object.options = labels
+                chosen = OBJECT_LABELS.get(s.choice) or next(
+                    (x for x in labels[2:] if x.split(" ·", 1)[0] == s.choice), labels[0])
+                self.object.value = chosen  # type: ignore[misc]
+                tools = [UNKNOWN_TOOL, *tools_for_task(s.task or "hold")]
+                if tuple(tools) != tuple(self.tool.options):
+                    self.tool.options = tools
+                self.tool.value = s.tool or UNKNOWN_TOOL  # type: ignore[misc]
             if s.state is not None:
                 g = s.state.grasp
                 label = self.gesture_labels[list(self.gestures).index(g.gesture_id)]
@@ -126,7 +169,8 @@ class Panel:
             self.syncing = False
         ready = s.state is not None
         for widget in (self.accept, self.reject, self.skip, self.undo, self.reset,
-                       self.gesture, self.finger, *self.sliders.values()):
+                       self.gesture, self.finger, self.object, self.tool,
+                       *self.sliders.values()):
             widget.disabled = not ready
         done, total = s.progress(statuses)
         status = s.status if ready else "no proposal"

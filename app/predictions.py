@@ -1,5 +1,10 @@
-"""The model's proposals for the review app: what it needs of a model, and a bounded cache of
-proposals per capture × task, shared by every tab, that waits for a model still loading."""
+"""The model's proposals for the review app: what it needs of a model, and bounded caches,
+shared by every tab, of each capture's object candidates and of proposals per capture × task
+× object choice × tool, which wait for a model still loading.
+
+An object choice is ``"auto"`` (every candidate scored for the task, the best chosen),
+``"whole"`` (the whole image) or a candidate's id as text.
+"""
 
 from __future__ import annotations
 
@@ -13,8 +18,19 @@ from gaafdex_core.capture import RGBDCapture
 from gaafdex_core.errors import InputError
 from gaafdex_core.grasp import GraspProposal
 from gaafdex_core.hand import InspireHand
+from gaafdex_core.objects import SceneObjects, Target, find_objects
+from gaafdex_core.taxonomy import gesture_for
 
 DEFAULT_CACHED_PROPOSALS = 64
+CACHED_OBJECT_SETS = 16
+AUTO, WHOLE = "auto", "whole"
+
+
+def default_tool(capture: RGBDCapture, task: str) -> str | None:
+    """The tool a proposal starts with: the capture's, when it goes with the task (FAH's
+    task–tool pairs), else unknown (None: the model's gesture)."""
+    tool = capture.tool
+    return tool if tool is not None and gesture_for(task, tool) is not None else None
 
 
 class ProposalModel(Protocol):
@@ -26,8 +42,9 @@ class ProposalModel(Protocol):
     @property
     def version(self) -> str | None: ...
 
-    def predict(self, capture: RGBDCapture, task: str, *, hand: InspireHand | None = None
-                ) -> tuple[GraspProposal, dict[str, np.ndarray]]: ...
+    def predict(self, capture: RGBDCapture, task: str, *, hand: InspireHand | None = None,
+                target: Target | None = None, objects: SceneObjects | None = None,
+                tool: str | None = None) -> tuple[GraspProposal, dict[str, np.ndarray]]: ...
 
 
 class PredictionCache:
@@ -45,9 +62,11 @@ class PredictionCache:
         self._loaded = threading.Event()
         if loaded:
             self._loaded.set()
-        self._cache: OrderedDict[tuple[str, str], tuple[GraspProposal, np.ndarray]] = \
-            OrderedDict()
+        self._cache: OrderedDict[tuple[str, str, str, str | None],
+                                 tuple[GraspProposal, np.ndarray]] = OrderedDict()
         self._cache_lock = threading.Lock()
+        self._objects: OrderedDict[str, SceneObjects] = OrderedDict()
+        self._objects_lock = threading.Lock()
         self._inference_lock = threading.Lock()
 
     def set_model(self, model: ProposalModel | None, *, unavailable: str | None = None
@@ -71,23 +90,44 @@ class PredictionCache:
         """The checkpoint's name and weights hash (None without a model)."""
         return self.model.version if self.model is not None else None
 
-    def cached(self, capture_id: str, task: str) -> bool:
+    def cached(self, capture_id: str, task: str, choice: str = AUTO, tool: str | None = None
+               ) -> bool:
         """Whether the proposal is in the cache."""
-        return (capture_id, task) in self._cache
+        return (capture_id, task, choice, tool) in self._cache
+
+    def objects(self, capture: RGBDCapture) -> SceneObjects:
+        """The capture's object candidates (:func:`~gaafdex_core.objects.find_objects`,
+        computed once while cached; none when its depth has no valid pixel)."""
+        with self._objects_lock:
+            hit = self._objects.get(capture.capture_id)
+            if hit is not None:
+                self._objects.move_to_end(capture.capture_id)
+                return hit
+            try:
+                found = find_objects(capture)
+            except InputError:
+                found = SceneObjects(None, [])
+            self._objects[capture.capture_id] = found
+            while len(self._objects) > CACHED_OBJECT_SETS:
+                self._objects.popitem(last=False)
+            return found
 
     def __len__(self) -> int:
         return len(self._cache)
 
-    def _lookup(self, key: tuple[str, str]) -> tuple[GraspProposal, np.ndarray] | None:
+    def _lookup(self, key: tuple[str, str, str, str | None]
+                ) -> tuple[GraspProposal, np.ndarray] | None:
         with self._cache_lock:
             hit = self._cache.get(key)
             if hit is not None:
                 self._cache.move_to_end(key)
             return hit
 
-    def get(self, capture: RGBDCapture, task: str) -> tuple[GraspProposal, np.ndarray]:
-        """The proposal and its fine heatmap (computed once while cached)."""
-        key = (capture.capture_id, task)
+    def get(self, capture: RGBDCapture, task: str, choice: str = AUTO,
+            tool: str | None = None) -> tuple[GraspProposal, np.ndarray]:
+        """The proposal and its fine heatmap for an object choice and a tool (computed once
+        while cached); an unknown candidate id is an :class:`InputError`."""
+        key = (capture.capture_id, task, choice, tool)
         hit = self._lookup(key)  # a cached answer never waits for a running inference
         if hit is not None:
             return hit
@@ -99,7 +139,20 @@ class PredictionCache:
             if self.model is None:
                 raise InputError(None, "--checkpoint", "a model checkpoint",
                                  self.unavailable or "none loaded")
-            proposal, maps = self.model.predict(capture, task, hand=self.hand)
+            target, objects = None, None
+            if choice == WHOLE:
+                target = Target()
+            elif choice == AUTO:
+                objects = self.objects(capture)
+            else:
+                try:
+                    oid = int(choice)
+                except ValueError:
+                    raise InputError(None, "object", "auto, whole or a candidate id",
+                                     choice) from None
+                target = Target.of(self.objects(capture).get(oid))
+            proposal, maps = self.model.predict(capture, task, hand=self.hand, target=target,
+                                                objects=objects, tool=tool)
             with self._cache_lock:
                 self._cache[key] = (proposal, maps["fine"])
                 while len(self._cache) > self.capacity:

@@ -6,7 +6,9 @@ A proposal is wrong when its gesture is not the task–tool pair's published ges
 its contact pixel lies off the functional part (GT heat below ``on_part``). The operator then
 sets the right gesture and/or clicks the GT heatmap's peak (a pixel with valid depth), which
 moves the contact there and replaces the heatmap with one centred on it, and accepts. Right
-proposals are left unreviewed: the point is to collect what the model got wrong.
+proposals are left unreviewed: the point is to collect what the model got wrong. The scenes'
+own tools do not fix the gesture here (as for a capture that names no tool), so the model's
+gestures are what is reviewed; the model sees the whole image (one tool per scene).
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gaafdex_app.predictions import PredictionCache
+from gaafdex_app.predictions import WHOLE, PredictionCache
 from gaafdex_app.scenes import scan_scenes
 from gaafdex_app.session import ReviewSession
 from gaafdex_core.io import read_heatmap
@@ -46,7 +48,7 @@ def scripted_review(scenes: str | Path, out: str | Path, predictions: Prediction
     """Review every scene × task of ``scenes`` into the store at ``out`` (see module doc)."""
     entries = scan_scenes(Path(scenes))
     session = ReviewSession(entries, ReviewStore(out), predictions, operator=operator,
-                            hand=predictions.hand)
+                            hand=predictions.hand, capture_tools=False, default_choice=WHOLE)
     result = ScriptedResult()
     for index, task in session.pairs():
         session.open_scene(index, task)

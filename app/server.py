@@ -21,7 +21,7 @@ from urllib.parse import parse_qs, urlencode, urlsplit
 
 import viser
 
-from gaafdex_app.predictions import PredictionCache, ProposalModel
+from gaafdex_app.predictions import AUTO, PredictionCache, ProposalModel, default_tool
 from gaafdex_app.scenes import DEFAULT_MAX_POINTS, CaptureCache, review_pairs, scan_scenes
 from gaafdex_app.view import ClientView
 from gaafdex_core.assets import sample_scenes_dir
@@ -155,7 +155,8 @@ class ReviewApp:
         proposal cache holds (each capture decoded once, through the shared cache)."""
         for index, task in review_pairs(self.scenes)[: self.predictions.capacity // 2]:
             try:
-                self.predictions.get(self.captures.get(self.scenes[index]), task)
+                capture = self.captures.get(self.scenes[index])
+                self.predictions.get(capture, task, AUTO, default_tool(capture, task))
             except InputError:
                 continue
 

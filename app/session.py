@@ -2,7 +2,9 @@
 every change saved at once as a correction record.
 
 A session opens a scene and a task, gets the model's proposal (from the bounded cache of
-:mod:`gaafdex_app.predictions`, shared by every tab), and applies the operator's corrections
+:mod:`gaafdex_app.predictions`, shared by every tab) for the chosen object (``auto``: the
+candidate the model scores best for the task; ``whole``: the whole image; or a candidate's
+id) and tool (unknown: the model's gesture), and applies the operator's corrections
 through the library's own functions: the grasp at a pixel
 (:func:`~gaafdex_core.grasp.grasp_at_pixel`, for a new contact, gesture, finger or joint
 values) and the corrected heatmap. Accept / reject / skip finish a record;
@@ -18,7 +20,7 @@ from typing import Literal, cast
 
 import numpy as np
 
-from gaafdex_app.predictions import PredictionCache
+from gaafdex_app.predictions import AUTO, WHOLE, PredictionCache, default_tool
 from gaafdex_app.scenes import CaptureCache, SceneCloud, SceneEntry, review_pairs
 from gaafdex_core.capture import RGBDCapture
 from gaafdex_core.errors import InputError
@@ -26,8 +28,9 @@ from gaafdex_core.geometry import backproject_pixels, transform_points
 from gaafdex_core.grasp import Grasp, GraspProposal, corrected_heatmap, grasp_at_pixel
 from gaafdex_core.hand import FINGERS, InspireHand, get_gesture, load_hand
 from gaafdex_core.io import read_heatmap
+from gaafdex_core.objects import SceneObjects
 from gaafdex_core.records import FINAL_STATUSES, CorrectionRecord, ReviewStore, record_id
-from gaafdex_core.taxonomy import check_task
+from gaafdex_core.taxonomy import check_task, check_tool, gesture_for
 
 UNDO_STEPS = 100  # undo history per open record (steps share arrays: each is small)
 HeatmapSource = Literal["model", "corrected"]
@@ -42,6 +45,9 @@ class Draft:
     heatmap_source: HeatmapSource
     status: str = "draft"
     reject_reason: str | None = None
+    choice: str = AUTO  # the object choice the proposal was made for
+    tool: str | None = None  # the tool it was made for (None: unknown)
+    object: dict | None = None  # the object the grasp is on: {"id", "box"}; None: the image
 
 
 class ReviewSession:
@@ -49,13 +55,16 @@ class ReviewSession:
 
     def __init__(self, scenes: list[SceneEntry], store: ReviewStore,
                  predictions: PredictionCache, *, captures: CaptureCache | None = None,
-                 operator: str = "operator", hand: InspireHand | None = None) -> None:
+                 operator: str = "operator", hand: InspireHand | None = None,
+                 capture_tools: bool = True, default_choice: str = AUTO) -> None:
         self.scenes = scenes
         self.store = store
         self.predictions = predictions
         self.captures = captures if captures is not None else CaptureCache()
         self.operator = operator
         self.hand = hand or load_hand()
+        self.capture_tools = capture_tools  # a capture's own tool starts as the tool
+        self.default_choice = default_choice  # the object choice a new record starts with
         self.scene_index = -1
         self.capture: RGBDCapture | None = None
         self.task: str | None = None
@@ -89,12 +98,12 @@ class ReviewSession:
         self.open_task(task or entry.task_choices()[0])
 
     def open_task(self, task: str) -> None:
-        """Show the model's proposal for ``task``, or the saved record when there is one."""
+        """Show the model's proposal for ``task``, or the saved record when there is one
+        (with the object and tool it was made for)."""
         assert self.capture is not None, "open a scene first"
         check_task(task)
         self.task, self.proposal, self.model_heatmap, self.state = task, None, None, None
         self._undo.clear()
-        self.proposal, self.model_heatmap = self.predictions.get(self.capture, task)
         rid = record_id(self.capture.capture_id, task)
         try:
             saved = self.store.load(rid)
@@ -102,18 +111,74 @@ class ReviewSession:
             where = self.store.set_aside(rid, str(err))
             self.notices.append(f"{rid} could not be read ({err}); it was set aside as {where}")
             saved = None
-        self.state, self.revision, self._spent_before = self._proposed(), 0, 0.0
+        choice = self.default_choice
+        tool = default_tool(self.capture, task) if self.capture_tools else None
         if saved is not None:
+            obj = saved.object
+            choice = WHOLE if obj is None or obj.get("id") is None else str(obj["id"])
+            known = saved.tool is not None and gesture_for(task, saved.tool) is not None
+            tool = saved.tool if known else None
+        self._fetch(choice, tool)
+        self.state, self.revision, self._spent_before = self._proposed(choice, tool), 0, 0.0
+        if saved is not None:
+            assert self.model_heatmap is not None
             heat, source = self.model_heatmap, cast(HeatmapSource, "model")
             if saved.heatmap_path and saved.heatmap_source == "corrected":
                 heat, source = read_heatmap(self.store.root / saved.heatmap_path), "corrected"
-            self.state = Draft(saved.grasp, heat, source, saved.status, saved.reject_reason)
+            self.state = Draft(saved.grasp, heat, source, saved.status, saved.reject_reason,
+                               choice, tool, saved.object)
             self.revision, self._spent_before = saved.revision, saved.seconds_spent
         self._opened = time.monotonic()
 
-    def _proposed(self) -> Draft:
+    def _fetch(self, choice: str, tool: str | None) -> None:
+        """The model's proposal for an object choice and a tool."""
+        assert self.capture is not None and self.task is not None
+        self.proposal, self.model_heatmap = self.predictions.get(self.capture, self.task,
+                                                                 choice, tool)
+
+    def _proposed(self, choice: str | None = None, tool: str | None = None) -> Draft:
         assert self.proposal is not None and self.model_heatmap is not None
-        return Draft(self.proposal.grasp, self.model_heatmap, "model")
+        if choice is None and self.state is not None:
+            choice, tool = self.state.choice, self.state.tool
+        obj = self.proposal.object
+        return Draft(self.proposal.grasp, self.model_heatmap, "model",
+                     choice=choice or AUTO, tool=tool,
+                     object=None if obj is None else {"id": obj.get("id"), "box": obj["box"]})
+
+    # ------------------------------------------------------------------ object and tool
+
+    def objects(self) -> SceneObjects:
+        """The open capture's object candidates."""
+        assert self.capture is not None, "open a scene first"
+        return self.predictions.objects(self.capture)
+
+    @property
+    def choice(self) -> str:
+        """The object choice of the open record."""
+        return self.state.choice if self.state is not None else AUTO
+
+    @property
+    def tool(self) -> str | None:
+        """The tool of the open record (None: unknown)."""
+        return self.state.tool if self.state is not None else None
+
+    def choose(self, choice: str | None = None, tool: str | None = None, *,
+               keep_tool: bool = True) -> None:
+        """Another object (``auto``, ``whole`` or a candidate id) and/or tool (None:
+        unknown, when ``keep_tool`` is false): the model proposes again for them, and that
+        proposal becomes the record's draft (undoable)."""
+        assert self.state is not None, "open a scene first"
+        choice = self.state.choice if choice is None else choice
+        if choice not in (AUTO, WHOLE):  # an unknown id: an error naming the candidates
+            self.objects().get(int(choice) if choice.isdigit() else -1, source=None)
+        if keep_tool:
+            tool = self.state.tool
+        elif tool is not None:
+            check_tool(tool)
+            if gesture_for(self.task or "", tool) is None:
+                raise InputError(None, "tool", f"a tool that goes with {self.task}", tool)
+        self._fetch(choice, tool)
+        self._apply(self._proposed(choice, tool))
 
     # ------------------------------------------------------------------ edits
 
@@ -170,11 +235,17 @@ class ReviewSession:
         g = self.state.grasp
         grasp = grasp_at_pixel(self.capture, pixel, gesture_id=g.gesture_id,
                                finger=g.functional_finger, joints=g.joints, hand=self.hand)
+        obj = self.state.object
+        if obj is not None and not (obj["box"][0] <= pixel[0] < obj["box"][2]
+                                    and obj["box"][1] <= pixel[1] < obj["box"][3]):
+            # the contact left the object: the grasp is on the candidate there, or the image
+            hit = self.objects().at_pixel(*pixel)
+            obj = None if hit is None else {"id": hit.id, "box": list(hit.box)}
         if keep_model_heatmap:
-            self._edit(grasp)
+            self._edit(grasp, object=obj)
         else:
             self._edit(grasp, heatmap=corrected_heatmap(self.capture.depth_m.shape, pixel),
-                       heatmap_source="corrected")
+                       heatmap_source="corrected", object=obj)
 
     def set_wrist(self, T_world_hand: np.ndarray) -> None:
         """The wrist pose set by hand (it overrides the solve)."""
@@ -188,6 +259,7 @@ class ReviewSession:
         if not self._undo:
             return False
         self.state = self._undo.pop()
+        self._fetch(self.state.choice, self.state.tool)  # the proposal it was made for
         self._save()
         return True
 
@@ -226,7 +298,8 @@ class ReviewSession:
         s = self.state
         rec = CorrectionRecord(
             record_id=record_id(self.capture.capture_id, self.task or ""),
-            capture_id=self.capture.capture_id, task=self.task or "", tool=self.capture.tool,
+            capture_id=self.capture.capture_id, task=self.task or "", tool=s.tool,
+            object=s.object,
             status=s.status, grasp=s.grasp, proposed=self.proposal.grasp,
             heatmap_source=s.heatmap_source, capture_path=str(self.scene.folder.resolve()),
             reject_reason=s.reject_reason, model=self.proposal.model,
@@ -304,6 +377,18 @@ class ReviewSession:
         pts = backproject_pixels(self.capture.depth_m, px[:, 0], px[:, 1],
                                  self.capture.intrinsics)
         return transform_points(self.capture.T_world_camera, pts)
+
+    def select_object(self, cloud: SceneCloud, origin: np.ndarray, direction: np.ndarray
+                      ) -> bool:
+        """Choose the object candidate under the cloud point a click ray hits (False when
+        it hits no candidate)."""
+        pixel = cloud.pick(origin, direction)
+        obj = None if pixel is None else self.objects().at_pixel(*pixel)
+        if obj is None:
+            return False
+        if str(obj.id) != self.choice:
+            self.choose(str(obj.id))
+        return True
 
     def pick_contact(self, cloud: SceneCloud, origin: np.ndarray, direction: np.ndarray, *,
                      keep_model_heatmap: bool = False) -> bool:

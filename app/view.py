@@ -13,24 +13,22 @@ import traceback
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
-import cv2
 import numpy as np
 import viser
 
+from gaafdex_app.camera_view import aim, frustum, heat_overlay
 from gaafdex_app.hand_view import HandView, pose_matrix, wxyz_position
 from gaafdex_app.panel import Panel
 from gaafdex_app.scenes import SceneCloud
 from gaafdex_app.session import ReviewSession
 from gaafdex_core.errors import InputError
 from gaafdex_core.records import ConflictError
-from gaafdex_core.render import heat_colormap
 
 if TYPE_CHECKING:
     from gaafdex_app.server import ReviewApp
 
 POINT_SIZE_M = 0.0025
 FRUSTUM_SCALE_M = 0.08
-HEAT_OVERLAY_WIDTH = 80  # the frustum's heat overlay: the model's map is 16×16 upsampled
 
 
 def _guarded(method: Callable[..., None]) -> Callable[..., None]:
@@ -84,6 +82,8 @@ class ClientView:
         p = self.panel
         p.scene.on_update(lambda _: self.on_scene())
         p.task.on_update(lambda _: self.on_task())
+        p.object.on_update(lambda _: self.on_target())
+        p.tool.on_update(lambda _: self.on_target())
         p.gesture.on_update(lambda _: self.on_gesture())
         p.finger.on_update(lambda _: self.on_finger())
         for name, slider in p.sliders.items():
@@ -168,7 +168,7 @@ class ClientView:
             "/capture/cloud", self.cloud.points,
             self.cloud.colors(heat, mode, self.panel.opacity.value),
             point_size=POINT_SIZE_M, point_shape="square")
-        scene.add_camera_frustum("/capture/camera", **self._frustum(), scale=FRUSTUM_SCALE_M,
+        scene.add_camera_frustum("/capture/camera", **frustum(cap), scale=FRUSTUM_SCALE_M,
                                  image=cap.color, format="jpeg", jpeg_quality=85,
                                  thickness=0.001)
         self._draw_heat_overlay(heat)
@@ -195,37 +195,20 @@ class ClientView:
         """The heatmap as a translucent image just in front of the frustum's photo."""
         cap = self.session.capture
         assert cap is not None
-        h = max(1, round(HEAT_OVERLAY_WIDTH * cap.height / cap.width))
-        small = cv2.resize(heat, (HEAT_OVERLAY_WIDTH, h), interpolation=cv2.INTER_AREA)
-        alpha = np.round(np.clip(small, 0, 1) * 200).astype(np.uint8)[..., None]
-        rgba = np.concatenate([heat_colormap(small), alpha], axis=-1)
         self.client.scene.add_camera_frustum(
-            "/capture/heat", **self._frustum(), scale=FRUSTUM_SCALE_M * 0.985, image=rgba,
-            format="png", thickness=0.0005)
-
-    def _frustum(self) -> dict[str, Any]:
-        """The capture camera's frustum: vertical field of view, aspect and pose."""
-        cap = self.session.capture
-        assert cap is not None
-        intr = cap.intrinsics
-        wxyz, pos = wxyz_position(cap.T_world_camera)
-        return {"fov": 2 * float(np.arctan2(intr.height / 2, intr.fy)),
-                "aspect": intr.width / intr.height, "wxyz": wxyz, "position": pos}
+            "/capture/heat", **frustum(cap), scale=FRUSTUM_SCALE_M * 0.985,
+            image=heat_overlay(heat, cap), format="png", thickness=0.0005)
 
     def _aim_camera(self) -> None:
-        """Look at the contact from near the capture's camera, a little to the side and
-        above (so the hand, the heatmap and the frustum are all in view)."""
+        """Look at the contact (else the cloud) from near the capture's camera."""
         cap = self.session.capture
         assert cap is not None
-        T = cap.T_world_camera
         target = (self.session.contact_world() if self.session.state is not None
-                  else self.cloud.points.mean(axis=0) if self.cloud is not None else T[:3, 3])
-        dist = float(np.linalg.norm(target - T[:3, 3]))
-        eye = T[:3, 3] + 0.1 * (target - T[:3, 3]) - 0.3 * dist * T[:3, 0] \
-            - 0.15 * dist * T[:3, 1]
-        self.client.camera.position = eye
-        self.client.camera.look_at = np.asarray(target, np.float64)
-        self.client.camera.up_direction = -T[:3, 1]
+                  else self.cloud.points.mean(axis=0) if self.cloud is not None
+                  else cap.T_world_camera[:3, 3])
+        eye, look_at, up = aim(cap, target)
+        self.client.camera.position, self.client.camera.look_at = eye, look_at
+        self.client.camera.up_direction = up
 
     # ------------------------------------------------------------------ drawing the grasp
 
@@ -291,6 +274,14 @@ class ClientView:
         self._after_edit(heat_changed=True)
 
     @_guarded
+    def on_target(self) -> None:
+        choice, tool = self.panel.object_choice, self.panel.tool_choice
+        s = self.session
+        if s.state is not None and (choice, tool) != (s.choice, s.tool):
+            s.choose(choice, tool, keep_tool=False)
+            self._after_edit(heat_changed=True)
+
+    @_guarded
     def on_gesture(self) -> None:
         s = self.session.state
         if s is not None and self.panel.gesture_id != s.grasp.gesture_id:
@@ -334,6 +325,12 @@ class ClientView:
     @_guarded
     def on_click_ray(self, origin: np.ndarray, direction: np.ndarray) -> None:
         if self.cloud is None or self.session.state is None:
+            return
+        if self.panel.click_selects.value:  # the click chooses the object under it
+            if self.session.select_object(self.cloud, origin, direction):
+                self._after_edit(heat_changed=True)
+            else:
+                self.notify("No object there", "The click hits no object candidate.")
             return
         keep = bool(self.panel.keep_heat.value)
         if self.session.pick_contact(self.cloud, origin, direction, keep_model_heatmap=keep):

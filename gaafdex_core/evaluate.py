@@ -76,7 +76,7 @@ def evaluate(data: str | Path, checkpoint: str | Path | None = None, *, device: 
                             cache_root=predictor.feature_cache, device=device,
                             progress=progress, desc="test features")
     task = torch.tensor([TASKS.index(im.task) for im in ds.test])
-    fine, coarse, gesture = heads_maps(predictor.heads, feats.keys[:, 0], task, device)
+    fine, coarse, gesture, _ = heads_maps(predictor.heads, feats.keys[:, 0], task, device)
     gts = [read_gt(im) for im in ds.test]
     prior = [centred_gaussian(g.shape) for g in gts]
     crop = predictor.image_size

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -170,6 +170,11 @@ class GraspProposal:
     top_pixels: list[list[int]]
     gesture_scores: list[float] | None = None
     model: str | None = None
+    #: the object worked on: {"id" (a candidate's, or None for a box), "box" [u0, v0, u1,
+    #: v1], "score"}; None for the whole image
+    object: dict[str, Any] | None = None
+    #: every candidate scored when the object was chosen: [{"id", "box", "score"}]
+    candidates: list[dict[str, Any]] | None = None
     schema_version: int = SCHEMA_VERSION
 
     def to_json(self) -> dict[str, Any]:
@@ -180,7 +185,8 @@ class GraspProposal:
                 "normal_world": list(self.normal_world),
                 "T_camera_hand": [list(r) for r in self.T_camera_hand],
                 "top_pixels": [list(p) for p in self.top_pixels],
-                "gesture_scores": self.gesture_scores, "model": self.model}
+                "gesture_scores": self.gesture_scores, "model": self.model,
+                "object": self.object, "candidates": self.candidates}
 
     @classmethod
     def from_json(cls, obj: Any, *, source: str | None = None) -> GraspProposal:
@@ -199,11 +205,20 @@ class GraspProposal:
         for key, shape in (("normal_camera", (3,)), ("normal_world", (3,)),
                            ("T_camera_hand", (4, 4))):
             _finite(obj, key, shape, source)
+        target = obj.get("object")
+        if target is not None:
+            check_object_ref(target, source, "object")
+        candidates = obj.get("candidates")
+        if candidates is not None:
+            if not isinstance(candidates, list):
+                raise InputError(source, "candidates", "a list of objects", candidates)
+            for i, c in enumerate(candidates):
+                check_object_ref(c, source, f"candidates[{i}]")
         return cls(str(obj["capture_id"]), obj["task"], obj.get("tool"), grasp,
                    str(obj["gesture_name"]), list(obj["normal_camera"]),
                    list(obj["normal_world"]), [list(r) for r in obj["T_camera_hand"]],
                    [list(p) for p in obj["top_pixels"]], obj.get("gesture_scores"),
-                   obj.get("model"))
+                   obj.get("model"), target, candidates)
 
     def save(self, path: str | Path) -> None:
         """Write the proposal as JSON (atomically)."""
@@ -213,6 +228,26 @@ class GraspProposal:
     def load(cls, path: str | Path) -> GraspProposal:
         """Read a proposal JSON file."""
         return cls.from_json(read_json(Path(path)), source=str(path))
+
+
+def check_object_ref(value: Any, source: str | None, name: str) -> None:
+    """Check a reference to an object of a capture (a proposal's ``object`` or one of its
+    ``candidates``, a record's ``object``): an id (an integer or null), a box of four
+    integers with u0 < u1 and v0 < v1, an optional finite score."""
+    if not isinstance(value, Mapping):
+        raise InputError(source, name, "a JSON object", value)
+    oid = value.get("id")
+    if oid is not None and (isinstance(oid, bool) or not isinstance(oid, int) or oid < 0):
+        raise InputError(source, f"{name}.id", "a candidate id (an integer ≥ 0) or null", oid)
+    box = value.get("box")
+    if (not isinstance(box, list) or len(box) != 4
+            or not all(isinstance(x, int) and not isinstance(x, bool) for x in box)
+            or not (box[0] < box[2] and box[1] < box[3])):
+        raise InputError(source, f"{name}.box", "[u0, v0, u1, v1] integers, u0 < u1, v0 < v1",
+                         box)
+    score = value.get("score")
+    if score is not None and not (isinstance(score, int | float) and np.isfinite(score)):
+        raise InputError(source, f"{name}.score", "a finite number", score)
 
 
 # ---------------------------------------------------------------------------- contact
@@ -424,6 +459,7 @@ def propose_grasp(
     R_world_hand: np.ndarray | None = None,
     hand: InspireHand | None = None,
     params: ContactParams = ContactParams(),
+    contact_mask: np.ndarray | None = None,
     gesture_scores: list[float] | None = None,
     model: str | None = None,
     source: str | None = None,
@@ -432,7 +468,9 @@ def propose_grasp(
 
     ``gesture_id`` defaults to the published one for the capture's tool; ``finger`` to the
     gesture's functional finger; ``joints`` to the gesture's joint values; ``R_world_hand``
-    to the surface rule of :mod:`gaafdex_core.hand.wrist`.
+    to the surface rule of :mod:`gaafdex_core.hand.wrist`. ``contact_mask`` (H×W bool, an
+    object's pixels): the contact and its normal come from the depth inside it only; the
+    hand's orientation still avoids every surface the camera sees.
     """
     check_task(task, source=source)
     hand = hand or load_hand()
@@ -440,7 +478,14 @@ def propose_grasp(
     gesture = get_gesture(gid)
     finger = finger or gesture.functional_finger
     q = hand.check_actuated(joints if joints is not None else gesture.joints, source=source)
-    contact = robust_contact(capture, heatmap, params, source=source)
+    contact_capture = capture
+    if contact_mask is not None:
+        mask = np.asarray(contact_mask, dtype=bool)
+        if mask.shape != (capture.height, capture.width):
+            raise InputError(source, "contact_mask", f"the capture's size {capture.width}×"
+                             f"{capture.height} (W×H)", f"shape {mask.shape}")
+        contact_capture = replace(capture, depth_m=np.where(mask, capture.depth_m, np.nan))
+    contact = robust_contact(contact_capture, heatmap, params, source=source)
     grasp = grasp_at_pixel(capture, contact.pixel, gesture_id=gid, finger=finger, joints=q,
                            hand=hand, point_camera=contact.point_camera,
                            normal_camera=contact.normal_camera, R_world_hand=R_world_hand,

@@ -1,8 +1,20 @@
-"""Prediction: a checkpoint + the frozen backbone → heatmaps, gesture scores and a grasp."""
+"""Prediction: a checkpoint + the frozen backbone → heatmaps, gesture scores and a grasp, on
+the whole image or on one object of it.
+
+On an object (a candidate of :mod:`gaafdex_core.objects`, or a box): the model sees a square
+crop centred on the object, ``crop_margin`` of its size around it (FAH's egocentric images
+show one tool filling most of the frame); the heatmap is mapped back to the full image and
+masked to the object (its mask, or the box); the contact is taken from that object's depth
+only (the wrist's orientation still avoids the whole scene's surfaces). With no object named
+and candidates given, every candidate is scored for the task (the model's task score on its
+crop, :func:`~gaafdex_core.model.inference.heads_maps`) and the best one is chosen.
+"""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -12,7 +24,9 @@ from gaafdex_core.grasp import GraspProposal, propose_grasp
 from gaafdex_core.hand.model import InspireHand
 from gaafdex_core.model.backbone import cache_dir, load_backbone, native_bf16
 from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT, load_checkpoint
-from gaafdex_core.model.inference import image_maps
+from gaafdex_core.model.inference import image_maps, images_maps
+from gaafdex_core.objects import SceneObjects, Target, crop_box, crop_image, masked_heat, paste_map
+from gaafdex_core.taxonomy import check_task, check_tool, gesture_for
 
 
 class Predictor:
@@ -46,16 +60,71 @@ class Predictor:
         return self.checkpoint.version
 
     def maps(self, rgb: np.ndarray, task: str) -> dict[str, np.ndarray]:
-        """Fine and coarse heatmaps (H×W in [0, 1], the image's size) and gesture scores."""
+        """Fine and coarse heatmaps (H×W in [0, 1], the image's size), gesture scores and the
+        task score."""
         return image_maps(self.backbone, self.heads, rgb, task, image_size=self.image_size,
                           device=self.device, autocast=self.autocast)
 
-    def predict(self, capture: RGBDCapture, task: str, *, hand: InspireHand | None = None
-                ) -> tuple[GraspProposal, dict[str, np.ndarray]]:
-        """The grasp proposal for a capture and task, and the maps it came from."""
-        m = self.maps(capture.color, task)
-        gid = int(np.argmax(m["gesture_scores"]))
-        proposal = propose_grasp(capture, m["fine"], task, gesture_id=gid, hand=hand,
+    def target_maps(self, capture: RGBDCapture, task: str, targets: list[Target]
+                    ) -> list[dict[str, np.ndarray]]:
+        """:meth:`maps` of each target, at the capture's size: an object's maps come from its
+        crop, pasted back and masked to it."""
+        crops = [None if t.box is None else crop_box(t.box) for t in targets]
+        images = [capture.color if c is None else crop_image(capture.color, c) for c in crops]
+        out = images_maps(self.backbone, self.heads, images, task,
+                          image_size=self.image_size, device=self.device,
+                          autocast=self.autocast)
+        shape = (capture.height, capture.width)
+        for m, t, c in zip(out, targets, crops, strict=True):
+            if c is None or t.mask is None:
+                continue
+            for key in ("fine", "coarse"):
+                m[key] = masked_heat(paste_map(m[key], c, shape), t.mask)
+        return out
+
+    def predict(self, capture: RGBDCapture, task: str, *, hand: InspireHand | None = None,
+                target: Target | None = None, objects: SceneObjects | None = None,
+                tool: str | None = None) -> tuple[GraspProposal, dict[str, Any]]:
+        """The grasp proposal for a capture and task, and the maps it came from.
+
+        ``target``: the object (or box) to work on; else, with ``objects``, the candidate
+        with the best task score (each candidate's score in the proposal's ``candidates``); else
+        the whole image. ``tool`` fixes the gesture through FAH's task–tool table (an
+        :class:`InputError` when the pair is not one of them); without one, the model's most
+        likely gesture (and the proposal names the capture's own tool, if any).
+        """
+        check_task(task)
+        gid: int | None = None
+        if tool is not None:
+            check_tool(tool, field="tool")
+            gid = gesture_for(task, tool)
+            if gid is None:
+                raise InputError(None, "tool", f"a tool that goes with {task} (FAH's task–tool "
+                                 "pairs)", tool)
+        candidates: list[dict[str, Any]] = []
+        if target is None and objects is not None and objects.objects:
+            targets = [Target.of(o) for o in objects.objects]
+            all_maps = self.target_maps(capture, task, targets)
+            scores = [float(m["task_score"]) for m in all_maps]
+            best = int(np.argmax(scores))
+            candidates = [{"id": t.object_id, "box": list(t.box or ()), "score": s}
+                          for t, s in zip(targets, scores, strict=True)]
+            target, m = targets[best], all_maps[best]
+        else:
+            target = target or Target()
+            m = self.target_maps(capture, task, [target])[0]
+        if gid is None:
+            gid = int(np.argmax(m["gesture_scores"]))
+        contact_mask = None
+        if target.mask is not None:
+            contact_mask = target.mask
+        proposal = propose_grasp(replace(capture, tool=tool or capture.tool), m["fine"], task,
+                                 gesture_id=gid,
+                                 hand=hand, contact_mask=contact_mask,
                                  gesture_scores=[float(x) for x in m["gesture_scores"]],
                                  model=self.name, source=capture.source)
+        proposal.object = target.to_json()
+        if proposal.object is not None:
+            proposal.object["score"] = float(m["task_score"])
+        proposal.candidates = candidates or None
         return proposal, m

@@ -15,9 +15,14 @@ The grasp a record holds, and what the model proposed, are :class:`~gaafdex_core
 values with the same field names in the record, the Parquet columns (``proposed_`` before
 the proposal's) and the proposal file.
 
+A record made on one object of a capture (``object``: the candidate's id, or null for a box
+an operator drew, and its box) is exported as the object's crop, the one the model saw
+(:func:`~gaafdex_core.objects.crop_box`): the egocentric image, the GT heatmap and the COCO
+keypoint in the crop's pixels (``export_crop`` names the crop in the capture's).
+
 Schema versions: 1 had no ``capture_path`` and kept a heatmap only when corrected; 2 called
-the contact pixel ``fingertip_pixel``. Versions 1 and 2 are read (and written back as 3);
-other versions are refused by name.
+the contact pixel ``fingertip_pixel``; 3 had no ``object``. Versions 1–3 are read (and
+written back as 4); other versions are refused by name.
 """
 
 from __future__ import annotations
@@ -36,12 +41,21 @@ import numpy as np
 from gaafdex_core.capture.folder import find_color
 from gaafdex_core.capture.rgbd import check_capture_id
 from gaafdex_core.errors import InputError
-from gaafdex_core.grasp import Grasp
-from gaafdex_core.io import atomic_write, read_json, write_heatmap, write_json
+from gaafdex_core.grasp import Grasp, check_object_ref
+from gaafdex_core.io import (
+    atomic_write,
+    read_color,
+    read_heatmap,
+    read_json,
+    write_heatmap,
+    write_image,
+    write_json,
+)
+from gaafdex_core.objects import crop_box, crop_image, paste_map
 from gaafdex_core.taxonomy import check_task, check_tool
 
-SCHEMA_VERSION = 3
-READABLE_VERSIONS = (1, 2, 3)
+SCHEMA_VERSION = 4
+READABLE_VERSIONS = (1, 2, 3, 4)
 STATUSES = ("draft", "accepted", "corrected", "rejected", "skipped")
 FINAL_STATUSES = ("accepted", "corrected", "rejected", "skipped")
 
@@ -64,6 +78,7 @@ class CorrectionRecord:
     heatmap_path: str | None = None  # relative to the store (None: not saved, a draft)
     heatmap_source: str = "model"  # "model" (the proposal's heatmap) or "corrected"
     capture_path: str | None = None  # the capture folder the record was made from
+    object: dict[str, Any] | None = None  # {"id": candidate id or None, "box": [u0, v0, u1, v1]}
     reject_reason: str | None = None
     model: str | None = None
     checkpoint: str | None = None
@@ -124,6 +139,8 @@ def _check_fields(rec: CorrectionRecord, source: str | None) -> None:
                 or p.parts[:1] != ("heatmaps",) or p.suffix != ".png"):
             raise InputError(source, "heatmap_path", "a PNG under the store's heatmaps/",
                              rec.heatmap_path)
+    if rec.object is not None:
+        check_object_ref(rec.object, source, "object")
     for name in ("capture_path", "reject_reason", "model", "checkpoint"):
         value = getattr(rec, name)
         if value is not None and not isinstance(value, str):
@@ -371,24 +388,41 @@ def export(store: ReviewStore, *, out: Path | None = None) -> dict[str, Path]:
     coco_images: list[dict[str, Any]] = []
     coco_annotations: list[dict[str, Any]] = []
     for rec in (r for r in store.all() if r.status in FINAL_STATUSES):
-        row = {k: v for k, v in rec.to_json().items() if k not in ("grasp", "proposed")}
+        row = {k: v for k, v in rec.to_json().items()
+               if k not in ("grasp", "proposed", "object")}
         row.update(_grasp_columns(rec.grasp, ""))
         row.update(_grasp_columns(rec.proposed, "proposed_"))
+        obj = rec.object or {}
+        crop = crop_box(tuple(obj["box"])) if obj.get("box") else None
+        row["object_id"], row["object_box"] = obj.get("id"), obj.get("box")
+        row["export_crop"] = list(crop) if crop is not None else None
         sub = Path(rec.task) / (rec.tool or "unknown")
         row["export_heatmap"] = row["export_image"] = None
+        color = _capture_color(rec)
         if rec.heatmap_path:
             dst = out / "GT" / sub / f"{rec.capture_id}.png"
-            _copy(store.root / rec.heatmap_path, dst)
+            if crop is None:
+                _copy(store.root / rec.heatmap_path, dst)
+            else:
+                heat = read_heatmap(store.root / rec.heatmap_path)
+                write_heatmap(dst, paste_map(heat, (-crop[0], -crop[1], heat.shape[1] - crop[0],
+                                                    heat.shape[0] - crop[1]),
+                                             (crop[3] - crop[1], crop[2] - crop[0])))
             row["export_heatmap"] = str(dst.relative_to(out))
-        color = _capture_color(rec)
         if color is not None:
-            dst = out / "egocentric" / sub / f"{rec.capture_id}{color.suffix}"
-            _copy(color, dst)
+            if crop is None:
+                dst = out / "egocentric" / sub / f"{rec.capture_id}{color.suffix}"
+                _copy(color, dst)
+            else:
+                dst = out / "egocentric" / sub / f"{rec.capture_id}.png"
+                write_image(dst, crop_image(read_color(color), crop))
             row["export_image"] = str(dst.relative_to(out))
             n = len(coco_images)
             coco_images.append({"id": n, "file_name": row["export_image"],
                                 "capture_id": rec.capture_id, "record_id": rec.record_id})
             u, v = rec.grasp.contact_pixel
+            if crop is not None:
+                u, v = u - crop[0], v - crop[1]
             coco_annotations.append({"id": n, "image_id": n, "category_id": 1,
                                      "keypoints": [u, v, 2], "num_keypoints": 1,
                                      "task": rec.task, "status": rec.status,

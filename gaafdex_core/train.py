@@ -191,7 +191,7 @@ def evaluate_heads(heads: GAAFDexHeads, data: TrainData, cfg: TrainConfig
     """Fine-map KLD/SIM/NSS and gesture accuracy on the test split (logged, never used to
     choose a checkpoint)."""
     task = torch.tensor([TASKS.index(im.task) for im in data.test])
-    fine, _, gesture = heads_maps(heads, data.test_feats.keys[:, 0], task, cfg.device)
+    fine, _, gesture, _ = heads_maps(heads, data.test_feats.keys[:, 0], task, cfg.device)
     gts = [read_gt(im) for im in data.test]
     scores = score_maps(list(fine), gts, crop_size=cfg.image_size)
     want = np.array([im.gesture for im in data.test])

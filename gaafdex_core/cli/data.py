@@ -1,5 +1,5 @@
-"""``gaafdex capture`` (import, info), ``gaafdex synth`` (dataset, preview, scenes) and
-``gaafdex landmarks``: getting data in."""
+"""``gaafdex capture`` (import, info), ``gaafdex objects``, ``gaafdex synth`` (dataset,
+preview, scenes) and ``gaafdex landmarks``: getting data in."""
 
 from __future__ import annotations
 
@@ -83,6 +83,33 @@ def cmd_landmarks(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_objects(args: argparse.Namespace) -> int:
+    from gaafdex_core.capture import import_capture
+    from gaafdex_core.objects import ObjectParams, find_objects, render_objects
+
+    cap = import_capture(Path(args.capture), frame=args.frame)
+    scene = find_objects(cap, ObjectParams(method=args.method))
+    if args.render:
+        from gaafdex_core.io import write_image
+
+        write_image(Path(args.render), render_objects(cap, scene))
+    if args.json:
+        print_json({"capture_id": cap.capture_id, **scene.to_json()})
+        return 0
+    plane = scene.plane
+    print(f"{cap.capture_id}: " + ("no support plane" if plane is None else
+          f"support plane n=({plane.normal[0]:+.3f}, {plane.normal[1]:+.3f}, "
+          f"{plane.normal[2]:+.3f}), {plane.mask.mean():.0%} of the image") +
+          f"; {len(scene.objects)} object candidates ({args.method})")
+    for o in scene.objects:
+        c, e = o.centre, o.extent
+        print(f"  {o.id:2d} box {o.box} {o.pixel_area} px, centre ({c[0]:+.3f}, {c[1]:+.3f}, "
+              f"{c[2]:+.3f}) m, extent {e[0]:.3f} × {e[1]:.3f} × {e[2]:.3f} m")
+    if args.render:
+        print(f"wrote {args.render}")
+    return 0
+
+
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     """The subcommands of this module."""
     cap = sub.add_parser("capture", help="import RGB-D captures and describe them")
@@ -101,6 +128,17 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     info.add_argument("--frame", type=int, default=0)
     info.add_argument("--json", action="store_true")
     info.set_defaults(func=cmd_capture_info)
+
+    obj = sub.add_parser("objects", help="the support plane and the object candidates of a "
+                         "capture")
+    obj.add_argument("capture", help="capture folder or any importable source")
+    obj.add_argument("--frame", type=int, default=0, help="frame of a multi-frame source")
+    obj.add_argument("--method", default="hybrid", choices=("hybrid", "dbscan", "components"),
+                     help="hybrid (default: DBSCAN, clusters too large for one tool split at "
+                     "depth edges) | dbscan | components")
+    obj.add_argument("--render", metavar="OUT.png", help="draw the plane and the candidates")
+    obj.add_argument("--json", action="store_true")
+    obj.set_defaults(func=cmd_objects)
 
     syn = sub.add_parser("synth", help="synthetic FAH-style data with known ground truth")
     syn_sub = syn.add_subparsers(dest="synth_command", required=True)

@@ -130,14 +130,33 @@ def cmd_propose(args: argparse.Namespace) -> int:
 
 def cmd_predict(args: argparse.Namespace) -> int:
     from gaafdex_core.capture import import_capture
+    from gaafdex_core.objects import Target, find_objects
     from gaafdex_core.predict import Predictor
-    from gaafdex_core.taxonomy import check_task
+    from gaafdex_core.taxonomy import check_task, check_tool, gesture_for
 
     check_task(args.task, field="--task")
+    if args.tool is not None:
+        check_tool(args.tool, field="--tool")
+        if gesture_for(args.task, args.tool) is None:
+            raise InputError(None, "--tool", f"a tool that goes with {args.task} (FAH's "
+                             "task–tool pairs)", args.tool)
     capture = import_capture(Path(args.capture))
+    target, objects = None, None
+    if args.box is not None:
+        target = Target.from_box(args.box, capture)
+    elif args.whole_image:
+        target = Target()
+    else:
+        objects = find_objects(capture)
+        if args.object is not None:
+            target = Target.of(objects.get(args.object, source=capture.source))
     predictor = Predictor(args.checkpoint, device=args.device,
                           backbone_weights=args.backbone_weights)
-    proposal, maps = predictor.predict(capture, args.task)
+    tool = args.tool  # default: the capture's own, when it goes with the task
+    if tool is None and capture.tool and gesture_for(args.task, capture.tool) is not None:
+        tool = capture.tool
+    proposal, maps = predictor.predict(capture, args.task, target=target, objects=objects,
+                                       tool=tool)
     if args.heatmap_out:
         from gaafdex_core.io import write_heatmap
 
@@ -167,6 +186,16 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     pr = sub.add_parser("predict", help="heatmap, gesture and grasp for a capture and task")
     pr.add_argument("capture")
     pr.add_argument("--task", required=True)
+    which = pr.add_mutually_exclusive_group()
+    which.add_argument("--object", type=int, metavar="ID",
+                       help="the object candidate to work on (gaafdex objects); default: "
+                       "every candidate is scored for the task and the best chosen")
+    which.add_argument("--box", type=int, nargs=4, metavar=("U0", "V0", "U1", "V1"),
+                       help="work on this box (pixels, end exclusive)")
+    which.add_argument("--whole-image", action="store_true",
+                       help="run on the whole image, without objects")
+    pr.add_argument("--tool", help="the tool (FAH name): fixes the gesture through the "
+                    "task–tool table; default the capture's, else the model's gesture")
     pr.add_argument("--checkpoint", help="default: the demo checkpoint")
     pr.add_argument("--backbone-weights", help="for a checkpoint trained on dino_vits16")
     pr.add_argument("--device", default="cpu", type=device, help="cpu | cuda | cuda:N")

@@ -15,8 +15,10 @@ from gaafdex_app.scenes import SceneCloud, scan_scenes
 from gaafdex_app.session import ReviewSession
 from gaafdex_core.capture import load_capture_folder
 from gaafdex_core.errors import InputError
+from gaafdex_core.io import read_color, read_heatmap
 from gaafdex_core.records import ConflictError, ReviewStore, export, record_id
 from gaafdex_core.render import blend_heat
+from gaafdex_core.taxonomy import gesture_for
 
 SCENES = ("drill_press_hold", "mouse_click")
 
@@ -37,6 +39,44 @@ def session(scenes, out, predictions, operator="op"):
 
 def saved(out, capture_id, task):
     return json.loads((Path(out) / "records" / f"{record_id(capture_id, task)}.json").read_text())
+
+
+def test_object_and_tool_choices_rerun_the_proposal_and_are_recorded(scenes, tmp_path,
+                                                                      predictions):
+    s = session(scenes, tmp_path / "rev", predictions)
+    s.open_scene(0, "press")  # drill_press_hold: the capture names the drill
+    objects = s.objects()
+    assert objects.objects, "the sample scene has candidates"
+    assert s.choice == "auto" and s.tool == "drill"
+    assert s.proposal.object["id"] == objects.objects[0].id  # the fake takes the largest
+    assert s.state.grasp.gesture_id == gesture_for("press", "drill")
+    s.choose("whole")
+    assert s.proposal.object is None and saved(tmp_path / "rev", "drill_press_hold",
+                                               "press")["object"] is None
+    last = objects.objects[-1]
+    s.choose(str(last.id))
+    u, v = s.state.grasp.contact_pixel
+    assert last.mask[v, u] and s.proposal.object["id"] == last.id
+    rec = saved(tmp_path / "rev", "drill_press_hold", "press")
+    assert rec["object"] == {"id": last.id, "box": list(last.box)}
+    s.choose(tool=None, keep_tool=False)  # unknown: the model's gesture
+    assert s.tool is None and saved(tmp_path / "rev", "drill_press_hold", "press")["tool"] is None
+    with pytest.raises(InputError, match="tool"):
+        s.choose(tool="cup", keep_tool=False)
+    with pytest.raises(InputError, match="object"):
+        s.choose("99")
+    s.undo()  # back to the drill
+    assert s.tool == "drill" and s.proposal.object["id"] == last.id
+    s.accept()
+    # reopened, the record comes back on its object with its tool
+    t = session(scenes, tmp_path / "rev", predictions)
+    t.open_scene(0, "press")
+    assert t.choice == str(last.id) and t.tool == "drill" and t.status == "accepted"
+    # a contact moved off the object puts the grasp on what is under it
+    outside = np.argwhere(~last.mask & t.capture.valid_depth & ~np.any(
+        [o.mask for o in objects.objects], axis=0))[0]
+    t.move_contact((int(outside[1]), int(outside[0])))
+    assert t.state.object is None
 
 
 def test_open_edit_undo_reset(scenes, tmp_path, predictions):
@@ -206,7 +246,14 @@ def test_export_round_trip(scenes, tmp_path, predictions):
     assert table[1]["reject_reason"] == "wrong part"
     coco = json.loads(paths["coco"].read_text())
     assert len(coco["annotations"]) == 2
-    assert coco["annotations"][0]["keypoints"] == [*rec["grasp"]["contact_pixel"], 2]
+    # a record on an object is exported as the object's crop, the keypoint in its pixels
+    crop = row["export_crop"]
+    assert row["object_box"] == rec["object"]["box"] and crop is not None
+    u, v = rec["grasp"]["contact_pixel"]
+    assert coco["annotations"][0]["keypoints"] == [u - crop[0], v - crop[1], 2]
+    image = read_color(paths["root"] / row["export_image"])
+    gt = read_heatmap(paths["root"] / row["export_heatmap"])
+    assert image.shape[:2] == gt.shape == (crop[3] - crop[1], crop[2] - crop[0])
     assert coco["categories"][0]["keypoints"] == ["functional_fingertip"]  # once
     for image in coco["images"]:  # each names a file the export holds
         assert (paths["root"] / image["file_name"]).is_file()

@@ -31,7 +31,7 @@ def test_older_schemas_are_migrated_and_a_bad_grasp_is_named(tmp_path, record_fa
         obj[key]["fingertip_pixel"] = obj[key].pop("contact_pixel")
     store.path(rec.record_id).write_text(json.dumps(dict(obj, schema_version=2)))
     migrated = store.load(rec.record_id)
-    assert migrated.schema_version == 3 and migrated.grasp == rec.grasp
+    assert migrated.schema_version == 4 and migrated.grasp == rec.grasp
     obj = rec.to_json()
     obj["grasp"]["joints"]["R_index_proximal_joint"] = 9.0
     store.path(rec.record_id).write_text(json.dumps(obj))
@@ -42,6 +42,16 @@ def test_older_schemas_are_migrated_and_a_bad_grasp_is_named(tmp_path, record_fa
     store.path(rec.record_id).write_text(json.dumps(obj))
     with pytest.raises(InputError, match=r"field 'proposed.T_world_hand'"):
         store.load(rec.record_id)
+    # schema 3 had no object (migrated as the whole image); a bad object is named
+    obj = dict(rec.to_json(), schema_version=3)
+    del obj["object"]
+    store.path(rec.record_id).write_text(json.dumps(obj))
+    assert store.load(rec.record_id).object is None
+    for bad, field in (({"id": 1, "box": [5, 5, 2, 9]}, "object.box"),
+                       ({"id": "x", "box": [1, 2, 3, 4]}, "object.id"), ([1, 2], "object")):
+        store.path(rec.record_id).write_text(json.dumps(dict(rec.to_json(), object=bad)))
+        with pytest.raises(InputError, match=rf"field '{field}'"):
+            store.load(rec.record_id)
 
 
 def test_export_with_and_without_the_capture_image(tmp_path, record_factory,

@@ -192,7 +192,7 @@ def test_accept_writes_a_record(browser, contexts, review):
     rec = wait_until(lambda: saved(review, scene, task), what="the record")
     assert rec["status"] == "accepted" and rec["task"] == task
     assert rec["capture_id"] == "drill_press_hold" and rec["tool"] == "drill"
-    assert rec["schema_version"] == 3 and rec["revision"] >= 1 and rec["utc_time"]
+    assert rec["schema_version"] == 4 and rec["revision"] >= 1 and rec["utc_time"]
     assert rec["heatmap_source"] == "model" and rec["heatmap_path"]
     assert Path(rec["capture_path"]).name == "drill_press_hold"
     assert rec["grasp"] == rec["proposed"]
@@ -263,6 +263,53 @@ def test_a_click_on_the_cloud_moves_the_contact(browser, contexts, review):
     assert rec["heatmap_path"] and (review.store.root / rec["heatmap_path"]).exists()
     grasp = Grasp.from_json(rec["grasp"])  # the hand followed: its fingertip is on the contact
     assert np.linalg.norm(grasp.fingertip_world(load_hand()) - grasp.contact_world) < 1e-6
+
+
+def test_an_object_chosen_by_dropdown_and_by_click_moves_the_grasp(browser, contexts, review,
+                                                                    tmp_path):
+    from gaafdex_core.capture import load_capture_folder
+    from gaafdex_core.objects import find_objects
+
+    page = open_page(contexts, browser, review)
+    scene, task = value(page, "Scene"), value(page, "Task")
+    objects = find_objects(load_capture_folder(review.scenes[0].folder)).objects
+    assert value(page, "Object") == "auto (best for the task)" and value(page, "Tool") == "drill"
+    shot = wait_for_drawing(page, what="a drawn cloud")
+    # the dropdown: the second candidate (the fake's auto took the first, the largest)
+    page.get_by_role("combobox", name="Object").click()
+    labels = [o.strip() for o in page.get_by_role("option").all_inner_texts() if o.strip()]
+    assert labels[:2] == ["auto (best for the task)", "whole image"]
+    assert len(labels) == 2 + len(objects)
+    last = objects[1]
+    page.get_by_role("option", name=labels[3], exact=True).click()
+    rec = wait_until(lambda: (r := saved(review, scene, task)) and r["object"] and
+                     r["object"]["id"] == last.id and r, what="the record on the object")
+    u, v = rec["grasp"]["contact_pixel"]
+    assert last.mask[v, u] and rec["object"]["box"] == list(last.box)
+    wait_for_drawing(page, shot, what="the heatmap and the hand on the object")
+    # the tool: unknown, then back to the drill (the gesture follows it)
+    choose(page, "Tool", "unknown")
+    wait_until(lambda: saved(review, scene, task)["tool"] is None, what="the tool unknown")
+    choose(page, "Tool", "drill")
+    wait_until(lambda: saved(review, scene, task)["tool"] == "drill", what="the drill again")
+    # a click on the cloud in "click selects" mode: the camera still looks at the first
+    # proposal's contact, on candidate 0
+    page.get_by_text("Click selects object", exact=True).click()
+    box = page.locator("canvas").first.bounding_box()
+    page.mouse.click(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+    rec = wait_until(lambda: (r := saved(review, scene, task))["object"]["id"] == 0 and r,
+                     what="the clicked object chosen")
+    u, v = rec["grasp"]["contact_pixel"]
+    assert objects[0].mask[v, u]
+    wait_until(lambda: value(page, "Object").startswith("0 ·"), what="the dropdown following")
+    page.get_by_role("button", name="Accept").click()
+    wait_until(lambda: saved(review, scene, task)["status"] == "accepted", what="accepted")
+    with page.expect_download(timeout=30_000) as info:
+        page.get_by_role("button", name="Export").click()
+    info.value.save_as(tmp_path / "d.parquet")
+    row = pq.read_table(tmp_path / "d.parquet").to_pylist()[0]
+    assert row["object_id"] == 0 and row["object_box"] == list(objects[0].box)
+    assert row["tool"] == "drill" and row["export_crop"] is not None
 
 
 def test_the_real_checkpoint_is_named_in_the_page_and_the_records(browser, contexts, real_predictor,

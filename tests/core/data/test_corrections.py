@@ -61,10 +61,17 @@ def test_the_dataset_keeps_accepted_and_corrected(review, capsys):
     s = cs.samples[i]
     assert s.status == "corrected" and s.gesture_id == 4 and s.tool == "drill"
     img, heat = cs.image(i), cs.heatmap(i)
-    assert img.shape == (480, 640, 3) and heat.shape == (480, 640)
     rec = json.loads((review / "review/records/drill_press_hold__hold.json").read_text())
     u, v = rec["grasp"]["contact_pixel"]
-    assert np.unravel_index(np.argmax(heat), heat.shape) == (v, u)  # centred on the click
+    # a record on an object is exported as the object's crop (the model's view of it)
+    import pyarrow.parquet as pq
+
+    row = next(r for r in pq.read_table(review / "review/export/corrections.parquet")
+               .to_pylist() if r["record_id"] == s.record_id)
+    u0, v0, u1, v1 = row["export_crop"] or (0, 0, 640, 480)
+    assert row["object_box"] == (rec["object"] or {}).get("box")
+    assert img.shape == (v1 - v0, u1 - u0, 3) and heat.shape == (v1 - v0, u1 - u0)
+    assert np.unravel_index(np.argmax(heat), heat.shape) == (v - v0, u - u0)  # on the click
     j = by_id["drill_press_hold__press"]
     assert cs.samples[j].status == "accepted" and cs.heatmap(j).max() > 0.9
     train_part, held = cs.split(holdout_every=2)
@@ -121,7 +128,7 @@ def test_an_older_or_newer_schema_is_named(review, tmp_path):
         rec.pop(key)
     store.path(rec["record_id"]).write_text(json.dumps(rec))
     migrated = store.load(rec["record_id"])
-    assert migrated.schema_version == 3 and migrated.heatmap_source == "corrected"
+    assert migrated.schema_version == 4 and migrated.heatmap_source == "corrected"
     rec.update(schema_version=7)
     store.path(rec["record_id"]).write_text(json.dumps(rec))
     with pytest.raises(InputError, match=r"schema_version.*7"):

@@ -135,7 +135,16 @@ def test_realsense_depth_has_edge_holes_and_depth_dependent_noise():
 
 
 def test_bundled_sample_scenes():
-    folders = sorted(p for p in (SAMPLE_SCENES).iterdir() if p.is_dir())
+    scenes = sorted(p for p in (SAMPLE_SCENES).iterdir() if p.is_dir())
+    real = [p for p in scenes if p.name.startswith("real_")]
+    # the four real single-object captures (6-DoF GraspNet), their licence beside each
+    assert [p.name for p in real] == ["real_blue_mug", "real_mustard", "real_red_mug",
+                                      "real_white_bowl"]
+    for folder in real:
+        cap = load_capture_folder(folder)
+        assert cap.capture_id == folder.name and cap.valid_depth.mean() > 0.5
+        assert "NVIDIA" in (folder / "LICENSE_6dof-graspnet_NVIDIA.txt").read_text()
+    folders = [p for p in scenes if p not in real]  # the synthetic ones, with ground truth
     assert len(folders) >= 8
     caps = [load_capture_folder(f) for f in folders]
     assert len({c.tool for c in caps}) >= 6

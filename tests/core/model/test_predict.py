@@ -8,6 +8,7 @@ from gaafdex_core.cli import main
 from gaafdex_core.data.synth.dataset import generate_dataset
 from gaafdex_core.evaluate import evaluate, format_table
 from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT
+from gaafdex_core.taxonomy import gesture_for
 
 SAMPLE_SCENES = sample_scenes_dir()
 SCENES = sorted(p for p in (SAMPLE_SCENES).iterdir() if p.is_dir())
@@ -17,7 +18,9 @@ def check_complete(p: dict, task: str):
     assert p["task"] == task and p["model"].startswith("GAAF-Dex")
     assert len(p["gesture_scores"]) == 14 and abs(sum(p["gesture_scores"]) - 1) < 1e-4
     g = p["grasp"]
-    assert g["gesture_id"] == int(np.argmax(p["gesture_scores"]))
+    # a known tool fixes the gesture through FAH's table; else the model's
+    want = gesture_for(task, p["tool"]) if p["tool"] else None
+    assert g["gesture_id"] == (want if want is not None else int(np.argmax(p["gesture_scores"])))
     assert len(g["joints"]) == 6 and len(g["contact_world"]) == 3
     assert np.asarray(g["T_world_hand"]).shape == (4, 4)
 

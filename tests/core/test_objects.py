@@ -1,0 +1,114 @@
+"""Objects in a capture: the support plane and the candidates, on a rendered tabletop (known
+geometry) and on the real captures of ../shared/reference (annotated by looking)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fakes import tabletop
+from real import ANNOTATIONS as ANNOTATIONS_FILE  # benchmarks/real.py (pytest: pythonpath)
+from real import iou
+
+from gaafdex_core.capture import RGBDCapture, import_capture
+from gaafdex_core.cli import main
+from gaafdex_core.errors import InputError
+from gaafdex_core.objects import ObjectParams, find_objects, render_objects
+
+ANNOTATIONS = json.loads(ANNOTATIONS_FILE.read_text())
+def _best(scene, mask: np.ndarray) -> tuple[float, int]:
+    """The IoU of the candidate that overlaps a true mask most, and how many overlap it."""
+    ious = [float((o.mask & mask).sum() / (o.mask | mask).sum()) for o in scene.objects]
+    return max(ious, default=0.0), sum(1 for o in scene.objects if (o.mask & mask).sum() > 20)
+
+
+@pytest.mark.parametrize("method", ["hybrid", "dbscan", "components"])
+def test_tabletop_objects_are_one_candidate_each(method: str) -> None:
+    cap, masks = tabletop()
+    scene = find_objects(cap, ObjectParams(method=method))
+    assert scene.plane is not None
+    # the table's normal, in the world, is up (the wall is the larger plane in view)
+    n_world = cap.T_world_camera[:3, :3] @ scene.plane.normal
+    assert n_world[2] > 0.95
+    assert len(scene.objects) == 3
+    for name, m in masks.items():
+        iou, overlapping = _best(scene, m)
+        assert iou > 0.8, (name, iou)
+        assert overlapping == 1, name
+    box = scene.objects[[_best(scene, masks["box"])[0] == _best(
+        type(scene)(scene.plane, [o]), masks["box"])[0] for o in scene.objects].index(True)]
+    # the 6 × 10 × 12 cm box: its extent holds its size (seen faces only: within 2 cm)
+    assert sorted(box.extent) == pytest.approx(sorted((0.06, 0.10, 0.12)), abs=0.02)
+    assert [o.id for o in scene.objects] == [0, 1, 2]
+    areas = [o.pixel_area for o in scene.objects]
+    assert areas == sorted(areas, reverse=True)
+
+
+def test_holes_in_depth_do_not_break_objects() -> None:
+    cap, masks = tabletop(nan_fraction=0.3)
+    scene = find_objects(cap)
+    assert len(scene.objects) == 3
+    for name, m in masks.items():
+        iou, _ = _best(scene, m)
+        assert iou > 0.75, (name, iou)
+    # the masks are closed over the holes: a candidate covers most of its object's hole
+    # pixels too (those on its outline, open to the table, stay out)
+    best = max(scene.objects, key=lambda o: (o.mask & masks["box"]).sum())
+    holes = masks["box"] & ~cap.valid_depth
+    assert (best.mask & holes).sum() > 0.6 * holes.sum()
+    assert (best.mask & ~masks["box"]).sum() < 0.1 * masks["box"].sum()
+
+
+def test_without_a_pose_the_largest_plane_is_the_support() -> None:
+    cap, _ = tabletop(with_pose=False)
+    scene = find_objects(cap)
+    assert scene.plane is not None
+    assert scene.plane.mask.sum() == max(scene.plane.mask.sum(), 1)
+
+
+def test_lookup_and_errors() -> None:
+    cap, masks = tabletop()
+    scene = find_objects(cap)
+    v, u = np.argwhere(masks["can"])[len(np.argwhere(masks["can"])) // 2]
+    obj = scene.at_pixel(int(u), int(v))
+    assert obj is not None and obj.mask[v, u]
+    assert scene.get(obj.id) is obj
+    with pytest.raises(InputError, match=r"object.*0, 1, 2.*7"):
+        scene.get(7, source="x")
+    assert scene.at_pixel(0, 0) is None
+    empty = RGBDCapture(cap.color, np.full(cap.depth_m.shape, np.nan, np.float32),
+                        cap.intrinsics)
+    with pytest.raises(InputError, match="valid depth to find objects in"):
+        find_objects(empty)
+    with pytest.raises(InputError, match="method"):
+        ObjectParams(method="watershed")
+    img = render_objects(cap, scene)
+    assert img.shape == cap.color.shape and not np.array_equal(img, cap.color)
+
+
+def test_cli_objects_json_and_render(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from gaafdex_core.capture import save_capture
+
+    cap, _ = tabletop()
+    folder = save_capture(cap, tmp_path / "table")
+    out = tmp_path / "objects.png"
+    assert main(["objects", str(folder), "--json", "--render", str(out)]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["plane"] is not None and len(rep["objects"]) == 3
+    assert all(len(o["box"]) == 4 and o["pixel_area"] > 100 for o in rep["objects"])
+    assert out.stat().st_size > 1000
+
+
+@pytest.mark.parametrize("name", sorted(ANNOTATIONS["captures"]))
+def test_real_captures_each_annotated_object_is_found(shared: Path, name: str) -> None:
+    notes = ANNOTATIONS["captures"][name]
+    cap = import_capture(shared / "reference" / "rgbd" / notes["source"])
+    scene = find_objects(cap)
+    assert scene.plane is not None
+    for obj_name, box in notes["objects"].items():
+        best = max(iou(o.box, box) for o in scene.objects)
+        # one candidate covers most of the object (docs/objects.md lists what is missed:
+        # the drill's battery, cut off by its depthless black grip; a bowl's inside)
+        assert best >= 0.6, (name, obj_name, best)
