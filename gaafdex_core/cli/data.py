@@ -51,8 +51,8 @@ def cmd_synth_dataset(args: argparse.Namespace) -> int:
 
     manifest = generate_dataset(Path(args.out), per_pair=args.per_pair, seed=args.seed,
                                 pairs=parse_pairs(args.pairs), splits=args.splits,
-                                workers=args.workers,
-                                progress=not args.quiet)
+                                workers=args.workers, progress=not args.quiet,
+                                clutter=tuple(args.clutter))
     print(f"wrote {manifest['images']} images for {len(manifest['pairs'])} task–tool pairs "
           f"to {args.out}")
     return 0
@@ -151,6 +151,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     ds.add_argument("--splits", nargs="*", default=["exocentric", "egocentric", "test"],
                     help="which parts to write (default: all three)")
     ds.add_argument("--workers", type=int, help="processes (default: up to 2)")
+    ds.add_argument("--clutter", type=int, nargs=2, default=[0, 0], metavar=("LO", "HI"),
+                    help="LO to HI other objects around (and touching) the tool in the "
+                    "egocentric and test images (default 0 0: none, as before clutter)")
     ds.add_argument("--quiet", action="store_true", help="no progress bar")
     ds.set_defaults(func=cmd_synth_dataset)
     pv = syn_sub.add_parser("preview", help="a contact sheet of a synthetic dataset")

@@ -124,8 +124,9 @@ def landmarks_record(sample: Any) -> dict[str, Any]:
     }
 
 
-def write_item(root: Path, seed: int, item: Item) -> Item:
-    """Render one item and write its files under ``root``."""
+def write_item(root: Path, seed: int, item: Item, clutter: tuple[int, int] = (0, 0)) -> Item:
+    """Render one item and write its files under ``root`` (``clutter``: the egocentric and
+    test images' distractors, :func:`~gaafdex_core.data.synth.render_samples.render_ego`)."""
     from gaafdex_core.data.synth.render_samples import render_ego, render_exo
 
     rng = item.rng(seed)
@@ -135,11 +136,11 @@ def write_item(root: Path, seed: int, item: Item) -> Item:
         write_image(folder / f"{item.stem}.jpg", sample.image, quality=JPEG_QUALITY)
         write_json(folder / f"{item.stem}.landmarks.json", landmarks_record(sample))
     elif item.split == "egocentric":
-        ego = render_ego(item.tool, rng)
+        ego = render_ego(item.tool, rng, clutter=clutter)
         write_image(root / EGO_DIR / item.task / item.tool / f"{item.stem}.jpg", ego.image,
                     quality=JPEG_QUALITY)
     else:
-        ego = render_ego(item.tool, rng, task=item.task)
+        ego = render_ego(item.tool, rng, task=item.task, clutter=clutter)
         write_image(root / TEST_DIR / item.task / item.tool / f"{item.stem}.jpg", ego.image,
                     quality=JPEG_QUALITY)
         write_heatmap(root / GT_DIR / item.task / item.tool / f"{item.stem}.png",
@@ -147,17 +148,23 @@ def write_item(root: Path, seed: int, item: Item) -> Item:
     return item
 
 
-def _write_item_args(args: tuple[Path, int, Item]) -> Item:
+def _write_item_args(args: tuple[Path, int, Item, tuple[int, int]]) -> Item:
     return write_item(*args)
 
 
 def generate_dataset(out: Path, *, per_pair: int, seed: int,
                      pairs: Sequence[tuple[str, str]] = SYNTH_PAIRS,
                      splits: Sequence[str] = SPLITS, workers: int | None = None,
-                     progress: bool = True) -> dict[str, Any]:
-    """Write a synthetic FAH-layout dataset; returns (and writes) its manifest."""
+                     progress: bool = True, clutter: tuple[int, int] = (0, 0)
+                     ) -> dict[str, Any]:
+    """Write a synthetic FAH-layout dataset; returns (and writes) its manifest. ``clutter``
+    (lo, hi): other objects around the tool in the egocentric and test images ((0, 0):
+    none, the images as generated before clutter existed)."""
     if per_pair < 1:
         raise InputError(None, "--per-pair", "a positive number of images per pair", per_pair)
+    lo, hi = clutter
+    if not (isinstance(lo, int) and isinstance(hi, int) and 0 <= lo <= hi <= 12):
+        raise InputError(None, "--clutter", "LO HI with 0 ≤ LO ≤ HI ≤ 12", list(clutter))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     unknown = sorted(set(splits) - set(SPLITS))
@@ -172,7 +179,7 @@ def generate_dataset(out: Path, *, per_pair: int, seed: int,
         bar = tqdm(total=len(items), unit="img", desc="synth dataset")
     if workers <= 1:
         for item in items:
-            write_item(out, seed, item)
+            write_item(out, seed, item, clutter)
             if bar is not None:
                 bar.update()
     else:
@@ -180,7 +187,7 @@ def generate_dataset(out: Path, *, per_pair: int, seed: int,
 
         ctx = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-            for _ in pool.map(_write_item_args, [(out, seed, it) for it in items],
+            for _ in pool.map(_write_item_args, [(out, seed, it, clutter) for it in items],
                               chunksize=4):
                 if bar is not None:
                     bar.update()
@@ -188,7 +195,7 @@ def generate_dataset(out: Path, *, per_pair: int, seed: int,
         bar.close()
     counts = {split: sum(1 for it in items if it.split == split) for split in SPLITS}
     manifest = {"generator_version": GENERATOR_VERSION, "seed": seed, "per_pair": per_pair,
-                "pairs": [list(p) for p in pairs], "counts": counts,
+                "pairs": [list(p) for p in pairs], "counts": counts, "clutter": [lo, hi],
                 "images": len(items)}
     write_json(out / "synth.json", manifest)
     return manifest

@@ -22,7 +22,7 @@ from gaafdex_core.hand.landmarks import FINGER_LANDMARKS, hand_landmarks
 from gaafdex_core.hand.model import InspireHand, load_hand
 from gaafdex_core.hand.surface import hand_parts
 from gaafdex_core.hand.wrist import hand_orientation_from_surface
-from gaafdex_core.meshes import MeshPart, Texture, primitive_mesh, surface_samples
+from gaafdex_core.meshes import TEXTURES, MeshPart, Texture, primitive_mesh, surface_samples
 from gaafdex_core.render import Render, look_at, render
 from gaafdex_core.taxonomy import gesture_for
 
@@ -86,6 +86,53 @@ def distractor_meshes(rng: np.random.Generator, keep_out: float, n: int) -> list
             part = Part(f"distractor_{i}", "sphere", (s / 2,), pose(None, (*xy, s / 2)), rgb)
         part.texture = str(rng.choice(["plain", "checker", "stripes"]))
         out.append(part.mesh())
+    return out
+
+
+CLUTTER_KINDS = ("tool", "box", "can", "fruit")
+
+
+def clutter_meshes(rng: np.random.Generator, tool_name: str, T_world_tool: np.ndarray,
+                   centre_world: np.ndarray, radius: float, n: int) -> list[MeshPart]:
+    """``n`` distractors around the tool, some touching it (their bounding spheres 0.85–1.3
+    × the sum of the radii apart): other procedural tools, boxes, cans, fruit-like
+    ellipsoids. Their parts carry no functional region: the GT stays on the tool."""
+    from gaafdex_core.data.synth.tools import BUILDERS
+
+    others = [name for name in BUILDERS if name != tool_name]
+    out: list[MeshPart] = []
+    for i in range(n):
+        kind = str(rng.choice(CLUTTER_KINDS))
+        yaw = rotation_rpy(0, 0, rng.uniform(0, 2 * np.pi))
+        rgb = tuple(float(c) for c in rng.uniform(0.1, 0.95, 3))
+        texture = str(rng.choice(TEXTURES))
+        if kind == "tool":
+            other = make_tool(str(rng.choice(others)), rng)
+            c, r = other.bounding_radius()
+            meshes = other.meshes(pose(yaw, (-c[0], -c[1], 0.0)))
+        else:
+            if kind == "box":
+                size = tuple(float(x) for x in rng.uniform(0.03, 0.14, 3))
+                part = Part(f"clutter_{i}", "box", size, pose(yaw, (0, 0, size[2] / 2)), rgb)
+            elif kind == "can":
+                rad, h = float(rng.uniform(0.025, 0.05)), float(rng.uniform(0.06, 0.16))
+                part = Part(f"clutter_{i}", "cylinder", (rad, h), pose(None, (0, 0, h / 2)), rgb)
+            else:  # a fruit: a sphere stretched along one axis
+                rad = float(rng.uniform(0.025, 0.045))
+                part = Part(f"clutter_{i}", "sphere", (rad,), pose(None, (0, 0, rad)), rgb)
+            part.texture = texture
+            mesh = part.mesh()
+            if kind == "fruit":
+                stretch = np.diag([float(rng.uniform(1.0, 2.2)), 1.0, 1.0, 1.0])
+                mesh = mesh.transformed(pose(yaw) @ stretch)
+            meshes = [mesh]
+            v = np.concatenate([m.vertices for m in meshes])
+            r = float(np.linalg.norm(v[:, :2] - v[:, :2].mean(0), axis=1).max())
+        ang = rng.uniform(0, 2 * np.pi)
+        dist = (radius + r) * float(rng.uniform(0.85, 1.3))
+        xy = centre_world[:2] + dist * np.array([np.cos(ang), np.sin(ang)])
+        T = pose(None, (float(xy[0]), float(xy[1]), 0.0))
+        out += [m.transformed(T) for m in meshes]
     return out
 
 
@@ -384,16 +431,22 @@ def gt_heatmap(region_mask: np.ndarray, tool_mask: np.ndarray) -> np.ndarray:
 
 
 def render_ego(tool_name: str, rng: np.random.Generator, *, task: str | None = None,
-               distractors: int = 0, min_region_px: int = 25, tries: int = 12,
+               distractors: int = 0, clutter: tuple[int, int] = (0, 0),
+               min_region_px: int = 25, tries: int = 12,
                fill: tuple[float, float] = (0.45, 0.7)) -> EgoSample:
-    """The tool alone on the table; with ``task``, the camera sees that functional region
-    (at least ``min_region_px`` pixels of it).
+    """The tool on the table; with ``task``, the camera sees that functional region (at
+    least ``min_region_px`` pixels of it). ``clutter`` (lo, hi): between lo and hi other
+    objects around and touching it (:func:`clutter_meshes`; (0, 0) draws nothing, the
+    generator's path before clutter).
     """
     tool = make_tool(tool_name, rng)
     T_wt = place_tool(tool, rng)
     centre, radius = tool.bounding_radius()
     target = transform_point(T_wt, centre)
     extra = [table_mesh(rng), *room_meshes(rng), *distractor_meshes(rng, radius, distractors)]
+    if clutter[1] > 0:
+        n = int(rng.integers(clutter[0], clutter[1] + 1))
+        extra += clutter_meshes(rng, tool_name, T_wt, target, radius, n)
     light = random_light(rng)
     intr = d435_intrinsics(rng)
     for _ in range(tries):

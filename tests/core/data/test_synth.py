@@ -21,6 +21,7 @@ from gaafdex_core.data.synth.render_samples import (
     render_exo,
 )
 from gaafdex_core.data.synth.tools import BUILDERS, SYNTH_PAIRS, make_tool
+from gaafdex_core.errors import InputError
 from gaafdex_core.hand import TIP_LINKS, hand_parts, load_hand
 from gaafdex_core.hand.landmarks import FINGER_LANDMARKS, hand_landmarks
 from gaafdex_core.meshes import surface_samples
@@ -120,6 +121,35 @@ def test_gt_heatmap_lies_on_the_tool_and_peaks_on_the_part(pair):
         v, u = np.unravel_index(np.argmax(heat), heat.shape)
         region_part = ego.tool.part_index(ego.tool.regions[task].part)
         assert ego.part[v, u] == region_part
+
+
+@pytest.mark.parametrize("pair", SYNTH_PAIRS[::3], ids=[f"{t}-{o}" for t, o in SYNTH_PAIRS[::3]])
+def test_clutter_surrounds_the_tool_and_keeps_the_gt_on_it(pair):
+    task, tool = pair
+    plain = render_ego(tool, np.random.default_rng([11, 0]), task=task)
+    none = render_ego(tool, np.random.default_rng([11, 0]), task=task, clutter=(0, 0))
+    assert np.array_equal(plain.image, none.image)  # (0, 0) is the path before clutter
+    again = [render_ego(tool, np.random.default_rng([11, 5]), task=task, clutter=(4, 4))
+             for _ in range(2)]
+    assert np.array_equal(again[0].image, again[1].image)  # deterministic
+    ego = again[0]
+    heat = ego.heatmaps[task]
+    assert heat.max() == pytest.approx(1.0)
+    assert heat[ego.tool_mask].sum() / heat.sum() >= 0.99 and heat[~ego.tool_mask].max() == 0
+    # other objects in view: parts that are neither the tool nor the table and the room
+    n_tool = len(ego.tool.parts)
+    seen = set(np.unique(ego.part[ego.part >= n_tool]).tolist())
+    background = set(np.unique(plain.part[plain.part >= len(plain.tool.parts)]).tolist())
+    assert len(seen) > len(background)
+
+
+def test_clutter_option_of_the_dataset_command(tmp_path):
+    assert main(["synth", "dataset", "--out", str(tmp_path / "d"), "--per-pair", "1",
+                 "--pairs", "press/drill", "--workers", "1", "--quiet", "--clutter", "2",
+                 "6"]) == 0
+    assert json.loads((tmp_path / "d" / "synth.json").read_text())["clutter"] == [2, 6]
+    with pytest.raises(InputError, match="--clutter"):
+        generate_dataset(tmp_path / "e", per_pair=1, seed=0, clutter=(5, 2), progress=False)
 
 
 def test_realsense_depth_has_edge_holes_and_depth_dependent_noise():
