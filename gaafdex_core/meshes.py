@@ -41,13 +41,17 @@ class Texture:
 
 @dataclass
 class MeshPart:
-    """A triangle mesh with one albedo: ``vertices`` V×3 metres, ``triangles`` F×3 int."""
+    """A triangle mesh with one albedo: ``vertices`` V×3 metres, ``triangles`` F×3 int; a
+    scanned mesh also has an ``image`` texture (H×W×3 uint8 RGB) and each triangle corner's
+    texture coordinates ``uv`` (F×3×2, OBJ convention: v up), which multiply the albedo."""
 
     name: str
     vertices: np.ndarray
     triangles: np.ndarray
     rgb: tuple[float, ...]  # albedo r, g, b in [0, 1]
     texture: Texture | None = None
+    uv: np.ndarray | None = None
+    image: np.ndarray | None = None
 
     def transformed(self, T: np.ndarray) -> MeshPart:
         """The same part with its vertices mapped through the 4×4 transform ``T``."""
@@ -55,7 +59,20 @@ class MeshPart:
         tex = self.texture
         if tex is not None:
             tex = Texture(tex.kind, tex.scale, tex.strength, tex.T_part_frame @ np.linalg.inv(T))
-        return MeshPart(self.name, v, self.triangles, self.rgb, tex)
+        return MeshPart(self.name, v, self.triangles, self.rgb, tex, self.uv, self.image)
+
+    def texels(self, triangle: np.ndarray, bary: np.ndarray) -> np.ndarray:
+        """The image texture's colours (N×3 in [0, 1]) at points given by their triangle
+        and barycentric coordinates (N×2: the weights of the triangle's second and third
+        corners), nearest texel."""
+        assert self.uv is not None and self.image is not None
+        uv = self.uv[triangle]
+        w = np.stack([1.0 - bary[:, 0] - bary[:, 1], bary[:, 0], bary[:, 1]], axis=1)
+        tc = np.einsum("nk,nkc->nc", w, uv)
+        h, wid = self.image.shape[:2]
+        x = np.clip(np.round(tc[:, 0] % 1.0 * (wid - 1)), 0, wid - 1).astype(np.int64)
+        y = np.clip(np.round((1.0 - tc[:, 1] % 1.0) * (h - 1)), 0, h - 1).astype(np.int64)
+        return self.image[y, x].astype(np.float64) / 255.0
 
 
 def primitive_mesh(kind: str, size: Sequence[float], *, resolution: int = 20

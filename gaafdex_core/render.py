@@ -151,9 +151,12 @@ def render(parts: Sequence[MeshPart], intrinsics: CameraIntrinsics, T_world_came
     rgb = albedo[np.where(hit, geom, len(parts))] * shade * 255.0
     points = np.where(hit[..., None], rays[..., :3] + rays[..., 3:] * t_hit[..., None], np.nan)
     for i, p in enumerate(parts):
+        sel = part == i
+        if p.image is not None and sel.any():  # a scanned mesh's image texture
+            rgb[sel] *= p.texels(hits["primitive_ids"].numpy()[sel].astype(np.int64),
+                                 hits["primitive_uvs"].numpy()[sel].astype(np.float64))
         if p.texture is None or p.texture.kind == "plain":
             continue
-        sel = part == i
         if sel.any():
             rgb[sel] *= (1.0 - p.texture.strength * p.texture.pattern(points[sel]))[:, None]
     color = np.where(hit[..., None], rgb, np.asarray(background, dtype=np.float64))

@@ -124,23 +124,25 @@ def landmarks_record(sample: Any) -> dict[str, Any]:
     }
 
 
-def write_item(root: Path, seed: int, item: Item, clutter: tuple[int, int] = (0, 0)) -> Item:
+def write_item(root: Path, seed: int, item: Item, clutter: tuple[int, int] = (0, 0),
+               scans: tuple[str, ...] = ()) -> Item:
     """Render one item and write its files under ``root`` (``clutter``: the egocentric and
-    test images' distractors, :func:`~gaafdex_core.data.synth.render_samples.render_ego`)."""
+    test images' distractors, :func:`~gaafdex_core.data.synth.render_samples.render_ego`;
+    ``scans``: scanned tools' YAML files, :func:`~gaafdex_core.data.synth.tools.make_tool`)."""
     from gaafdex_core.data.synth.render_samples import render_ego, render_exo
 
     rng = item.rng(seed)
     if item.split == "exocentric":
-        sample = render_exo(item.tool, item.task, rng)
+        sample = render_exo(item.tool, item.task, rng, scans=scans)
         folder = root / EXO_DIR / item.task / item.tool
         write_image(folder / f"{item.stem}.jpg", sample.image, quality=JPEG_QUALITY)
         write_json(folder / f"{item.stem}.landmarks.json", landmarks_record(sample))
     elif item.split == "egocentric":
-        ego = render_ego(item.tool, rng, clutter=clutter)
+        ego = render_ego(item.tool, rng, clutter=clutter, scans=scans)
         write_image(root / EGO_DIR / item.task / item.tool / f"{item.stem}.jpg", ego.image,
                     quality=JPEG_QUALITY)
     else:
-        ego = render_ego(item.tool, rng, task=item.task, clutter=clutter)
+        ego = render_ego(item.tool, rng, task=item.task, clutter=clutter, scans=scans)
         write_image(root / TEST_DIR / item.task / item.tool / f"{item.stem}.jpg", ego.image,
                     quality=JPEG_QUALITY)
         write_heatmap(root / GT_DIR / item.task / item.tool / f"{item.stem}.png",
@@ -148,15 +150,15 @@ def write_item(root: Path, seed: int, item: Item, clutter: tuple[int, int] = (0,
     return item
 
 
-def _write_item_args(args: tuple[Path, int, Item, tuple[int, int]]) -> Item:
+def _write_item_args(args: tuple[Path, int, Item, tuple[int, int], tuple[str, ...]]) -> Item:
     return write_item(*args)
 
 
 def generate_dataset(out: Path, *, per_pair: int, seed: int,
                      pairs: Sequence[tuple[str, str]] = SYNTH_PAIRS,
                      splits: Sequence[str] = SPLITS, workers: int | None = None,
-                     progress: bool = True, clutter: tuple[int, int] = (0, 0)
-                     ) -> dict[str, Any]:
+                     progress: bool = True, clutter: tuple[int, int] = (0, 0),
+                     scans: Sequence[str | Path] = ()) -> dict[str, Any]:
     """Write a synthetic FAH-layout dataset; returns (and writes) its manifest. ``clutter``
     (lo, hi): other objects around the tool in the egocentric and test images ((0, 0):
     none, the images as generated before clutter existed)."""
@@ -165,6 +167,11 @@ def generate_dataset(out: Path, *, per_pair: int, seed: int,
     lo, hi = clutter
     if not (isinstance(lo, int) and isinstance(hi, int) and 0 <= lo <= hi <= 12):
         raise InputError(None, "--clutter", "LO HI with 0 ≤ LO ≤ HI ≤ 12", list(clutter))
+    from gaafdex_core.data.synth.scanned import load_scan
+
+    scan_files = tuple(str(Path(p).resolve()) for p in scans)
+    for path in scan_files:  # read (and checked) once here, before any image
+        load_scan(path)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     unknown = sorted(set(splits) - set(SPLITS))
@@ -179,7 +186,7 @@ def generate_dataset(out: Path, *, per_pair: int, seed: int,
         bar = tqdm(total=len(items), unit="img", desc="synth dataset")
     if workers <= 1:
         for item in items:
-            write_item(out, seed, item, clutter)
+            write_item(out, seed, item, clutter, scan_files)
             if bar is not None:
                 bar.update()
     else:
@@ -187,8 +194,8 @@ def generate_dataset(out: Path, *, per_pair: int, seed: int,
 
         ctx = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-            for _ in pool.map(_write_item_args, [(out, seed, it, clutter) for it in items],
-                              chunksize=4):
+            jobs = [(out, seed, it, clutter, scan_files) for it in items]
+            for _ in pool.map(_write_item_args, jobs, chunksize=4):
                 if bar is not None:
                     bar.update()
     if bar is not None:
@@ -196,6 +203,7 @@ def generate_dataset(out: Path, *, per_pair: int, seed: int,
     counts = {split: sum(1 for it in items if it.split == split) for split in SPLITS}
     manifest = {"generator_version": GENERATOR_VERSION, "seed": seed, "per_pair": per_pair,
                 "pairs": [list(p) for p in pairs], "counts": counts, "clutter": [lo, hi],
+                "scans": list(scan_files),
                 "images": len(items)}
     write_json(out / "synth.json", manifest)
     return manifest

@@ -15,7 +15,7 @@ import numpy as np
 
 from gaafdex_core.capture import CameraIntrinsics, RGBDCapture
 from gaafdex_core.data.synth.shapes import Part, Tool, rotation_rpy
-from gaafdex_core.data.synth.tools import make_tool
+from gaafdex_core.data.synth.tools import Scans, make_tool
 from gaafdex_core.geometry import pose, project_points, transform_point, transform_points
 from gaafdex_core.hand.gestures import get_gesture
 from gaafdex_core.hand.landmarks import FINGER_LANDMARKS, hand_landmarks
@@ -367,7 +367,8 @@ class ExoSample:
 
 
 def render_exo(tool_name: str, task: str, rng: np.random.Generator,
-               hand: InspireHand | None = None, *, view_tries: int = 8) -> ExoSample:
+               hand: InspireHand | None = None, *, view_tries: int = 8,
+               scans: Scans = None) -> ExoSample:
     """The tool with our Inspire hand in the task's gesture on its functional region.
 
     Like a photo of a person using a tool, the view shows the fingertip on the functional
@@ -375,7 +376,7 @@ def render_exo(tool_name: str, task: str, rng: np.random.Generator,
     projects inside the functional region.
     """
     hand = hand or load_hand()
-    tool = make_tool(tool_name, rng)
+    tool = make_tool(tool_name, rng, scans)
     T_wt = place_tool(tool, rng)
     placement = place_hand(tool, task, T_wt, rng, hand)
     intr = d435_intrinsics(rng)
@@ -433,13 +434,13 @@ def gt_heatmap(region_mask: np.ndarray, tool_mask: np.ndarray) -> np.ndarray:
 def render_ego(tool_name: str, rng: np.random.Generator, *, task: str | None = None,
                distractors: int = 0, clutter: tuple[int, int] = (0, 0),
                min_region_px: int = 25, tries: int = 12,
-               fill: tuple[float, float] = (0.45, 0.7)) -> EgoSample:
+               fill: tuple[float, float] = (0.45, 0.7), scans: Scans = None) -> EgoSample:
     """The tool on the table; with ``task``, the camera sees that functional region (at
     least ``min_region_px`` pixels of it). ``clutter`` (lo, hi): between lo and hi other
     objects around and touching it (:func:`clutter_meshes`; (0, 0) draws nothing, the
-    generator's path before clutter).
+    generator's path before clutter). ``scans``: scanned tools (:func:`make_tool`).
     """
-    tool = make_tool(tool_name, rng)
+    tool = make_tool(tool_name, rng, scans)
     T_wt = place_tool(tool, rng)
     centre, radius = tool.bounding_radius()
     target = transform_point(T_wt, centre)

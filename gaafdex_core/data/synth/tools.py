@@ -24,6 +24,8 @@ from gaafdex_core.meshes import TEXTURES
 from gaafdex_core.taxonomy import PAIR_GESTURE
 
 X, Y, Z = np.eye(3)
+#: Scanned tools' YAML files (``gaafdex synth dataset --scans``); None or () for none.
+Scans = tuple[str, ...] | None
 
 
 class _Builder:
@@ -301,8 +303,18 @@ SYNTH_PAIRS: tuple[tuple[str, str], ...] = tuple(
     pair for pair in PAIR_GESTURE if pair[1] in BUILDERS)
 
 
-def make_tool(name: str, rng: np.random.Generator) -> Tool:
-    """A random sample of the named tool."""
+def make_tool(name: str, rng: np.random.Generator, scans: Scans = None) -> Tool:
+    """A random sample of the named tool; with ``scans`` (YAML files of scanned tools,
+    :mod:`gaafdex_core.data.synth.scanned`), the scan of this tool for its share of the
+    samples (one more draw from ``rng``; none without a scan of it)."""
+    for path in scans or ():
+        from gaafdex_core.data.synth.scanned import load_scan
+
+        spec = load_scan(path)
+        if spec.tool == name:
+            if rng.uniform() < spec.fraction:
+                return spec.make()
+            break
     tool = BUILDERS[name](rng)
     assert set(tool.regions) == {t for t, o in SYNTH_PAIRS if o == name}, (
         f"{name}: regions should cover exactly its FAH tasks")
