@@ -4,7 +4,8 @@
 single-process runs); ``--dataset N`` also generates an N-per-pair dataset (17 pairs: N
 exocentric + N egocentric + N/2 test images each; N = 47 gives ~2,000 images) with the
 default worker count and prints its wall time. Target: ~2,000 images within 10 minutes on the
-2-core dev machine; with clutter (``--clutter 2 6``, issue 12), ≥ 3 images/s per core.
+2-core dev machine; with clutter (``--clutter 2 6``) and the real look (``--look real``),
+issue 12, ≥ 3 images/s per core.
 """
 
 from __future__ import annotations
@@ -52,6 +53,11 @@ def main() -> None:
          rate(lambda t, o, r: render_ego(o, r, clutter=(2, 6)), args.samples)),
         ("egocentric, test, clutter 2–6",
          rate(lambda t, o, r: render_ego(o, r, task=t, clutter=(2, 6)), args.samples)),
+        ("egocentric, test, clutter 2–6, real look",
+         rate(lambda t, o, r: render_ego(o, r, task=t, clutter=(2, 6), look="real"),
+              args.samples)),
+        ("exocentric, real look",
+         rate(lambda t, o, r: render_exo(o, t, r, hand, look="real"), args.samples)),
         ("RGB-D scene (+ distractors, D435 noise)",
          rate(lambda t, o, r: render_scene(o, (t,), r, "bench"), args.samples)),
     ]

@@ -24,10 +24,17 @@ class Texture:
     scale: float = 0.01
     strength: float = 0.3
     T_part_frame: np.ndarray = field(default_factory=lambda: np.eye(4))
+    photo: np.ndarray | None = None  # kind "photo": a grayscale photograph (H×W, 0…1)
 
     def pattern(self, p_frame: np.ndarray) -> np.ndarray:
-        """Pattern values in [0, 1] at N×3 points given in the mesh's frame."""
+        """Pattern values in [0, 1] at N×3 points given in the mesh's frame (a photograph:
+        tiled over the frame's x–y plane, ``scale`` metres a pixel, darker is more)."""
         p = transform_points(self.T_part_frame, p_frame) / self.scale
+        if self.kind == "photo" and self.photo is not None:
+            h, w = self.photo.shape
+            x = np.floor(p[:, 0] + p[:, 2]).astype(np.int64) % w
+            y = np.floor(p[:, 1]).astype(np.int64) % h
+            return 1.0 - self.photo[y, x]
         if self.kind == "stripes":
             return 0.5 + 0.5 * np.sin(2 * np.pi * p[:, 0])
         if self.kind == "checker":
@@ -52,14 +59,17 @@ class MeshPart:
     texture: Texture | None = None
     uv: np.ndarray | None = None
     image: np.ndarray | None = None
+    specular: tuple[float, float] = (0.0, 1.0)  # Blinn–Phong (strength, shininess)
 
     def transformed(self, T: np.ndarray) -> MeshPart:
         """The same part with its vertices mapped through the 4×4 transform ``T``."""
         v = transform_points(T, self.vertices)
         tex = self.texture
         if tex is not None:
-            tex = Texture(tex.kind, tex.scale, tex.strength, tex.T_part_frame @ np.linalg.inv(T))
-        return MeshPart(self.name, v, self.triangles, self.rgb, tex, self.uv, self.image)
+            tex = Texture(tex.kind, tex.scale, tex.strength, tex.T_part_frame @ np.linalg.inv(T),
+                          tex.photo)
+        return MeshPart(self.name, v, self.triangles, self.rgb, tex, self.uv, self.image,
+                        self.specular)
 
     def texels(self, triangle: np.ndarray, bary: np.ndarray) -> np.ndarray:
         """The image texture's colours (N×3 in [0, 1]) at points given by their triangle

@@ -117,11 +117,17 @@ def _tensor(array: np.ndarray, dtype: type) -> Any:
 
 def render(parts: Sequence[MeshPart], intrinsics: CameraIntrinsics, T_world_camera: np.ndarray,
            *, light_dir_world: Sequence[float] | np.ndarray | None = None, ambient: float = 0.35,
-           background: Sequence[int] = (255, 255, 255)) -> Render:
+           background: Sequence[int] = (255, 255, 255),
+           lights: Sequence[tuple[np.ndarray, float]] | None = None,
+           shadows: bool = False) -> Render:
     """Ray-cast ``parts`` (world frame) through the camera and shade them.
 
     Lambert shading with a directional light (default: from the camera, a little above) plus
-    ``ambient``; both faces of a triangle are lit.
+    ``ambient``; both faces of a triangle are lit. With ``lights`` (directions from the light
+    into the scene, and intensities) instead: ambient plus each light's Lambert term and
+    each part's Blinn–Phong highlight (``MeshPart.specular``); with ``shadows`` the first
+    (key) light is blocked where a shadow ray towards it hits the scene (parts named wall or
+    floor cast and take none).
     """
     import open3d as o3d
 
@@ -145,11 +151,18 @@ def render(parts: Sequence[MeshPart], intrinsics: CameraIntrinsics, T_world_came
     else:
         light = -np.asarray(light_dir_world, dtype=np.float64)
     light = light / np.linalg.norm(light)
-    lambert = np.abs(normal_world @ light)
     albedo = np.array([p.rgb for p in parts] + [(0.0, 0.0, 0.0)], dtype=np.float64)
-    shade = np.clip(ambient + (1.0 - ambient) * lambert, 0.0, 1.0)[..., None]
+    with np.errstate(invalid="ignore"):
+        points = np.where(hit[..., None], rays[..., :3] + rays[..., 3:] * t_hit[..., None],
+                          np.nan)
+    highlight: np.ndarray | float = 0.0
+    if lights is None:
+        lambert = np.abs(normal_world @ light)
+        shade = np.clip(ambient + (1.0 - ambient) * lambert, 0.0, 1.0)[..., None]
+    else:
+        shade, highlight = _lit(scene, parts, geom, hit, points, normal_world, rays, lights,
+                                ambient, shadows)
     rgb = albedo[np.where(hit, geom, len(parts))] * shade * 255.0
-    points = np.where(hit[..., None], rays[..., :3] + rays[..., 3:] * t_hit[..., None], np.nan)
     for i, p in enumerate(parts):
         sel = part == i
         if p.image is not None and sel.any():  # a scanned mesh's image texture
@@ -159,10 +172,55 @@ def render(parts: Sequence[MeshPart], intrinsics: CameraIntrinsics, T_world_came
             continue
         if sel.any():
             rgb[sel] *= (1.0 - p.texture.strength * p.texture.pattern(points[sel]))[:, None]
+    rgb = rgb + highlight * 255.0
     color = np.where(hit[..., None], rgb, np.asarray(background, dtype=np.float64))
     return Render(np.clip(np.round(color), 0, 255).astype(np.uint8), depth, part,
                   np.where(hit[..., None], normal_cam, 0.0).astype(np.float32),
                   points.astype(np.float32))
+
+
+def _lit(scene: Any, parts: Sequence[MeshPart], geom: np.ndarray, hit: np.ndarray,
+         points: np.ndarray, normal: np.ndarray, rays: np.ndarray,
+         lights: Sequence[tuple[np.ndarray, float]], ambient: float, shadows: bool
+         ) -> tuple[np.ndarray, np.ndarray]:
+    """Shade (H×W×1) and specular highlight (H×W×1) under several lights (see render); with
+    ``shadows`` the first (key) light casts them, the fill lights do not."""
+    idx = np.flatnonzero(hit)
+    d = rays.reshape(-1, 6)[idx, 3:].astype(np.float32)
+    view = -d / np.sqrt(np.einsum("ij,ij->i", d, d))[:, None]
+    n = normal.reshape(-1, 3)[idx].astype(np.float32)
+    n *= np.where(np.einsum("ij,ij->i", n, view) < 0, -1.0, 1.0).astype(np.float32)[:, None]
+    spec = np.array([p.specular for p in parts], dtype=np.float64)
+    g = geom.reshape(-1)[idx]
+    ks, shininess = spec[g, 0], spec[g, 1]
+    # the room (walls, floor) casts no shadow, the lights being inside it, and takes none
+    casts = np.array([p.name not in ("wall", "floor") for p in parts] + [False])
+    receives = casts[:-1]
+    shade = np.full(len(idx), ambient)
+    highlight = np.zeros(len(idx))
+    for k, (direction, intensity) in enumerate(lights):
+        to_light = -np.asarray(direction, np.float32)
+        to_light /= np.linalg.norm(to_light)
+        lam = np.clip(n @ to_light, 0.0, None)
+        visible = np.ones(len(idx))
+        facing = np.flatnonzero((lam > 0) & receives[g])
+        if shadows and k == 0 and facing.size:
+            origin = points.reshape(-1, 3)[idx[facing]] + 1e-3 * n[facing]
+            r = np.concatenate([origin, np.broadcast_to(to_light, origin.shape)], axis=1)
+            found = scene.cast_rays(_tensor(r, np.float32))
+            by = np.minimum(found["geometry_ids"].numpy().astype(np.int64), len(parts))
+            visible[facing] = np.where(np.isfinite(found["t_hit"].numpy()) & casts[by], 0, 1)
+        shade += intensity * lam * visible
+        if ks.any():
+            half = view + to_light
+            half /= np.sqrt(np.einsum("ij,ij->i", half, half))[:, None] + 1e-12
+            cos_h = np.clip(np.einsum("ij,ij->i", n, half), 0.0, 1.0)
+            highlight += intensity * visible * ks * cos_h ** shininess * (lam > 0)
+    out_shade = np.full(hit.shape, ambient)
+    out_high = np.zeros(hit.shape)
+    out_shade.reshape(-1)[idx] = np.clip(shade, 0.0, 1.2)
+    out_high.reshape(-1)[idx] = highlight
+    return out_shade[..., None], out_high[..., None]
 
 
 def gesture_contact_sheet(hand: InspireHand, gestures: Sequence[Gesture], *, tile: int = 240,

@@ -52,7 +52,8 @@ def cmd_synth_dataset(args: argparse.Namespace) -> int:
     manifest = generate_dataset(Path(args.out), per_pair=args.per_pair, seed=args.seed,
                                 pairs=parse_pairs(args.pairs), splits=args.splits,
                                 workers=args.workers, progress=not args.quiet,
-                                clutter=tuple(args.clutter), scans=args.scans or ())
+                                clutter=tuple(args.clutter), scans=args.scans or (),
+                                look=args.look)
     print(f"wrote {manifest['images']} images for {len(manifest['pairs'])} task–tool pairs "
           f"to {args.out}")
     return 0
@@ -157,6 +158,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     ds.add_argument("--scans", nargs="*", metavar="TOOL.yaml",
                     help="scanned tools (a textured OBJ + a YAML of its functional regions, "
                     "docs/synth.md) rendered for their share of their tool's images")
+    ds.add_argument("--look", default="plain", choices=("plain", "real"),
+                    help="real: photographed surfaces, plastic/rubber/metal, several lights "
+                    "with shadows, camera blur, noise and JPEG (default plain: as before)")
     ds.add_argument("--quiet", action="store_true", help="no progress bar")
     ds.set_defaults(func=cmd_synth_dataset)
     pv = syn_sub.add_parser("preview", help="a contact sheet of a synthetic dataset")

@@ -125,24 +125,26 @@ def landmarks_record(sample: Any) -> dict[str, Any]:
 
 
 def write_item(root: Path, seed: int, item: Item, clutter: tuple[int, int] = (0, 0),
-               scans: tuple[str, ...] = ()) -> Item:
+               scans: tuple[str, ...] = (), look: str = "plain") -> Item:
     """Render one item and write its files under ``root`` (``clutter``: the egocentric and
     test images' distractors, :func:`~gaafdex_core.data.synth.render_samples.render_ego`;
-    ``scans``: scanned tools' YAML files, :func:`~gaafdex_core.data.synth.tools.make_tool`)."""
+    ``scans``: scanned tools' YAML files, :func:`~gaafdex_core.data.synth.tools.make_tool`;
+    ``look``: :mod:`gaafdex_core.data.synth.look`)."""
     from gaafdex_core.data.synth.render_samples import render_ego, render_exo
 
     rng = item.rng(seed)
     if item.split == "exocentric":
-        sample = render_exo(item.tool, item.task, rng, scans=scans)
+        sample = render_exo(item.tool, item.task, rng, scans=scans, look=look)
         folder = root / EXO_DIR / item.task / item.tool
         write_image(folder / f"{item.stem}.jpg", sample.image, quality=JPEG_QUALITY)
         write_json(folder / f"{item.stem}.landmarks.json", landmarks_record(sample))
     elif item.split == "egocentric":
-        ego = render_ego(item.tool, rng, clutter=clutter, scans=scans)
+        ego = render_ego(item.tool, rng, clutter=clutter, scans=scans, look=look)
         write_image(root / EGO_DIR / item.task / item.tool / f"{item.stem}.jpg", ego.image,
                     quality=JPEG_QUALITY)
     else:
-        ego = render_ego(item.tool, rng, task=item.task, clutter=clutter, scans=scans)
+        ego = render_ego(item.tool, rng, task=item.task, clutter=clutter, scans=scans,
+                         look=look)
         write_image(root / TEST_DIR / item.task / item.tool / f"{item.stem}.jpg", ego.image,
                     quality=JPEG_QUALITY)
         write_heatmap(root / GT_DIR / item.task / item.tool / f"{item.stem}.png",
@@ -150,7 +152,8 @@ def write_item(root: Path, seed: int, item: Item, clutter: tuple[int, int] = (0,
     return item
 
 
-def _write_item_args(args: tuple[Path, int, Item, tuple[int, int], tuple[str, ...]]) -> Item:
+def _write_item_args(args: tuple[Path, int, Item, tuple[int, int], tuple[str, ...], str]
+                     ) -> Item:
     return write_item(*args)
 
 
@@ -158,7 +161,7 @@ def generate_dataset(out: Path, *, per_pair: int, seed: int,
                      pairs: Sequence[tuple[str, str]] = SYNTH_PAIRS,
                      splits: Sequence[str] = SPLITS, workers: int | None = None,
                      progress: bool = True, clutter: tuple[int, int] = (0, 0),
-                     scans: Sequence[str | Path] = ()) -> dict[str, Any]:
+                     scans: Sequence[str | Path] = (), look: str = "plain") -> dict[str, Any]:
     """Write a synthetic FAH-layout dataset; returns (and writes) its manifest. ``clutter``
     (lo, hi): other objects around the tool in the egocentric and test images ((0, 0):
     none, the images as generated before clutter existed)."""
@@ -167,8 +170,10 @@ def generate_dataset(out: Path, *, per_pair: int, seed: int,
     lo, hi = clutter
     if not (isinstance(lo, int) and isinstance(hi, int) and 0 <= lo <= hi <= 12):
         raise InputError(None, "--clutter", "LO HI with 0 ≤ LO ≤ HI ≤ 12", list(clutter))
+    from gaafdex_core.data.synth.look import check_look
     from gaafdex_core.data.synth.scanned import load_scan
 
+    check_look(look)
     scan_files = tuple(str(Path(p).resolve()) for p in scans)
     for path in scan_files:  # read (and checked) once here, before any image
         load_scan(path)
@@ -186,7 +191,7 @@ def generate_dataset(out: Path, *, per_pair: int, seed: int,
         bar = tqdm(total=len(items), unit="img", desc="synth dataset")
     if workers <= 1:
         for item in items:
-            write_item(out, seed, item, clutter, scan_files)
+            write_item(out, seed, item, clutter, scan_files, look)
             if bar is not None:
                 bar.update()
     else:
@@ -194,7 +199,7 @@ def generate_dataset(out: Path, *, per_pair: int, seed: int,
 
         ctx = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-            jobs = [(out, seed, it, clutter, scan_files) for it in items]
+            jobs = [(out, seed, it, clutter, scan_files, look) for it in items]
             for _ in pool.map(_write_item_args, jobs, chunksize=4):
                 if bar is not None:
                     bar.update()
@@ -203,7 +208,7 @@ def generate_dataset(out: Path, *, per_pair: int, seed: int,
     counts = {split: sum(1 for it in items if it.split == split) for split in SPLITS}
     manifest = {"generator_version": GENERATOR_VERSION, "seed": seed, "per_pair": per_pair,
                 "pairs": [list(p) for p in pairs], "counts": counts, "clutter": [lo, hi],
-                "scans": list(scan_files),
+                "scans": list(scan_files), "look": look,
                 "images": len(items)}
     write_json(out / "synth.json", manifest)
     return manifest

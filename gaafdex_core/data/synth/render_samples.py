@@ -202,10 +202,31 @@ def _region_world(tool: Tool, task: str, T_world_tool: np.ndarray
 
 
 def _tool_render(tool: Tool, T_world_tool: np.ndarray, intr: CameraIntrinsics,
-                 T_world_camera: np.ndarray, light: np.ndarray, extra: list[MeshPart]
-                 ) -> Render:
-    return render(tool.meshes(T_world_tool) + extra, intr, T_world_camera,
-                  light_dir_world=light, ambient=0.4)
+                 T_world_camera: np.ndarray, light: np.ndarray, extra: list[MeshPart],
+                 look_rng: np.random.Generator | None = None) -> Render:
+    """The tool and the rest; with ``look_rng``, in the real look
+    (:mod:`gaafdex_core.data.synth.look`)."""
+    if look_rng is None:
+        return render(tool.meshes(T_world_tool) + extra, intr, T_world_camera,
+                      light_dir_world=light, ambient=0.4)
+    from gaafdex_core.data.synth import look
+
+    meshes = (look.dress_tool(tool.meshes(T_world_tool), look_rng)
+              + look.dress_surroundings(extra, look_rng))
+    r = render(meshes, intr, T_world_camera, ambient=0.35, lights=look.lights(look_rng),
+               shadows=True)
+    r.color = look.camera_effects(r.color, look_rng)
+    return r
+
+
+def _look_rng(look: str, rng: np.random.Generator) -> np.random.Generator | None:
+    """The real look's own random stream (one draw from ``rng``), None for the plain look
+    (no draw: the images as before looks existed)."""
+    from gaafdex_core.data.synth.look import check_look
+
+    if check_look(look) == "plain":
+        return None
+    return np.random.default_rng(int(rng.integers(2**63)))
 
 
 def region_projection(tool: Tool, task: str, T_world_tool: np.ndarray,
@@ -368,7 +389,7 @@ class ExoSample:
 
 def render_exo(tool_name: str, task: str, rng: np.random.Generator,
                hand: InspireHand | None = None, *, view_tries: int = 8,
-               scans: Scans = None) -> ExoSample:
+               scans: Scans = None, look: str = "plain") -> ExoSample:
     """The tool with our Inspire hand in the task's gesture on its functional region.
 
     Like a photo of a person using a tool, the view shows the fingertip on the functional
@@ -376,6 +397,7 @@ def render_exo(tool_name: str, task: str, rng: np.random.Generator,
     projects inside the functional region.
     """
     hand = hand or load_hand()
+    look_rng = _look_rng(look, rng)
     tool = make_tool(tool_name, rng, scans)
     T_wt = place_tool(tool, rng)
     placement = place_hand(tool, task, T_wt, rng, hand)
@@ -399,7 +421,7 @@ def render_exo(tool_name: str, task: str, rng: np.random.Generator,
     hand_meshes = [MeshPart(m.name, m.vertices, m.triangles,
                             tuple(float(np.clip(c * tint, 0, 1)) for c in m.rgb))
                    for m in hand_parts(hand, placement.joints, placement.T_world_hand)]
-    r = _tool_render(tool, T_wt, intr, T_wc, light, extra + hand_meshes)
+    r = _tool_render(tool, T_wt, intr, T_wc, light, extra + hand_meshes, look_rng)
     return ExoSample(r.color, lm_px, lm_world, placement, mask, tool, T_wt, T_wc, intr)
 
 
@@ -434,12 +456,15 @@ def gt_heatmap(region_mask: np.ndarray, tool_mask: np.ndarray) -> np.ndarray:
 def render_ego(tool_name: str, rng: np.random.Generator, *, task: str | None = None,
                distractors: int = 0, clutter: tuple[int, int] = (0, 0),
                min_region_px: int = 25, tries: int = 12,
-               fill: tuple[float, float] = (0.45, 0.7), scans: Scans = None) -> EgoSample:
+               fill: tuple[float, float] = (0.45, 0.7), scans: Scans = None,
+               look: str = "plain") -> EgoSample:
     """The tool on the table; with ``task``, the camera sees that functional region (at
     least ``min_region_px`` pixels of it). ``clutter`` (lo, hi): between lo and hi other
     objects around and touching it (:func:`clutter_meshes`; (0, 0) draws nothing, the
-    generator's path before clutter). ``scans``: scanned tools (:func:`make_tool`).
+    generator's path before clutter). ``scans``: scanned tools (:func:`make_tool`);
+    ``look``: plain or real (:mod:`gaafdex_core.data.synth.look`).
     """
+    look_rng = _look_rng(look, rng)
     tool = make_tool(tool_name, rng, scans)
     T_wt = place_tool(tool, rng)
     centre, radius = tool.bounding_radius()
@@ -454,7 +479,7 @@ def render_ego(tool_name: str, rng: np.random.Generator, *, task: str | None = N
         facing = None if task is None else _region_world(tool, task, T_wt)[1]
         T_wc = sample_camera(rng, intr, target, radius, facing=facing, max_angle_deg=55,
                              fill=fill, min_distance_m=0.2 if fill[1] > 0.5 else 0.35)
-        r = _tool_render(tool, T_wt, intr, T_wc, light, extra)
+        r = _tool_render(tool, T_wt, intr, T_wc, light, extra, look_rng)
         tool_mask = (r.part >= 0) & (r.part < len(tool.parts))
         masks = {t: tool.region_mask(t, r.part, r.points_world, T_wt) for t in tool.regions}
         if task is None or masks[task].sum() >= min_region_px:

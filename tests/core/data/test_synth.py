@@ -143,6 +143,56 @@ def test_clutter_surrounds_the_tool_and_keeps_the_gt_on_it(pair):
     assert len(seen) > len(background)
 
 
+def test_the_real_look_has_photos_shadows_highlights_and_camera_artefacts():
+    from gaafdex_core.data.synth.look import camera_effects, photo
+
+    plain = render_ego("cup", np.random.default_rng([12, 0]), task="hold")
+    again = render_ego("cup", np.random.default_rng([12, 0]), task="hold", look="plain")
+    assert np.array_equal(plain.image, again.image)  # plain: as before looks existed
+    real = [render_ego("cup", np.random.default_rng([12, 1]), task="hold", look="real")
+            for _ in range(2)]
+    assert np.array_equal(real[0].image, real[1].image)  # deterministic
+    ego = real[0]
+    heat = ego.heatmaps["hold"]
+    assert heat[ego.tool_mask].sum() / heat.sum() >= 0.99  # the GT is unchanged in kind
+    # skimage's photographs are read as files of the package
+    brick = photo("brick.png")
+    assert brick.shape == (512, 512) and 0.2 < brick.mean() < 0.8
+    # camera effects: noise and JPEG change a flat image, deterministically
+    flat = np.full((64, 64, 3), 128, np.uint8)
+    a, b = (camera_effects(flat, np.random.default_rng(4)) for _ in range(2))
+    assert np.array_equal(a, b) and a.std() > 0.5 and abs(float(a.mean()) - 128) < 3
+    with pytest.raises(InputError, match="--look"):
+        render_ego("cup", np.random.default_rng(0), look="cinematic")
+
+
+def test_shadows_darken_what_a_part_hides_from_the_light():
+    from gaafdex_core.capture import CameraIntrinsics
+    from gaafdex_core.geometry import pose
+    from gaafdex_core.meshes import MeshPart, primitive_mesh
+    from gaafdex_core.render import look_at, render
+
+    v, f = primitive_mesh("box", (1.0, 1.0, 0.02))
+    floor = MeshPart("table", v, f, (0.8, 0.8, 0.8)).transformed(pose(None, (0, 0, -0.01)))
+    v, f = primitive_mesh("box", (0.1, 0.1, 0.1))
+    block = MeshPart("block", v, f, (0.8, 0.2, 0.2), specular=(0.6, 40.0)).transformed(
+        pose(None, (0, 0, 0.3)))
+    intr = CameraIntrinsics(160, 120, 150.0, 150.0, 80.0, 60.0)
+    T = look_at((0.0, -0.01, 1.2), (0, 0, 0))
+    lit = [(np.array([0.5, 0.0, -1.0]), 0.8)]  # oblique: the shadow falls at x ≈ 0.15
+    r0 = render([floor, block], intr, T, lights=lit, shadows=False)
+    r1 = render([floor, block], intr, T, lights=lit, shadows=True)
+    x, y = r1.points_world[..., 0], r1.points_world[..., 1]
+    shadow = (r1.part == 0) & (np.abs(x - 0.15) < 0.03) & (np.abs(y) < 0.03)
+    sunlit = (r1.part == 0) & (np.abs(x + 0.15) < 0.03) & (np.abs(y) < 0.03)
+    assert shadow.sum() > 20 and sunlit.sum() > 20
+    assert r1.color[shadow].mean() < r1.color[sunlit].mean() - 40
+    assert r0.color[shadow].mean() == pytest.approx(r0.color[sunlit].mean(), abs=2)
+    # the highlight: the block's top is brighter than its albedo under the same light
+    top = r0.part == 1
+    assert r0.color[top][:, 0].max() > 0.8 * 255 * (0.35 + 0.8) * 0.99
+
+
 def test_clutter_option_of_the_dataset_command(tmp_path):
     assert main(["synth", "dataset", "--out", str(tmp_path / "d"), "--per-pair", "1",
                  "--pairs", "press/drill", "--workers", "1", "--quiet", "--clutter", "2",
