@@ -2,7 +2,8 @@
 and the square crops around them that the model sees.
 
 1. The capture's valid depth is back-projected; the support plane is the largest plane that
-   Open3D's RANSAC plane segmentation finds in a voxel-downsampled copy of the cloud
+   RANSAC finds in a voxel-downsampled copy of the cloud (our own, seeded: Open3D's
+   ``segment_plane`` runs in parallel and is not repeatable)
    (inlier distance ``plane_distance_rel`` × the median depth, at least
    ``plane_distance_min_m``: a RealSense D435's depth noise grows with depth). It is kept
    only when it holds ``min_plane_fraction`` of the points; of up to ``max_planes`` such
@@ -199,14 +200,47 @@ def _up_camera(capture: RGBDCapture) -> np.ndarray | None:
     return T[:3, :3].T @ np.array([0.0, 0.0, 1.0])
 
 
+def _ransac_plane(points: np.ndarray, distance: float, rng: np.random.Generator,
+                  iterations: int = 500, batch: int = 50) -> tuple[np.ndarray, float] | None:
+    """The plane (unit normal, offset) with the most points within ``distance``, by RANSAC
+    (3-point samples from ``rng``: deterministic, where Open3D's parallel RANSAC is not),
+    refined by a least-squares fit to its inliers."""
+    best, best_count = None, 0
+    p32 = points.astype(np.float32)
+    for start in range(0, iterations, batch):
+        k = min(batch, iterations - start)
+        idx = rng.integers(0, len(points), size=(k, 3))
+        a, b, c = points[idx[:, 0]], points[idx[:, 1]], points[idx[:, 2]]
+        n = np.cross(b - a, c - a)
+        norm = np.linalg.norm(n, axis=1)
+        ok = norm > 1e-12
+        if not ok.any():
+            continue
+        n, a = n[ok] / norm[ok, None], a[ok]
+        d = -np.einsum("ij,ij->i", n, a)
+        counts = (np.abs(p32 @ n.T.astype(np.float32) + d.astype(np.float32)) <= distance
+                  ).sum(axis=0)
+        i = int(np.argmax(counts))
+        if counts[i] > best_count:
+            best, best_count = (n[i], float(d[i])), int(counts[i])
+    if best is None:
+        return None
+    n, d = best
+    inl = points[np.abs(points @ n + d) <= distance]
+    if len(inl) >= 3:  # refine: the least-squares plane of the inliers
+        centre = inl.mean(axis=0)
+        _, _, vt = np.linalg.svd(inl - centre, full_matrices=False)
+        n = vt[-1] if np.dot(vt[-1], best[0]) >= 0 else -vt[-1]
+        d = -float(n @ centre)
+    return n, d
+
+
 def find_support_plane(capture: RGBDCapture, pts: np.ndarray, flat: np.ndarray,
                        params: ObjectParams) -> SupportPlane | None:
     """The support plane of the capture's points (module docstring, step 1): of the (up to
     ``max_planes``) largest planes that each hold ``min_plane_fraction`` of the points, the
     one whose normal is nearest to up when the capture's pose says where up is
     (:func:`_up_camera`: a table, not the wall behind it), else the largest."""
-    import open3d as o3d
-
     if len(pts) < 3:
         return None
     distance = max(params.plane_distance_min_m,
@@ -217,27 +251,21 @@ def find_support_plane(capture: RGBDCapture, pts: np.ndarray, flat: np.ndarray,
         centres = centres[rng.choice(len(centres), params.max_points, replace=False)]
     planes: list[tuple[np.ndarray, float, np.ndarray]] = []
     rest = centres
-    o3d.utility.random.seed(params.seed)
+    rng = np.random.default_rng(params.seed)
     for _ in range(params.max_planes):
         if len(rest) < 3:
             break
-        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(rest))
-        model, idx = pcd.segment_plane(distance_threshold=distance, ransac_n=3,
-                                       num_iterations=500)
-        n = np.asarray(model[:3], dtype=np.float64)
-        scale = float(np.linalg.norm(n))
-        if not scale > 0:
+        fit = _ransac_plane(rest, distance, rng)
+        if fit is None:
             break
-        n, d = n / scale, float(model[3]) / scale
+        n, d = fit
         if d < 0:  # the camera (the origin) on the positive side: n·0 + d > 0
             n, d = -n, -d
         inliers = np.abs(pts @ n + d) <= distance
         if inliers.mean() < params.min_plane_fraction:
             break
         planes.append((n, d, inliers))
-        keep = np.ones(len(rest), dtype=bool)
-        keep[np.asarray(idx, dtype=np.int64)] = False
-        rest = rest[keep]
+        rest = rest[np.abs(rest @ n + d) > distance]
     if not planes:
         return None
     up = _up_camera(capture)

@@ -46,6 +46,14 @@ def test_tabletop_objects_are_one_candidate_each(method: str) -> None:
     assert areas == sorted(areas, reverse=True)
 
 
+def test_objects_are_the_same_every_time() -> None:
+    cap, _ = tabletop(nan_fraction=0.2)
+    a, b = find_objects(cap), find_objects(cap)
+    assert [o.box for o in a.objects] == [o.box for o in b.objects]
+    assert all(np.array_equal(x.mask, y.mask) for x, y in zip(a.objects, b.objects, strict=True))
+    assert np.array_equal(a.plane.normal, b.plane.normal)
+
+
 def test_holes_in_depth_do_not_break_objects() -> None:
     cap, masks = tabletop(nan_fraction=0.3)
     scene = find_objects(cap)

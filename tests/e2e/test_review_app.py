@@ -268,11 +268,11 @@ def test_a_click_on_the_cloud_moves_the_contact(browser, contexts, review):
 def test_an_object_chosen_by_dropdown_and_by_click_moves_the_grasp(browser, contexts, review,
                                                                     tmp_path):
     from gaafdex_core.capture import load_capture_folder
-    from gaafdex_core.objects import find_objects
 
     page = open_page(contexts, browser, review)
     scene, task = value(page, "Scene"), value(page, "Task")
-    objects = find_objects(load_capture_folder(review.scenes[0].folder)).objects
+    # the candidates the app shows (the server's own, as the page lists them)
+    objects = review.predictions.objects(load_capture_folder(review.scenes[0].folder)).objects
     assert value(page, "Object") == "auto (best for the task)" and value(page, "Tool") == "drill"
     shot = wait_for_drawing(page, what="a drawn cloud")
     # the dropdown: the second candidate (the fake's auto took the first, the largest)
