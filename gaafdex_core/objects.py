@@ -584,6 +584,16 @@ def crop_image(rgb: np.ndarray, crop: tuple[int, int, int, int]) -> np.ndarray:
     return out
 
 
+def crop_map(heat: np.ndarray, crop: tuple[int, int, int, int]) -> np.ndarray:
+    """The crop of an H×W map; outside the map zero (:func:`crop_image` for maps)."""
+    u0, v0, u1, v1 = crop
+    h, w = heat.shape
+    out = np.zeros((v1 - v0, u1 - u0), dtype=np.float32)
+    a, b, c, d = max(u0, 0), max(v0, 0), min(u1, w), min(v1, h)
+    out[b - v0:d - v0, a - u0:c - u0] = heat[b:d, a:c]
+    return out
+
+
 def paste_map(crop_map: np.ndarray, crop: tuple[int, int, int, int], shape_hw: tuple[int, int]
               ) -> np.ndarray:
     """A map over a crop (any size) placed back into an H×W image of zeros."""

@@ -115,12 +115,8 @@ class Predictor:
             m = self.target_maps(capture, task, [target])[0]
         if gid is None:
             gid = int(np.argmax(m["gesture_scores"]))
-        contact_mask = None
-        if target.mask is not None:
-            contact_mask = target.mask
         proposal = propose_grasp(replace(capture, tool=tool or capture.tool), m["fine"], task,
-                                 gesture_id=gid,
-                                 hand=hand, contact_mask=contact_mask,
+                                 gesture_id=gid, hand=hand, contact_mask=target.mask,
                                  gesture_scores=[float(x) for x in m["gesture_scores"]],
                                  model=self.name, source=capture.source)
         proposal.object = target.to_json()

@@ -51,7 +51,7 @@ from gaafdex_core.io import (
     write_image,
     write_json,
 )
-from gaafdex_core.objects import crop_box, crop_image, paste_map
+from gaafdex_core.objects import crop_box, crop_image, crop_map
 from gaafdex_core.taxonomy import check_task, check_tool
 
 SCHEMA_VERSION = 4
@@ -404,10 +404,7 @@ def export(store: ReviewStore, *, out: Path | None = None) -> dict[str, Path]:
             if crop is None:
                 _copy(store.root / rec.heatmap_path, dst)
             else:
-                heat = read_heatmap(store.root / rec.heatmap_path)
-                write_heatmap(dst, paste_map(heat, (-crop[0], -crop[1], heat.shape[1] - crop[0],
-                                                    heat.shape[0] - crop[1]),
-                                             (crop[3] - crop[1], crop[2] - crop[0])))
+                write_heatmap(dst, crop_map(read_heatmap(store.root / rec.heatmap_path), crop))
             row["export_heatmap"] = str(dst.relative_to(out))
         if color is not None:
             if crop is None:
