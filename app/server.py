@@ -29,6 +29,7 @@ from gaafdex_core.cli.common import OneLineParser
 from gaafdex_core.errors import InputError
 from gaafdex_core.hand import InspireHand, load_hand
 from gaafdex_core.records import ReviewStore, export
+from gaafdex_core.robot.fafm import ExecuteConfig, load_execute_config
 
 SAMPLE_SCENES = sample_scenes_dir()
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
@@ -43,6 +44,7 @@ class ReviewApp:
                  max_points: int = DEFAULT_MAX_POINTS, operator: str = "operator",
                  predictor: ProposalModel | None = None, prefetch: bool = True,
                  allow_origins: Sequence[str] = (), token: str | None = None,
+                 execute_config: ExecuteConfig | None = None, hand_url: str = "",
                  verbose: bool = True) -> None:
         self.messages: list[str] = []
         self.extra_origins = tuple(o.rstrip("/") for o in allow_origins)
@@ -57,12 +59,14 @@ class ReviewApp:
         self.captures = CaptureCache()
         self.max_points = max_points
         self.operator = operator
+        self.execute_config = execute_config or ExecuteConfig()
+        self.hand_url = hand_url  # only shown in the Execute panel: nothing connects unasked
         self.views: dict[int, ClientView] = {}
         self._export_lock = threading.Lock()
         self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
         self.server.gui.configure_theme(control_width="large")
         self.server.on_client_connect(self._connect)
-        self.server.on_client_disconnect(lambda c: self.views.pop(c.client_id, None))
+        self.server.on_client_disconnect(self._disconnect)
         # the page is served at once; the records are checked and the model loads meanwhile
         # (tabs wait for both)
         threading.Thread(target=self._prepare, args=(predictor, checkpoint, prefetch),
@@ -150,6 +154,11 @@ class ReviewApp:
             return
         self.views[client.client_id] = ClientView(self, client)
 
+    def _disconnect(self, client: viser.ClientHandle) -> None:
+        view = self.views.pop(client.client_id, None)
+        if view is not None:  # a grasp running for the tab is stopped (the hand opens)
+            view.execute.close()
+
     def _prefetch(self) -> None:
         """Compute the first scene × task proposals in the background, as many as half the
         proposal cache holds (each capture decoded once, through the shared cache)."""
@@ -211,6 +220,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-points", type=int, default=DEFAULT_MAX_POINTS,
                    help="points drawn per cloud (the full cloud is kept for clicks)")
     p.add_argument("--operator", default="operator", help="name written into the records")
+    p.add_argument("--hand", default="", metavar="URL",
+                   help="an Inspire hand URL to fill in the Execute panel (it connects only "
+                   "when Connect is pressed)")
+    p.add_argument("--execute-config", metavar="YAML",
+                   help="speeds, forces, caps and timeouts for executing grasps")
     return p
 
 
@@ -233,7 +247,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         app = ReviewApp(args.scenes, checkpoint=args.checkpoint, out=args.out,
                         hand_urdf=args.hand_urdf, host=args.host, port=args.port,
                         allow_origins=args.allow_origin, token=token,
-                        max_points=args.max_points, operator=args.operator)
+                        max_points=args.max_points, operator=args.operator,
+                        execute_config=load_execute_config(args.execute_config),
+                        hand_url=args.hand)
     except InputError as err:
         print(f"gaafdex-review: error: {err}", file=sys.stderr)
         return 2

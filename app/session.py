@@ -21,7 +21,8 @@ from typing import Literal, cast
 import numpy as np
 
 from gaafdex_app.predictions import AUTO, WHOLE, PredictionCache, default_tool
-from gaafdex_app.scenes import CaptureCache, SceneCloud, SceneEntry, review_pairs
+from gaafdex_app.queue import ReviewQueue
+from gaafdex_app.scenes import CaptureCache, SceneCloud, SceneEntry
 from gaafdex_core.capture import RGBDCapture
 from gaafdex_core.errors import InputError
 from gaafdex_core.geometry import backproject_pixels, transform_points
@@ -29,7 +30,7 @@ from gaafdex_core.grasp import Grasp, GraspProposal, corrected_heatmap, grasp_at
 from gaafdex_core.hand import FINGERS, InspireHand, get_gesture, load_hand
 from gaafdex_core.io import read_heatmap
 from gaafdex_core.objects import SceneObjects
-from gaafdex_core.records import FINAL_STATUSES, CorrectionRecord, ReviewStore, record_id
+from gaafdex_core.records import CorrectionRecord, ReviewStore, record_id
 from gaafdex_core.taxonomy import check_task, check_tool, gesture_for
 
 UNDO_STEPS = 100  # undo history per open record (steps share arrays: each is small)
@@ -50,7 +51,7 @@ class Draft:
     object: dict | None = None  # the object the grasp is on: {"id", "box"}; None: the image
 
 
-class ReviewSession:
+class ReviewSession(ReviewQueue):
     """One operator's review (one browser tab in the app)."""
 
     def __init__(self, scenes: list[SceneEntry], store: ReviewStore,
@@ -73,6 +74,7 @@ class ReviewSession:
         self.state: Draft | None = None
         self.revision = 0
         self.notices: list[str] = []  # what the operator should be told (the view shows them)
+        self.execution: dict | None = None  # the open record's outcome on the hand
         self._undo: deque[Draft] = deque(maxlen=UNDO_STEPS)
         self._pairs: list[tuple[int, str]] | None = None
         self._opened = time.monotonic()
@@ -103,6 +105,7 @@ class ReviewSession:
         assert self.capture is not None, "open a scene first"
         check_task(task)
         self.task, self.proposal, self.model_heatmap, self.state = task, None, None, None
+        self.execution = None
         self._undo.clear()
         rid = record_id(self.capture.capture_id, task)
         try:
@@ -128,6 +131,7 @@ class ReviewSession:
             self.state = Draft(saved.grasp, heat, source, saved.status, saved.reject_reason,
                                choice, tool, saved.object)
             self.revision, self._spent_before = saved.revision, saved.seconds_spent
+            self.execution = saved.execution
         self._opened = time.monotonic()
 
     def _fetch(self, choice: str, tool: str | None) -> None:
@@ -293,13 +297,20 @@ class ReviewSession:
         assert self.state is not None, "open a scene first"
         return self._apply(replace(self.state, status="skipped", reject_reason=None))
 
+    def record_execution(self, outcome: dict) -> CorrectionRecord:
+        """Save the outcome of executing the grasp on the hand (GraspOutcome's JSON, with
+        the operator's success mark) in the open record."""
+        assert self.state is not None, "open a scene first"
+        self.execution = outcome
+        return self._save()
+
     def _save(self) -> CorrectionRecord:
         assert self.capture is not None and self.state is not None and self.proposal
         s = self.state
         rec = CorrectionRecord(
             record_id=record_id(self.capture.capture_id, self.task or ""),
             capture_id=self.capture.capture_id, task=self.task or "", tool=s.tool,
-            object=s.object,
+            object=s.object, execution=self.execution,
             status=s.status, grasp=s.grasp, proposed=self.proposal.grasp,
             heatmap_source=s.heatmap_source, capture_path=str(self.scene.folder.resolve()),
             reject_reason=s.reject_reason, model=self.proposal.model,
@@ -312,50 +323,6 @@ class ReviewSession:
                                 heatmap=s.heatmap if keep else None)
         self.revision = saved.revision
         return saved
-
-    # ------------------------------------------------------------------ progress
-
-    def pairs(self) -> list[tuple[int, str]]:
-        """Every (scene index, task) to review (:func:`~gaafdex_app.scenes.review_pairs`;
-        the scene list is fixed, so they are listed once)."""
-        if self._pairs is None:
-            self._pairs = review_pairs(self.scenes)
-        return self._pairs
-
-    def status_of(self, index: int, task: str, statuses: dict[str, str] | None = None
-                  ) -> str:
-        """The saved status of a scene × task ('unreviewed' when there is no record);
-        ``statuses`` is :meth:`ReviewStore.statuses`, when the caller asks for many."""
-        rid = record_id(self.scenes[index].capture_id, task)
-        status = statuses.get(rid) if statuses is not None else self.store.status(rid)
-        return status or "unreviewed"
-
-    def progress(self, statuses: dict[str, str] | None = None) -> tuple[int, int]:
-        """(reviewed, total) over :meth:`pairs`."""
-        statuses = self.store.statuses() if statuses is None else statuses
-        pairs = self.pairs()
-        return (sum(self.status_of(i, t, statuses) in FINAL_STATUSES for i, t in pairs),
-                len(pairs))
-
-    def next_unreviewed(self) -> tuple[int, str] | None:
-        """Open the next scene × task without a final record, after the current one (scenes
-        whose images cannot be read are passed over)."""
-        pairs = self.pairs()
-        statuses = self.store.statuses()
-        here = (self.scene_index, self.task)
-        start = pairs.index(here) + 1 if here in pairs else 0
-        for i, t in pairs[start:] + pairs[:start]:
-            if (self.status_of(i, t, statuses) in FINAL_STATUSES
-                    or self.captures.error(self.scenes[i])):
-                continue
-            try:
-                self.open_scene(i, t)
-            except InputError:
-                if self.captures.error(self.scenes[i]):  # its images are broken: go on
-                    continue
-                raise
-            return i, t
-        return None
 
     # ------------------------------------------------------------------ what to draw
 

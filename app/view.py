@@ -17,6 +17,7 @@ import numpy as np
 import viser
 
 from gaafdex_app.camera_view import aim, frustum, heat_overlay
+from gaafdex_app.execute_panel import ExecutePanel
 from gaafdex_app.hand_view import HandView, pose_matrix, wxyz_position
 from gaafdex_app.panel import Panel
 from gaafdex_app.scenes import SceneCloud
@@ -75,6 +76,7 @@ class ClientView:
             + (f" · `{version.rsplit(' ', 1)[-1]}`" if version else "")))
         self._connect_panel()
         self._build_scene_nodes()
+        self.execute = ExecutePanel(self, app.execute_config, app.hand_url)
         with self._lock:
             self._open_first()
 
@@ -244,6 +246,10 @@ class ClientView:
         self._draw_grasp()
         if heat_changed:
             self._recolour()
+
+    def refresh(self) -> None:
+        """Redraw the panel and the grasp from the session (after a change made elsewhere)."""
+        self._after_edit()
 
     def _reload_after_conflict(self) -> None:
         s = self.session

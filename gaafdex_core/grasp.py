@@ -35,6 +35,7 @@ from gaafdex_core.hand.model import ACTUATED_JOINTS, FINGERS, TIP_LINKS, Inspire
 from gaafdex_core.hand.surface import hand_surface_points
 from gaafdex_core.hand.wrist import orientation_candidates, solve_wrist_pose
 from gaafdex_core.io import read_json, write_json
+from gaafdex_core.robot.arm import arm_target, check_arm
 from gaafdex_core.taxonomy import check_gesture_id, check_task, gesture_for
 
 #: The proposal file's schema: 2 nests the grasp (:class:`Grasp`) under ``grasp``.
@@ -175,6 +176,8 @@ class GraspProposal:
     object: dict[str, Any] | None = None
     #: every candidate scored when the object was chosen: [{"id", "box", "score"}]
     candidates: list[dict[str, Any]] | None = None
+    #: the arm's flange target (:class:`~gaafdex_core.robot.arm.ArmTarget`, base = world)
+    arm: dict[str, Any] | None = None
     schema_version: int = SCHEMA_VERSION
 
     def to_json(self) -> dict[str, Any]:
@@ -186,7 +189,7 @@ class GraspProposal:
                 "T_camera_hand": [list(r) for r in self.T_camera_hand],
                 "top_pixels": [list(p) for p in self.top_pixels],
                 "gesture_scores": self.gesture_scores, "model": self.model,
-                "object": self.object, "candidates": self.candidates}
+                "object": self.object, "candidates": self.candidates, "arm": self.arm}
 
     @classmethod
     def from_json(cls, obj: Any, *, source: str | None = None) -> GraspProposal:
@@ -214,11 +217,14 @@ class GraspProposal:
                 raise InputError(source, "candidates", "a list of objects", candidates)
             for i, c in enumerate(candidates):
                 check_object_ref(c, source, f"candidates[{i}]")
+        arm = obj.get("arm")
+        if arm is not None:
+            check_arm(arm, source, "arm")
         return cls(str(obj["capture_id"]), obj["task"], obj.get("tool"), grasp,
                    str(obj["gesture_name"]), list(obj["normal_camera"]),
                    list(obj["normal_world"]), [list(r) for r in obj["T_camera_hand"]],
                    [list(p) for p in obj["top_pixels"]], obj.get("gesture_scores"),
-                   obj.get("model"), target, candidates)
+                   obj.get("model"), target, candidates, arm)
 
     def save(self, path: str | Path) -> None:
         """Write the proposal as JSON (atomically)."""
@@ -496,7 +502,8 @@ def propose_grasp(
         gesture_name=gesture.name, normal_camera=contact.normal_camera.tolist(),
         normal_world=(T_wc[:3, :3] @ contact.normal_camera).tolist(),
         T_camera_hand=(np.linalg.inv(T_wc) @ grasp.T_world_hand).tolist(),
-        top_pixels=contact.used_pixels.tolist(), gesture_scores=gesture_scores, model=model)
+        top_pixels=contact.used_pixels.tolist(), gesture_scores=gesture_scores, model=model,
+        arm=arm_target(hand, q, finger, grasp.T_world_hand).to_json())
 
 
 def proposal_json(proposal: GraspProposal) -> str:

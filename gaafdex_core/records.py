@@ -20,9 +20,16 @@ an operator drew, and its box) is exported as the object's crop, the one the mod
 (:func:`~gaafdex_core.objects.crop_box`): the egocentric image, the GT heatmap and the COCO
 keypoint in the crop's pixels (``export_crop`` names the crop in the capture's).
 
+A record also carries the arm's flange target for its grasp (``arm``, recomputed from the
+grasp on every save: :func:`~gaafdex_core.robot.arm.arm_target`, base = world) and, once the
+grasp was executed on the hand, the outcome (``execution``:
+:class:`~gaafdex_core.robot.fafm.GraspOutcome`, with the operator's success mark), so that
+retraining can weight by real success; the export flattens both into columns.
+
 Schema versions: 1 had no ``capture_path`` and kept a heatmap only when corrected; 2 called
-the contact pixel ``fingertip_pixel``; 3 had no ``object``. Versions 1–3 are read (and
-written back as 4); other versions are refused by name.
+the contact pixel ``fingertip_pixel``; 3 had no ``object``; 4 had no ``arm`` or
+``execution``. Versions 1–4 are read (and written back as 5); other versions are refused by
+name.
 """
 
 from __future__ import annotations
@@ -42,6 +49,7 @@ from gaafdex_core.capture.folder import find_color
 from gaafdex_core.capture.rgbd import check_capture_id
 from gaafdex_core.errors import InputError
 from gaafdex_core.grasp import Grasp, check_object_ref
+from gaafdex_core.hand import load_hand
 from gaafdex_core.io import (
     atomic_write,
     read_color,
@@ -52,10 +60,11 @@ from gaafdex_core.io import (
     write_json,
 )
 from gaafdex_core.objects import crop_box, crop_image, crop_map
+from gaafdex_core.robot.arm import arm_target, check_arm
 from gaafdex_core.taxonomy import check_task, check_tool
 
-SCHEMA_VERSION = 4
-READABLE_VERSIONS = (1, 2, 3, 4)
+SCHEMA_VERSION = 5
+READABLE_VERSIONS = (1, 2, 3, 4, 5)
 STATUSES = ("draft", "accepted", "corrected", "rejected", "skipped")
 FINAL_STATUSES = ("accepted", "corrected", "rejected", "skipped")
 
@@ -79,6 +88,8 @@ class CorrectionRecord:
     heatmap_source: str = "model"  # "model" (the proposal's heatmap) or "corrected"
     capture_path: str | None = None  # the capture folder the record was made from
     object: dict[str, Any] | None = None  # {"id": candidate id or None, "box": [u0, v0, u1, v1]}
+    arm: dict[str, Any] | None = None  # the flange target of ``grasp`` (set on save)
+    execution: dict[str, Any] | None = None  # the outcome on the hand (GraspOutcome's JSON)
     reject_reason: str | None = None
     model: str | None = None
     checkpoint: str | None = None
@@ -141,6 +152,10 @@ def _check_fields(rec: CorrectionRecord, source: str | None) -> None:
                              rec.heatmap_path)
     if rec.object is not None:
         check_object_ref(rec.object, source, "object")
+    if rec.arm is not None:
+        check_arm(rec.arm, source, "arm")
+    if rec.execution is not None:
+        check_execution(rec.execution, source)
     for name in ("capture_path", "reject_reason", "model", "checkpoint"):
         value = getattr(rec, name)
         if value is not None and not isinstance(value, str):
@@ -153,6 +168,27 @@ def _check_fields(rec: CorrectionRecord, source: str | None) -> None:
         if isinstance(value, bool) or not isinstance(value, kind) or not (
                 math.isfinite(value) and value >= 0):
             raise InputError(source, name, "a number ≥ 0", value)
+
+
+def check_execution(value: Any, source: str | None) -> None:
+    """A record's ``execution`` (GraspOutcome's JSON): the fields retraining reads."""
+    if not isinstance(value, dict):
+        raise InputError(source, "execution", "an object (an execution outcome)", value)
+    if not isinstance(value.get("result"), str):
+        raise InputError(source, "execution.result", "text (stable, timeout, fault, …)",
+                         value.get("result"))
+    if not isinstance(value.get("fingers"), dict):
+        raise InputError(source, "execution.fingers", "an object by channel",
+                         value.get("fingers"))
+    if value.get("success") not in (None, True, False):
+        raise InputError(source, "execution.success", "true, false or null",
+                         value.get("success"))
+
+
+def arm_of(grasp: Grasp) -> dict[str, Any]:
+    """The flange target of a grasp (default mount, base = the capture's world)."""
+    return arm_target(load_hand(), grasp.joints, grasp.functional_finger,
+                      grasp.T_world_hand).to_json()
 
 
 def _migrate(obj: dict[str, Any], version: int) -> dict[str, Any]:
@@ -319,6 +355,7 @@ class ReviewStore:
                                         f"{expected_revision}); reload it to see their change")
                 record.revision = expected_revision + 1
                 record.utc_time = utc_now()
+                record.arm = arm_of(record.grasp)
                 if heatmap is not None:
                     record.heatmap_path = self._save_heatmap(record, heatmap)
                 write_json(self.path(record.record_id), record.to_json())
@@ -389,8 +426,15 @@ def export(store: ReviewStore, *, out: Path | None = None) -> dict[str, Path]:
     coco_annotations: list[dict[str, Any]] = []
     for rec in (r for r in store.all() if r.status in FINAL_STATUSES):
         row = {k: v for k, v in rec.to_json().items()
-               if k not in ("grasp", "proposed", "object")}
+               if k not in ("grasp", "proposed", "object", "arm", "execution")}
         row.update(_grasp_columns(rec.grasp, ""))
+        arm = rec.arm or arm_of(rec.grasp)
+        row["arm_T_base_flange"] = [x for r in arm["T_base_flange"] for x in r]
+        row["arm_ur_pose"], row["arm_ur_pose_approach"] = arm["ur_pose"], arm["ur_pose_approach"]
+        ex = rec.execution or {}
+        row["execution_result"], row["execution_success"] = ex.get("result"), ex.get("success")
+        row["execution_time_to_stable_s"] = ex.get("time_to_stable_s")
+        row["execution_json"] = json.dumps(ex) if ex else None
         row.update(_grasp_columns(rec.proposed, "proposed_"))
         obj = rec.object or {}
         crop = crop_box(tuple(obj["box"])) if obj.get("box") else None

@@ -1,5 +1,6 @@
 """The ``gaafdex`` command: capture import/info, the hand, the gestures, grasp proposals, the
-model (train, evaluate, predict) and synthetic data.
+model (train, evaluate, predict), synthetic data, and execution on the hand (a simulated
+hand, FAFM closing, the arm's target).
 
 Bad input ends the command with one line on stderr naming the file and field, and exit
 code 2; nothing else is printed.
@@ -11,9 +12,10 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from gaafdex_core.cli import data, grasp, model
+from gaafdex_core.cli import data, grasp, model, robot
 from gaafdex_core.cli.common import OneLineParser
 from gaafdex_core.errors import InputError
+from gaafdex_core.robot.inspire import HandError
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -21,7 +23,7 @@ def build_parser() -> argparse.ArgumentParser:
     summary = (__doc__ or "").split("\n\n")[0].replace("\n", " ")
     p = OneLineParser(prog="gaafdex", description=summary)
     sub = p.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
-    for module in (data, grasp, model):
+    for module in (data, grasp, model, robot):
         module.add_parsers(sub)
     return p
 
@@ -31,7 +33,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except InputError as err:
+    except (InputError, HandError) as err:
         print(f"gaafdex: error: {err}", file=sys.stderr)
         return 2
     except OSError as err:  # writing an output (read-only folder, disk full, a folder …)

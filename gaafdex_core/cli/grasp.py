@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from gaafdex_core.cli.common import device, parse_joints, positive_int, print_json
+from gaafdex_core.cli.robot import add_hand_sim_parser
 from gaafdex_core.errors import InputError
 
 if TYPE_CHECKING:
@@ -176,6 +177,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="controller values: little ring middle index thumb-bend thumb-rotation")
     hand.add_argument("--json", action="store_true")
     hand.set_defaults(func=cmd_hand)
+    add_hand_sim_parser(hand.add_subparsers(dest="hand_command", parser_class=type(hand)))
 
     ges = sub.add_parser("gestures", help="list the 14 coarse gestures, or draw them")
     ges.add_argument("--file", help="another gesture catalogue (YAML)")

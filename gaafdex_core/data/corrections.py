@@ -59,11 +59,11 @@ def read_export_rows(review_dir: str | Path) -> tuple[Path, list[dict]]:
     if table.num_rows and "schema_version" not in table.column_names:
         raise InputError(path, "schema_version", "a gaafdex corrections export", "no such column")
     rows = table.to_pylist()
-    for row in rows:
-        if row.get("schema_version") != SCHEMA_VERSION:
+    for row in rows:  # 5 only added the arm and execution columns: 4 reads the same
+        if row.get("schema_version") not in (4, SCHEMA_VERSION):
             raise InputError(path, "schema_version",
-                             f"an export of schema version {SCHEMA_VERSION}; re-export the "
-                             "review folder with this gaafdex (it reads older records)",
+                             f"an export of schema version 4 or {SCHEMA_VERSION}; re-export "
+                             "the review folder with this gaafdex (it reads older records)",
                              row.get("schema_version"))
     return path, rows
 

@@ -31,7 +31,7 @@ def test_older_schemas_are_migrated_and_a_bad_grasp_is_named(tmp_path, record_fa
         obj[key]["fingertip_pixel"] = obj[key].pop("contact_pixel")
     store.path(rec.record_id).write_text(json.dumps(dict(obj, schema_version=2)))
     migrated = store.load(rec.record_id)
-    assert migrated.schema_version == 4 and migrated.grasp == rec.grasp
+    assert migrated.schema_version == 5 and migrated.grasp == rec.grasp
     obj = rec.to_json()
     obj["grasp"]["joints"]["R_index_proximal_joint"] = 9.0
     store.path(rec.record_id).write_text(json.dumps(obj))
@@ -78,3 +78,31 @@ def test_export_with_and_without_the_capture_image(tmp_path, record_factory,
     coco = json.loads(paths["coco"].read_text())
     assert [i["file_name"] for i in coco["images"]] == [by_task["press"]["export_image"]]
     assert coco["annotations"][0]["keypoints"] == [*by_task["press"]["contact_pixel"], 2]
+
+
+def test_records_carry_the_arm_target_and_the_execution_into_the_export(tmp_path,
+                                                                        record_factory):
+    import numpy as np
+
+    store = ReviewStore(tmp_path)
+    execution = {"url": "tcp://127.0.0.1:5020?id=1", "result": "stable", "success": True,
+                 "fingers": {"index": {"angle": 540, "force_g": 230.0, "time_s": 0.7,
+                                       "reason": "settled", "contact_angle": 566}},
+                 "preshape_s": 1.5, "close_s": 0.7, "time_to_stable_s": 2.2, "samples": 220,
+                 "sample_hz": 96.0, "message": ""}
+    rec = store.save(record_factory("press", "accepted", execution=execution),
+                     expected_revision=0)
+    back = store.load(rec.record_id)
+    assert back.execution == execution
+    T = np.asarray(back.arm["T_base_flange"]) @ np.asarray(back.arm["T_flange_hand"])
+    np.testing.assert_allclose(T, back.grasp.T_world_hand, atol=1e-9)
+    row = pq.read_table(export(store)["parquet"]).to_pylist()[0]
+    assert row["execution_result"] == "stable" and row["execution_success"] is True
+    assert row["execution_time_to_stable_s"] == 2.2
+    assert json.loads(row["execution_json"])["fingers"]["index"]["force_g"] == 230.0
+    assert row["arm_ur_pose"] == back.arm["ur_pose"] and len(row["arm_T_base_flange"]) == 16
+    obj = back.to_json()
+    obj["execution"] = {"result": 3, "fingers": {}}
+    store.path(rec.record_id).write_text(json.dumps(obj))
+    with pytest.raises(InputError, match=r"field 'execution.result'"):
+        store.load(rec.record_id)

@@ -192,7 +192,7 @@ def test_accept_writes_a_record(browser, contexts, review):
     rec = wait_until(lambda: saved(review, scene, task), what="the record")
     assert rec["status"] == "accepted" and rec["task"] == task
     assert rec["capture_id"] == "drill_press_hold" and rec["tool"] == "drill"
-    assert rec["schema_version"] == 4 and rec["revision"] >= 1 and rec["utc_time"]
+    assert rec["schema_version"] == 5 and rec["revision"] >= 1 and rec["utc_time"]
     assert rec["heatmap_source"] == "model" and rec["heatmap_path"]
     assert Path(rec["capture_path"]).name == "drill_press_hold"
     assert rec["grasp"] == rec["proposed"]
@@ -371,3 +371,55 @@ def test_the_printed_url_with_a_token_opens_the_panel(browser, contexts, sample_
         assert value(page, "Task") == "click"
     finally:
         app.stop()
+
+
+def plot_canvas(page, title: str):
+    """The canvas of one of the Execute panel's uPlot charts, by its title."""
+    return page.get_by_text(title, exact=True).locator(
+        "xpath=ancestor::div[.//canvas][1]").locator("canvas").first
+
+
+def test_the_execute_panel_grasps_with_the_simulated_hand(browser, contexts, review):
+    from gaafdex_core.robot.sim import SimConfig, SimServer, SimulatedHand
+
+    page = open_page(contexts, browser, review)
+    scene, task = value(page, "Scene"), value(page, "Task")
+    page.get_by_text("Execute", exact=True).click()
+    page.get_by_role("button", name="Connect").wait_for(timeout=30_000)
+    # an unreachable hand: a clear message within 2 s, and the app keeps working
+    text_input(page, "Hand URL").fill("tcp://127.0.0.1:9")
+    t = time.monotonic()
+    page.get_by_role("button", name="Connect").click()
+    page.get_by_text("no connection within", exact=False).first.wait_for(timeout=10_000)
+    assert time.monotonic() - t < 2.0 + 1.0  # the message, and the browser's round trip
+    assert not page.get_by_role("button", name="Grasp").is_enabled()
+    # the simulated hand: every finger meets the object 60 units before the gesture
+    with SimServer(SimulatedHand(SimConfig(contact=dict.fromkeys(
+            ("little", "ring", "middle", "index", "thumb_bend"), 980))), port=0) as sim:
+        text_input(page, "Hand URL").fill(sim.url)
+        page.get_by_role("button", name="Connect").click()
+        page.get_by_text("Connected to", exact=False).wait_for(timeout=10_000)
+        force = plot_canvas(page, "Force (g)")
+        force.scroll_into_view_if_needed()
+        before = force.screenshot()
+        wait_until(lambda: page.get_by_role("button", name="Grasp").is_enabled(),
+                   what="Grasp enabled")
+        page.get_by_role("button", name="Grasp").click()
+        rec = wait_until(lambda: (r := saved(review, scene, task)) and r.get("execution")
+                         and r, timeout=60, what="the outcome in the record")
+        assert rec["execution"]["result"] == "stable", rec["execution"]["message"]
+        assert rec["execution"]["sample_hz"] >= 50 and rec["execution"]["success"] is None
+        fingers = rec["execution"]["fingers"]
+        assert set(fingers) == {"little", "ring", "middle", "index", "thumb_bend"}
+        page.get_by_text("stable after", exact=False).wait_for(timeout=10_000)
+        wait_until(lambda: force.screenshot() != before, what="the force plot to update")
+        page.get_by_role("button", name="Mark success").click()
+        wait_until(lambda: saved(review, scene, task)["execution"]["success"] is True,
+                   what="the success mark")
+        # the hand's pressing fingers are at their force (what the simulator reports)
+        for ch, f in fingers.items():
+            assert abs(f["force_g"] - sim.hand.true_force(ch)) <= 0.1 * sim.hand.true_force(ch)
+    page.get_by_role("button", name="Accept").click()
+    wait_until(lambda: saved(review, scene, task)["status"] == "accepted", what="accepted")
+    rec = saved(review, scene, task)
+    assert rec["execution"]["success"] is True and rec["arm"]["ur_pose"]

@@ -128,7 +128,7 @@ def test_an_older_or_newer_schema_is_named(review, tmp_path):
         rec.pop(key)
     store.path(rec["record_id"]).write_text(json.dumps(rec))
     migrated = store.load(rec["record_id"])
-    assert migrated.schema_version == 4 and migrated.heatmap_source == "corrected"
+    assert migrated.schema_version == 5 and migrated.heatmap_source == "corrected"
     rec.update(schema_version=7)
     store.path(rec["record_id"]).write_text(json.dumps(rec))
     with pytest.raises(InputError, match=r"schema_version.*7"):

@@ -1,0 +1,294 @@
+"""FAFM: pre-shape the grasp's gesture, then close with force feedback until every finger is
+stable (the paper's rule: the adjustment stops when the force's rate of change falls to
+zero), within speed and force caps and a timeout; any error opens the hand.
+
+The steps (:func:`fafm_grasp`):
+
+1. Read the hand; a hand that reports an error is never driven.
+2. Write SPEED_SET and FORCE_SET (the config's values, inside its caps).
+3. Pre-shape: the gesture with the non-functional fingers opened by ``preshape_margin``
+   units (the functional finger, which the wrist solve put on the contact, at its angle).
+4. Close: every bending channel's set-point steps toward the gesture (and
+   ``close_overshoot`` past it) at ``close_rate``, while FORCE_ACT is read at
+   ``sample_hz``. A finger whose force passes ``contact_force_g`` has met the object: its
+   set-point goes ``squeeze`` units past that angle and stays; it is *settled* when the
+   least-squares slope of its force over ``settle_window_s`` is below ``settle_rate_g_s``
+   (and it has reached its set-point or been stopped by the hand's force control); it stops
+   at once at 95 % of ``force_limit``; a finger that reaches its target without touching is
+   done too ("no contact").
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from gaafdex_core.errors import InputError
+from gaafdex_core.hand.controller import CONTROLLER_MAX
+from gaafdex_core.robot.arm import DEFAULT_APPROACH_M, DEFAULT_T_FLANGE_HAND, pose_from_json
+from gaafdex_core.robot.inspire import (
+    BENDING,
+    CHANNEL_FINGER,
+    CHANNELS,
+    HandError,
+    HandFaultError,
+    HandState,
+    InspireClient,
+    check_values,
+)
+
+FINGER_CHANNEL = {finger: ch for ch, finger in CHANNEL_FINGER.items()}
+
+
+@dataclass
+class ExecuteConfig:
+    """How a grasp is executed (units: controller 0…1000, grams, seconds, metres)."""
+
+    speed: int = 400
+    max_speed: int = 600
+    force_limit: int = 500
+    max_force: int = 800
+    preshape_margin: int = 200
+    close_overshoot: int = 150
+    close_rate: float = 300.0
+    sample_hz: float = 100.0
+    contact_force_g: float = 30.0
+    squeeze: int = 25
+    settle_window_s: float = 0.15
+    settle_rate_g_s: float = 60.0
+    preshape_timeout_s: float = 3.0
+    timeout_s: float = 10.0
+    approach_m: float = DEFAULT_APPROACH_M
+    flange_to_hand: list[list[float]] = field(
+        default_factory=lambda: DEFAULT_T_FLANGE_HAND.tolist())
+
+    def check(self, source: str | None = None) -> ExecuteConfig:
+        """Every value in range (a clear error naming the field otherwise)."""
+        for f in fields(self):
+            if f.name == "flange_to_hand":
+                continue
+            v = getattr(self, f.name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) \
+                    or v < 0:
+                raise InputError(source, f.name, "a number ≥ 0", v)
+        for name, cap, top in (("speed", "max_speed", 1000), ("force_limit", "max_force", 1000)):
+            if not 0 < getattr(self, cap) <= top:
+                raise InputError(source, cap, f"1…{top}", getattr(self, cap))
+            if not 0 < getattr(self, name) <= getattr(self, cap):
+                raise InputError(source, name, f"1…{getattr(self, cap)} (its cap, {cap})",
+                                 getattr(self, name))
+        if self.sample_hz <= 0 or self.close_rate <= 0 or self.timeout_s <= 0:
+            raise InputError(source, "sample_hz/close_rate/timeout_s", "positive numbers",
+                             [self.sample_hz, self.close_rate, self.timeout_s])
+        pose_from_json(self.flange_to_hand, source, "flange_to_hand")
+        return self
+
+
+def load_execute_config(path: str | Path | None) -> ExecuteConfig:
+    """The defaults, overridden by a YAML file's keys (unknown keys refused)."""
+    if path is None:
+        return ExecuteConfig().check()
+    path = Path(path)
+    try:
+        doc = yaml.safe_load(path.read_text()) or {}
+    except FileNotFoundError:
+        raise InputError(path, None, "an existing YAML file", "no such file") from None
+    except yaml.YAMLError as err:
+        raise InputError(path, None, "valid YAML", str(err)) from None
+    names = {f.name for f in fields(ExecuteConfig)}
+    if not isinstance(doc, dict) or set(doc) - names:
+        bad = sorted(set(doc) - names) if isinstance(doc, dict) else doc
+        raise InputError(path, None, f"a mapping of {', '.join(sorted(names))}", bad)
+    return ExecuteConfig(**doc).check(str(path))
+
+
+def preshape_units(gesture: Mapping[str, int], functional_finger: str, margin: int
+                   ) -> dict[str, int]:
+    """The gesture with every bending channel but the functional finger's opened by
+    ``margin`` units (clipped at 1000)."""
+    keep = FINGER_CHANNEL[functional_finger]
+    return {ch: (int(gesture[ch]) if ch == keep or ch not in BENDING
+                 else min(CONTROLLER_MAX, int(gesture[ch]) + margin)) for ch in CHANNELS}
+
+
+def planned_writes(gesture: Mapping[str, int], functional_finger: str, cfg: ExecuteConfig
+                   ) -> list[tuple[str, dict[str, int]]]:
+    """The register writes a grasp begins with, and the close set-points it steps toward
+    (what ``--dry-run`` prints); every value range-checked."""
+    pre = preshape_units(gesture, functional_finger, cfg.preshape_margin)
+    target = {ch: max(0, int(gesture[ch]) - cfg.close_overshoot) for ch in BENDING}
+    plan = [("SPEED_SET", dict.fromkeys(CHANNELS, cfg.speed)),
+            ("FORCE_SET", dict.fromkeys(CHANNELS, cfg.force_limit)),
+            ("ANGLE_SET", pre), ("ANGLE_SET", target)]
+    for name, values in plan:
+        check_values({"SPEED_SET": "speed", "FORCE_SET": "force"}.get(name, "angle"), values,
+                     register=name)
+    return plan
+
+
+@dataclass
+class FingerOutcome:
+    """How one finger ended: its angle, force, when, and why it stopped."""
+
+    angle: int
+    force_g: float
+    time_s: float
+    reason: str  # settled | force limit | no contact | unfinished
+    contact_angle: int | None = None
+
+
+@dataclass
+class GraspOutcome:
+    """A whole execution: per finger, the times, the result, the samples' rate."""
+
+    url: str
+    result: str  # stable | timeout | fault | stopped | error
+    fingers: dict[str, FingerOutcome]
+    preshape_s: float
+    close_s: float
+    time_to_stable_s: float | None
+    samples: int
+    sample_hz: float
+    message: str = ""
+    success: bool | None = None  # the operator's mark
+
+    def to_json(self) -> dict[str, Any]:
+        """A JSON-ready dict (what a record's ``execution`` holds)."""
+        return asdict(self)
+
+
+class StoppedError(Exception):
+    """The operator (or Ctrl+C) stopped the grasp."""
+
+
+def _slope(hist: deque[tuple[float, float]]) -> float:
+    t = np.array([h[0] for h in hist])
+    f = np.array([h[1] for h in hist])
+    t = t - t.mean()
+    return float((t * (f - f.mean())).sum() / max((t * t).sum(), 1e-12))
+
+
+def fafm_grasp(client: InspireClient, gesture: Mapping[str, int], functional_finger: str,
+               cfg: ExecuteConfig, *, on_sample: Callable[[HandState], None] | None = None,
+               stop: threading.Event | None = None) -> GraspOutcome:
+    """Pre-shape and close ``gesture`` (controller units by channel) on the hand, with force
+    feedback; the hand is opened on any error, timeout or stop (the outcome says which)."""
+    stop = stop or threading.Event()
+    plan = planned_writes(gesture, functional_finger, cfg)
+    period = 1.0 / cfg.sample_hz
+    t_start = time.monotonic()
+    samples = 0
+    fingers: dict[str, FingerOutcome] = {}
+    preshape_s = close_s = 0.0
+
+    def sample() -> HandState:
+        nonlocal samples
+        if stop.is_set():
+            raise StoppedError("stopped by the operator")
+        s = client.read_state()
+        samples += 1
+        if on_sample is not None:
+            on_sample(s)
+        return s
+
+    def outcome(result: str, message: str = "") -> GraspOutcome:
+        stable = [f.time_s for f in fingers.values()]
+        done = result == "stable"
+        return GraspOutcome(str(client.url), result, fingers, preshape_s, close_s,
+                            preshape_s + max(stable, default=0.0) if done else None, samples,
+                            samples / max(time.monotonic() - t_start, 1e-9), message)
+
+    try:
+        client.read_state()  # a faulted hand is never driven
+        for name, values in plan[:2]:
+            (client.set_speeds if name == "SPEED_SET" else client.set_forces)(values)
+        pre = plan[2][1]
+        client.set_angles(pre)
+        contact: dict[str, int | None] = dict.fromkeys(BENDING)
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < cfg.preshape_timeout_s:
+            s = sample()
+            for ch in BENDING:  # a finger may meet the object while pre-shaping
+                if contact[ch] is None and s.force[ch] >= cfg.contact_force_g:
+                    contact[ch] = s.angle[ch]
+            if all(abs(s.angle[ch] - pre[ch]) <= 8 or s.status[ch] == 3 for ch in CHANNELS):
+                break
+            time.sleep(period)
+        preshape_s = time.monotonic() - t0
+        target = plan[3][1]
+        cmd = {ch: float(s.angle[ch]) for ch in BENDING}
+        phase = dict.fromkeys(BENDING, "closing")
+        hist = {ch: deque[tuple[float, float]]() for ch in BENDING}
+        t1 = next_t = time.monotonic()
+        while len(fingers) < len(BENDING):
+            now = time.monotonic()
+            if now - t_start > cfg.timeout_s:
+                for ch in BENDING:
+                    if ch not in fingers:
+                        fingers[ch] = FingerOutcome(s.angle[ch], float(s.force[ch]), now - t1,
+                                                    "unfinished", contact[ch])
+                close_s = now - t1
+                _safe_open(client)
+                return outcome("timeout", f"no stable grasp within {cfg.timeout_s:g} s; "
+                               "the hand was opened")
+            s = sample()
+            moving = [ch for ch in BENDING if ch not in fingers]
+            for ch in moving:
+                f, a = float(s.force[ch]), s.angle[ch]
+                h = hist[ch]
+                h.append((s.time, f))
+                while h and s.time - h[0][0] > cfg.settle_window_s:
+                    h.popleft()
+                done = None
+                if f >= 0.95 * cfg.force_limit:
+                    done, cmd[ch] = "force limit", float(a)
+                elif phase[ch] == "closing" and f >= cfg.contact_force_g:
+                    phase[ch] = "squeezing"
+                    contact[ch] = a if contact[ch] is None else contact[ch]
+                    cmd[ch] = max(float(target[ch]), a - cfg.squeeze)
+                    h.clear()
+                    h.append((s.time, f))
+                elif phase[ch] == "closing":
+                    cmd[ch] = max(float(target[ch]), cmd[ch] - cfg.close_rate * period)
+                    if cmd[ch] <= target[ch] and abs(a - target[ch]) <= 5:
+                        done = "no contact"
+                if (done is None and phase[ch] == "squeezing" and len(h) >= 3
+                        and h[-1][0] - h[0][0] >= 0.8 * cfg.settle_window_s
+                        and abs(_slope(h)) < cfg.settle_rate_g_s
+                        and (abs(a - cmd[ch]) <= 5 or s.status[ch] == 3)):
+                    done = "settled"
+                if done:
+                    fingers[ch] = FingerOutcome(a, f, s.time - t1, done, contact[ch])
+            client.set_angles({ch: round(cmd[ch]) for ch in moving})
+            next_t += period
+            time.sleep(max(0.0, next_t - time.monotonic()))
+        close_s = time.monotonic() - t1
+        return outcome("stable")
+    except HandFaultError as err:
+        _safe_open(client)
+        return outcome("fault", f"{err}; the hand was opened")
+    except StoppedError as err:
+        _safe_open(client)
+        return outcome("stopped", f"{err}; the hand was opened")
+    except HandError as err:
+        _safe_open(client)
+        return outcome("error", str(err))
+    except KeyboardInterrupt:
+        _safe_open(client)
+        raise
+
+
+def _safe_open(client: InspireClient) -> None:
+    """Open the hand, ignoring a second failure (the first one is what is reported)."""
+    try:
+        client.open()
+    except HandError:
+        pass
