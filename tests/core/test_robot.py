@@ -127,17 +127,30 @@ def test_out_of_range_values_are_refused_before_anything_is_written(sim):
         assert sim.hand.writes == before
 
 
-def test_an_unreachable_hand_is_a_clear_error_within_two_seconds():
+def a_proposal(path):
+    """A proposal on the drill sample scene (a heat spot mid-way through its valid depth)."""
+    capture = import_capture(SAMPLE_SCENES / "drill_press_hold")
+    heat = np.zeros((capture.height, capture.width), np.float32)
+    ok = np.argwhere(np.isfinite(capture.depth_m))
+    v, u = ok[len(ok) // 2]
+    heat[v - 2:v + 3, u - 2:u + 3] = 1.0
+    prop = propose_grasp(capture, heat, "press")
+    prop.save(path)
+    return capture, prop
+
+
+def test_an_unreachable_hand_is_a_clear_error_within_two_seconds(tmp_path, capsys):
     for url in ("tcp://127.0.0.1:9", "rtu:///dev/gaafdex-no-such-port?baud=115200&id=1"):
         t = time.monotonic()
         with pytest.raises(HandError, match=r"no connection within 0\.3 s"):
             InspireClient(url)
         assert time.monotonic() - t < 2.0
+    a_proposal(tmp_path / "p.json")
     t = time.monotonic()
-    r = subprocess.run([sys.executable, "-m", "gaafdex_core.cli", "execute",
-                        str(SAMPLE_SCENES / "missing.json"), "--hand", "tcp://127.0.0.1:9"],
-                       capture_output=True, text=True, timeout=60)
-    assert r.returncode == 2 and r.stderr.count("\n") == 1
+    assert main(["execute", str(tmp_path / "p.json"), "--hand", "tcp://127.0.0.1:9"]) == 2
+    assert time.monotonic() - t < 2.0
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "hand tcp://127.0.0.1:9?id=1: no connection" in err
 
 
 def test_hand_urls_are_parsed_or_refused_by_name():
@@ -186,13 +199,8 @@ def test_the_arm_target_composes_back_to_the_wrist_pose():
             np.testing.assert_allclose(ur_pose_matrix(p), T, atol=1e-9)
 
 
-def test_a_proposal_carries_its_arm_target_and_sim_contacts():
-    capture = import_capture(SAMPLE_SCENES / "drill_press_hold")
-    heat = np.zeros((capture.height, capture.width), np.float32)
-    v, u = np.argwhere(np.isfinite(capture.depth_m))[len(np.argwhere(
-        np.isfinite(capture.depth_m))) // 2]
-    heat[v - 2:v + 3, u - 2:u + 3] = 1.0
-    prop = propose_grasp(capture, heat, "press")
+def test_a_proposal_carries_its_arm_target_and_sim_contacts(tmp_path):
+    capture, prop = a_proposal(tmp_path / "p.json")
     back = GraspProposal.from_json(json.loads(json.dumps(prop.to_json())))
     T = np.asarray(back.arm["T_base_flange"]) @ np.asarray(back.arm["T_flange_hand"])
     np.testing.assert_allclose(T, prop.grasp.T_world_hand, atol=1e-9)
@@ -207,13 +215,8 @@ def test_a_proposal_carries_its_arm_target_and_sim_contacts():
 
 
 def test_execute_dry_run_and_against_the_simulator(tmp_path, capsys):
-    capture = import_capture(SAMPLE_SCENES / "drill_press_hold")
-    heat = np.zeros((capture.height, capture.width), np.float32)
-    ok = np.argwhere(np.isfinite(capture.depth_m))
-    v, u = ok[len(ok) // 2]
-    heat[v - 2:v + 3, u - 2:u + 3] = 1.0
     path = tmp_path / "p.json"
-    propose_grasp(capture, heat, "press").save(path)
+    a_proposal(path)
     assert main(["execute", str(path), "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)
     assert [w["register"] for w in rep["dry_run"]] == ["SPEED_SET", "FORCE_SET", "ANGLE_SET",
@@ -227,3 +230,25 @@ def test_execute_dry_run_and_against_the_simulator(tmp_path, capsys):
     rep = json.loads(capsys.readouterr().out)
     assert rep["execution"]["result"] == "stable"
     assert json.loads((tmp_path / "run.json").read_text())["execution"]["result"] == "stable"
+
+
+def test_the_hand_sim_command_serves_contacts_from_a_proposal(tmp_path):
+    a_proposal(tmp_path / "p.json")
+    proc = subprocess.Popen([sys.executable, "-m", "gaafdex_core.cli", "hand", "sim",
+                             "--port", "0", "--proposal", str(tmp_path / "p.json"),
+                             "--capture", str(SAMPLE_SCENES / "drill_press_hold")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        info = json.loads(proc.stdout.readline())
+        assert info["url"].startswith("tcp://127.0.0.1:") and "first touch" in info["contact_from"]
+        assert info["contact"]["index"] is not None
+        with InspireClient(info["url"]) as hand:
+            hand.set_angles({"index": 0})
+            end = time.monotonic() + 5
+            while time.monotonic() < end and (s := hand.read_state()).status["index"] != 3:
+                time.sleep(0.02)
+            assert s.status["index"] == 3  # stopped by the force set-point on the object
+            assert s.angle["index"] < info["contact"]["index"] and s.force["index"] > 900
+    finally:
+        proc.terminate()
+        proc.wait(10)
