@@ -25,7 +25,8 @@ from gaafdex_app.predictions import AUTO, PredictionCache, ProposalModel, defaul
 from gaafdex_app.scenes import DEFAULT_MAX_POINTS, CaptureCache, review_pairs, scan_scenes
 from gaafdex_app.view import ClientView
 from gaafdex_core.assets import sample_scenes_dir
-from gaafdex_core.cli.common import OneLineParser
+from gaafdex_core.capture.bag import bags_in, frames_cache
+from gaafdex_core.cli.common import OneLineParser, positive_int
 from gaafdex_core.errors import InputError
 from gaafdex_core.hand import InspireHand, load_hand
 from gaafdex_core.records import ReviewStore, export
@@ -45,10 +46,13 @@ class ReviewApp:
                  predictor: ProposalModel | None = None, prefetch: bool = True,
                  allow_origins: Sequence[str] = (), token: str | None = None,
                  execute_config: ExecuteConfig | None = None, hand_url: str = "",
-                 verbose: bool = True) -> None:
+                 bag_every: int = 30, verbose: bool = True) -> None:
         self.messages: list[str] = []
         self.extra_origins = tuple(o.rstrip("/") for o in allow_origins)
         self.token = token
+        bags = bags_in(Path(scenes))
+        if bags:  # a recording: its frames, picked every N-th, cached as capture folders
+            scenes = frames_cache(bags, Path(out) / "bag_frames", every=bag_every)
         self.scenes = scan_scenes(Path(scenes))
         for entry in self.scenes:
             if entry.error:
@@ -202,7 +206,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = OneLineParser(prog="gaafdex-review", description=(
         "Review GAAF-Dex grasp proposals over RGB-D captures in the browser."))
     p.add_argument("--scenes", default=str(SAMPLE_SCENES),
-                   help="a folder of capture folders (default: the bundled sample scenes)")
+                   help="a folder of capture folders (default: the bundled sample scenes), "
+                   "or a bag / a folder of bags (ROS 1, ROS 2, RealSense)")
+    p.add_argument("--every", type=positive_int, default=30,
+                   help="bags: review every N-th colour frame (default 30), cached under "
+                   "OUT/bag_frames")
     p.add_argument("--checkpoint", help="model checkpoint (default: the demo checkpoint)")
     p.add_argument("--out", default="reviews", help="where records and exports go")
     p.add_argument("--hand-urdf", help="another URDF with the Inspire joint names")
@@ -249,7 +257,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                         allow_origins=args.allow_origin, token=token,
                         max_points=args.max_points, operator=args.operator,
                         execute_config=load_execute_config(args.execute_config),
-                        hand_url=args.hand)
+                        hand_url=args.hand, bag_every=args.every)
     except InputError as err:
         print(f"gaafdex-review: error: {err}", file=sys.stderr)
         return 2

@@ -313,6 +313,7 @@ class ReviewSession(ReviewQueue):
             object=s.object, execution=self.execution,
             status=s.status, grasp=s.grasp, proposed=self.proposal.grasp,
             heatmap_source=s.heatmap_source, capture_path=str(self.scene.folder.resolve()),
+            capture_origin=self.capture.origin,
             reject_reason=s.reject_reason, model=self.proposal.model,
             checkpoint=self.predictions.checkpoint_version, operator=self.operator,
             seconds_spent=round(self._spent_before + time.monotonic() - self._opened, 2))

@@ -130,6 +130,17 @@ def read_image_file(path: str | Path, *, field_name: str,
         raise InputError(path, field_name, "an existing image file", "no such file") from None
     except OSError as err:
         raise InputError(path, field_name, "a readable image file", str(err)) from None
+    return decode_image_bytes(data, path, field_name=field_name, expect_size=expect_size,
+                              what=f"a PNG or JPEG file (from its suffix "
+                              f"'{path.suffix.lower()}')")
+
+
+def decode_image_bytes(data: bytes, source: str | Path, *, field_name: str,
+                       expect_size: tuple[int, int] | None = None,
+                       what: str = "PNG or JPEG data") -> np.ndarray:
+    """:func:`read_image_file` on bytes already read (``source`` names them in errors: a
+    file, or a bag's topic and time)."""
+    path = Path(source)
     if data.startswith(_PNG_MAGIC):
         if not data.rstrip(b"\0").endswith(_PNG_END):
             raise InputError(path, field_name, "a complete PNG file", "a truncated PNG (no IEND)")
@@ -138,8 +149,7 @@ def read_image_file(path: str | Path, *, field_name: str,
             raise InputError(path, field_name, "a complete JPEG file",
                              "a truncated JPEG (no end marker)")
     else:
-        raise InputError(path, field_name, f"a PNG or JPEG file (from its suffix "
-                         f"'{path.suffix.lower()}')", "an unrecognised file header")
+        raise InputError(source, field_name, what, "an unrecognised file header")
     size = header_size(data)
     if size is None:
         raise InputError(path, field_name, "a PNG or JPEG whose header gives its size",

@@ -87,6 +87,8 @@ class CorrectionRecord:
     heatmap_path: str | None = None  # relative to the store (None: not saved, a draft)
     heatmap_source: str = "model"  # "model" (the proposal's heatmap) or "corrected"
     capture_path: str | None = None  # the capture folder the record was made from
+    #: where the capture was recorded (a bag's frame: {"bag", "stamp_ns", "time_s", …})
+    capture_origin: dict[str, Any] | None = None
     object: dict[str, Any] | None = None  # {"id": candidate id or None, "box": [u0, v0, u1, v1]}
     arm: dict[str, Any] | None = None  # the flange target of ``grasp`` (set on save)
     execution: dict[str, Any] | None = None  # the outcome on the hand (GraspOutcome's JSON)
@@ -156,6 +158,9 @@ def _check_fields(rec: CorrectionRecord, source: str | None) -> None:
         check_arm(rec.arm, source, "arm")
     if rec.execution is not None:
         check_execution(rec.execution, source)
+    if rec.capture_origin is not None and not isinstance(rec.capture_origin, dict):
+        raise InputError(source, "capture_origin", "an object (where the frame was recorded)",
+                         rec.capture_origin)
     for name in ("capture_path", "reject_reason", "model", "checkpoint"):
         value = getattr(rec, name)
         if value is not None and not isinstance(value, str):
@@ -426,7 +431,10 @@ def export(store: ReviewStore, *, out: Path | None = None) -> dict[str, Path]:
     coco_annotations: list[dict[str, Any]] = []
     for rec in (r for r in store.all() if r.status in FINAL_STATUSES):
         row = {k: v for k, v in rec.to_json().items()
-               if k not in ("grasp", "proposed", "object", "arm", "execution")}
+               if k not in ("grasp", "proposed", "object", "arm", "execution",
+                            "capture_origin")}
+        origin = rec.capture_origin or {}
+        row["capture_bag"], row["capture_stamp_ns"] = origin.get("bag"), origin.get("stamp_ns")
         row.update(_grasp_columns(rec.grasp, ""))
         arm = rec.arm or arm_of(rec.grasp)
         row["arm_T_base_flange"] = [x for r in arm["T_base_flange"] for x in r]

@@ -51,6 +51,7 @@ class CaptureMeta:
     tool: str | None
     tasks: tuple[str, ...]
     capture_id: str
+    origin: dict[str, Any] | None = None
 
     @property
     def camera_path(self) -> Path:
@@ -92,7 +93,12 @@ def read_capture_meta(folder: str | Path) -> CaptureMeta:
     for t in tasks:
         check_task(t, source=src, field="tasks")
     capture_id = check_capture_id(meta.get("capture_id") or folder.name, source=src)
-    return CaptureMeta(folder, intrinsics, depth_scale, T, tool, tuple(tasks), capture_id)
+    origin = meta.get("origin")
+    if origin is not None and not isinstance(origin, dict):
+        raise InputError(camera_path, "origin", "an object (where the frame was recorded)",
+                         origin)
+    return CaptureMeta(folder, intrinsics, depth_scale, T, tool, tuple(tasks), capture_id,
+                       origin)
 
 
 def load_capture_folder(folder: str | Path, meta: CaptureMeta | None = None) -> RGBDCapture:
@@ -104,7 +110,7 @@ def load_capture_folder(folder: str | Path, meta: CaptureMeta | None = None) -> 
     depth = read_depth_png(meta.folder / DEPTH_PNG, meta.depth_scale, expect_size=size)
     return RGBDCapture(color, depth, intr, meta.T_world_camera, meta.tool, meta.tasks,
                        capture_id=meta.capture_id, source=str(meta.camera_path),
-                       depth_source=str(meta.folder / DEPTH_PNG))
+                       depth_source=str(meta.folder / DEPTH_PNG), origin=meta.origin)
 
 
 def save_capture(capture: RGBDCapture, folder: str | Path, *,
@@ -164,4 +170,6 @@ def _write_capture(capture: RGBDCapture, folder: Path, depth_scale: float) -> No
         meta["tool"] = capture.tool
     if capture.tasks:
         meta["tasks"] = list(capture.tasks)
+    if capture.origin is not None:
+        meta["origin"] = capture.origin
     write_json(folder / CAMERA_JSON, meta)

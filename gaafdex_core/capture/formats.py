@@ -265,7 +265,8 @@ def detect_format(src: Path) -> CaptureFormat:
         raise InputError(src, None, "an existing capture file or folder", "no such path")
     raise InputError(src, None, "a capture folder (camera.json), a GraspNet folder (meta.mat), a "
                      "RealSense recorder folder (camera_intrinsic.json), a TUM folder (rgb.txt, "
-                     "depth.txt) or an .npz file", "none of these")
+                     "depth.txt), an .npz file, or a bag (.bag, a ROS 2 bag folder: capture "
+                     "import --out DIR)", "none of these")
 
 
 def import_capture(src: Path, *, frame: int = 0,

@@ -119,6 +119,9 @@ class RGBDCapture:
     capture_id: str = "capture"
     source: str | None = None  # the file errors about the capture name (its camera.json)
     depth_source: str | None = None  # the file the depth came from, when not ``source``
+    #: where the frame was recorded, for a frame taken from a recording: {"bag", "stamp_ns",
+    #: "time_s", "color_topic", "depth_topic", …} (camera.json's ``origin``)
+    origin: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         src = self.source
@@ -177,5 +180,6 @@ def capture_info(capture: RGBDCapture) -> dict[str, Any]:
         "T_world_camera": capture.T_world_camera.tolist(),
         "tool": capture.tool,
         "tasks": list(capture.tasks),
+        "origin": capture.origin,
     }
 

@@ -6,11 +6,35 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from gaafdex_core.cli.common import print_json
+from gaafdex_core.cli.common import positive_int, print_json
+from gaafdex_core.errors import InputError
+
+
+def _bag_args(args: argparse.Namespace) -> dict:
+    return {"color_topic": args.color_topic, "depth_topic": args.depth_topic,
+            "info_topic": args.info_topic}
+
+
+def cmd_bag_import(args: argparse.Namespace) -> int:
+    from gaafdex_core.capture.bag import import_bag
+
+    if args.max_dt is not None and not args.max_dt > 0:
+        raise InputError(None, "--max-dt", "a positive number of seconds", args.max_dt)
+    folders, notes = import_bag(Path(args.src), Path(args.out), **_bag_args(args),
+                                every=args.every, at=args.at, max_dt=args.max_dt,
+                                world_frame=args.world_frame)
+    for note in notes:
+        print(f"note: {note}")
+    print(f"wrote {len(folders)} capture folders under {args.out}")
+    return 0
 
 
 def cmd_capture_import(args: argparse.Namespace) -> int:
     from gaafdex_core.capture import RGBDCapture, capture_info, import_capture, save_capture
+    from gaafdex_core.capture.bag import is_bag
+
+    if is_bag(Path(args.src)):
+        return cmd_bag_import(args)
 
     tum = {k: getattr(args, k) for k in ("fx", "fy", "cx", "cy") if getattr(args, k) is not None}
     cap = import_capture(Path(args.src), frame=args.frame, tum_intrinsics=tum or None)
@@ -26,8 +50,32 @@ def cmd_capture_import(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bag_info(args: argparse.Namespace) -> int:
+    from gaafdex_core.capture.bag import bag_info
+
+    info = bag_info(Path(args.src), color=args.color_topic, depth=args.depth_topic,
+                    info=args.info_topic)
+    if args.json:
+        print_json(info)
+        return 0
+    print(f"{info['bag']}: ROS {info['ros']}, {info['duration_s']:.2f} s")
+    for t in info["topics"]:
+        print(f"  {t['topic']:48s} {t['type']:34s} {t['count']:6d}  {t['rate_hz']:6.1f} Hz")
+    imp = info["import"]
+    if "error" in imp:
+        print(f"would not import: {imp['error']}")
+    else:
+        print(f"would import {imp['frames']} frames: colour {imp['color']} ({imp['color_info']})"
+              f", depth {imp['depth']} ({imp['depth_info'] or 'no CameraInfo'})")
+    return 0
+
+
 def cmd_capture_info(args: argparse.Namespace) -> int:
     from gaafdex_core.capture import capture_info, import_capture
+    from gaafdex_core.capture.bag import is_bag
+
+    if is_bag(Path(args.src)):
+        return cmd_bag_info(args)
 
     info = capture_info(import_capture(Path(args.src), frame=args.frame))
     if args.json:
@@ -116,18 +164,33 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     cap = sub.add_parser("capture", help="import RGB-D captures and describe them")
     cap_sub = cap.add_subparsers(dest="capture_command", required=True)
     imp = cap_sub.add_parser("import", help="convert any supported source to a capture folder")
-    imp.add_argument("src", help="capture folder, GraspNet/RealSense/TUM folder or .npz file")
-    imp.add_argument("--out", required=True, help="the capture folder to write")
+    imp.add_argument("src", help="capture folder, GraspNet/RealSense/TUM folder, .npz file, "
+                     "or a bag (.bag, ROS 2 bag folder)")
+    imp.add_argument("--out", required=True, help="the capture folder to write (for a bag: "
+                     "the folder of the frames' capture folders)")
     imp.add_argument("--frame", type=int, default=0, help="frame of a multi-frame source")
     for k in ("fx", "fy", "cx", "cy"):
         imp.add_argument(f"--{k}", type=float, help=f"TUM only: override the default {k}")
     imp.add_argument("--tool", help="the tool shown (FAH name)")
     imp.add_argument("--tasks", nargs="*", help="the tasks that apply (FAH names)")
+    for p in (imp,):
+        p.add_argument("--every", type=positive_int, default=None,
+                       help="bags: every N-th colour frame (default: every one)")
+        p.add_argument("--at", type=float, nargs="+", metavar="SECONDS",
+                       help="bags: the colour frames nearest these times from the bag's start")
+        p.add_argument("--max-dt", type=float, default=0.02,
+                       help="bags: the largest colour–depth stamp gap (s, default 0.02)")
+        p.add_argument("--world-frame", help="bags: T_world_camera from /tf in this frame")
     imp.set_defaults(func=cmd_capture_import)
-    info = cap_sub.add_parser("info", help="size, intrinsics, valid depth, depth range")
+    info = cap_sub.add_parser("info", help="size, intrinsics, valid depth, depth range; for a "
+                              "bag its topics and what an import would read")
     info.add_argument("src")
     info.add_argument("--frame", type=int, default=0)
     info.add_argument("--json", action="store_true")
+    for p in (imp, info):
+        p.add_argument("--color-topic", help="bags: the colour topic (when not one)")
+        p.add_argument("--depth-topic", help="bags: the depth topic (when not one)")
+        p.add_argument("--info-topic", help="bags: the colour CameraInfo topic")
     info.set_defaults(func=cmd_capture_info)
 
     obj = sub.add_parser("objects", help="the support plane and the object candidates of a "

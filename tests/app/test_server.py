@@ -92,3 +92,36 @@ def test_the_prefetch_fills_the_cache_in_the_background(scenes, tmp_path, fake_p
                                                 ("m2", "click"), ("mouse_click", "click")]
     finally:
         app.stop()
+
+
+def test_a_bag_is_reviewed_frame_by_frame_and_records_name_its_frames(tmp_path,
+                                                                      fake_predictor):
+    from bags import write_bag
+
+    from gaafdex_app.session import ReviewSession
+    from gaafdex_core.capture import import_capture
+
+    mug = import_capture(SAMPLE_SCENES / "real_blue_mug")
+    bag = write_bag(tmp_path / "rec.bag", mug, frames=9, hz=10.0)
+    app = ReviewApp(bag, out=tmp_path / "rev", port=free_port(), verbose=False,
+                    predictor=fake_predictor, prefetch=False, bag_every=4)
+    try:
+        assert [s.capture_id for s in app.scenes] == [
+            f"rec_{1_700_000_000_000_000_000 + k * 400_000_000}" for k in range(3)]
+        session = ReviewSession(app.scenes, app.store, app.predictions, captures=app.captures)
+        for index in range(3):  # the recording as a sequence: one record per frame
+            session.open_scene(index, "hold")
+            rec = session.accept()
+            assert rec.capture_origin["bag"] == str(bag.resolve())
+            assert rec.capture_origin["stamp_ns"] == int(app.scenes[index].capture_id[4:])
+            assert abs(rec.capture_origin["time_s"] - 0.4 * index) < 1e-6
+    finally:
+        app.stop()
+    folders = sorted(p.name for p in (tmp_path / "rev/bag_frames").iterdir())
+    # a second start reads the cache, not the bag
+    stamp = (tmp_path / "rev/bag_frames/.rec.imported.json").stat().st_mtime_ns
+    app = ReviewApp(bag, out=tmp_path / "rev", port=free_port(), verbose=False,
+                    predictor=fake_predictor, prefetch=False, bag_every=4)
+    app.stop()
+    assert (tmp_path / "rev/bag_frames/.rec.imported.json").stat().st_mtime_ns == stamp
+    assert sorted(p.name for p in (tmp_path / "rev/bag_frames").iterdir()) == folders
