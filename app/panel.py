@@ -61,6 +61,10 @@ class Panel:
             self.opacity = gui.add_slider("Heatmap opacity", min=0.0, max=1.0, step=0.05,
                                           initial_value=0.8)
             self.keep_heat = gui.add_checkbox("Keep model heatmap", initial_value=False)
+            self.photo = gui.add_checkbox("Camera photo", initial_value=False,
+                                          hint="the capture's photo on its camera frustum")
+            self.camera_view = gui.add_button("Camera view")
+            self.frame_grasp = gui.add_button("Frame grasp")
         self.accept = gui.add_button("Accept", color="green")
         self.reason = gui.add_text("Reject reason", initial_value="")
         self.reject = gui.add_button("Reject", color="red")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import threading
 from collections import OrderedDict
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
@@ -22,6 +23,7 @@ from gaafdex_core.objects import SceneObjects, Target, find_objects
 from gaafdex_core.taxonomy import gesture_for
 
 DEFAULT_CACHED_PROPOSALS = 64
+DEFAULT_CACHE_BYTES = 512 * 2**20  # the proposals' heatmaps held, at most
 CACHED_OBJECT_SETS = 16
 AUTO, WHOLE = "auto", "whole"
 
@@ -54,8 +56,12 @@ class PredictionCache:
 
     def __init__(self, model: ProposalModel | None, *, hand: InspireHand | None = None,
                  unavailable: str | None = None,
-                 capacity: int = DEFAULT_CACHED_PROPOSALS, loaded: bool = True) -> None:
+                 capacity: int = DEFAULT_CACHED_PROPOSALS, loaded: bool = True,
+                 precomputed: Path | None = None, max_bytes: int = DEFAULT_CACHE_BYTES) -> None:
         self.model = model
+        self.precomputed = precomputed  # gaafdex predict --tasks … --out DIR
+        self.max_bytes = max_bytes
+        self._bytes = 0
         self.hand = hand
         self.unavailable = unavailable
         self.capacity = capacity
@@ -131,6 +137,12 @@ class PredictionCache:
         hit = self._lookup(key)  # a cached answer never waits for a running inference
         if hit is not None:
             return hit
+        if (self.precomputed is not None and choice == AUTO
+                and tool == default_tool(capture, task)):
+            found = self._precomputed(capture, task)
+            if found is not None:
+                self._store(key, found)
+                return found
         self.wait_loaded()
         with self._inference_lock:  # one inference at a time (the prefetch, other tabs)
             hit = self._lookup(key)
@@ -153,8 +165,44 @@ class PredictionCache:
                 target = Target.of(self.objects(capture).get(oid))
             proposal, maps = self.model.predict(capture, task, hand=self.hand, target=target,
                                                 objects=objects, tool=tool)
-            with self._cache_lock:
-                self._cache[key] = (proposal, maps["fine"])
-                while len(self._cache) > self.capacity:
-                    self._cache.popitem(last=False)
+            proposal.source = "model"
+            self._store(key, (proposal, maps["fine"]))
             return proposal, maps["fine"]
+
+    def _store(self, key: tuple[str, str, str, str | None],
+               value: tuple[GraspProposal, np.ndarray]) -> None:
+        """Keep a proposal, dropping the least recently used beyond the count and bytes."""
+        with self._cache_lock:
+            old = self._cache.pop(key, None)
+            if old is not None:
+                self._bytes -= old[1].nbytes
+            self._cache[key] = value
+            self._bytes += value[1].nbytes
+            while len(self._cache) > 1 and (len(self._cache) > self.capacity
+                                            or self._bytes > self.max_bytes):
+                self._bytes -= self._cache.popitem(last=False)[1][1].nbytes
+
+    @property
+    def cached_bytes(self) -> int:
+        """The bytes of the heatmaps held."""
+        return self._bytes
+
+    def _precomputed(self, capture: RGBDCapture, task: str
+                     ) -> tuple[GraspProposal, np.ndarray] | None:
+        """The batch's proposal for a capture × task (None when it has none, or one made on
+        another capture or size: the model then proposes)."""
+        from gaafdex_core.batch import read_item
+
+        assert self.precomputed is not None
+        try:
+            found = read_item(self.precomputed, capture.capture_id, task)
+        except InputError:
+            return None
+        if found is None:
+            return None
+        proposal, heat = found
+        if proposal.capture_id != capture.capture_id or heat.shape != (capture.height,
+                                                                        capture.width):
+            return None
+        proposal.source = f"batch {self.precomputed}"
+        return proposal, heat

@@ -46,7 +46,8 @@ class ReviewApp:
                  predictor: ProposalModel | None = None, prefetch: bool = True,
                  allow_origins: Sequence[str] = (), token: str | None = None,
                  execute_config: ExecuteConfig | None = None, hand_url: str = "",
-                 bag_every: int = 30, verbose: bool = True) -> None:
+                 bag_every: int = 30, proposals: str | Path | None = None,
+                 verbose: bool = True) -> None:
         self.messages: list[str] = []
         self.extra_origins = tuple(o.rstrip("/") for o in allow_origins)
         self.token = token
@@ -59,7 +60,11 @@ class ReviewApp:
                 self._warn(f"unreadable capture {entry.folder.name}: {entry.error}")
         self.hand = self._load_hand(hand_urdf)
         self.store = ReviewStore(out)
-        self.predictions = PredictionCache(None, hand=self.hand, loaded=False)
+        if proposals is not None and not Path(proposals).is_dir():
+            raise InputError(proposals, "--proposals", "a folder written by gaafdex predict "
+                             "--tasks … --out DIR", "no such folder")
+        self.predictions = PredictionCache(None, hand=self.hand, loaded=False,
+                                           precomputed=Path(proposals) if proposals else None)
         self.captures = CaptureCache()
         self.max_points = max_points
         self.operator = operator
@@ -69,6 +74,7 @@ class ReviewApp:
         self._export_lock = threading.Lock()
         self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
         self.server.gui.configure_theme(control_width="large")
+        self.server.gui.main_panel.dock_right()  # the canvas beside the panel, not under it
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
         # the page is served at once; the records are checked and the model loads meanwhile
@@ -208,6 +214,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenes", default=str(SAMPLE_SCENES),
                    help="a folder of capture folders (default: the bundled sample scenes), "
                    "or a bag / a folder of bags (ROS 1, ROS 2, RealSense)")
+    p.add_argument("--proposals", metavar="DIR", help="precomputed proposals (gaafdex predict "
+                   "FOLDER --tasks all --out DIR): read where there is one, the model "
+                   "proposes the rest")
     p.add_argument("--every", type=positive_int, default=30,
                    help="bags: review every N-th colour frame (default 30), cached under "
                    "OUT/bag_frames")
@@ -257,7 +266,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                         allow_origins=args.allow_origin, token=token,
                         max_points=args.max_points, operator=args.operator,
                         execute_config=load_execute_config(args.execute_config),
-                        hand_url=args.hand, bag_every=args.every)
+                        hand_url=args.hand, bag_every=args.every, proposals=args.proposals)
     except InputError as err:
         print(f"gaafdex-review: error: {err}", file=sys.stderr)
         return 2

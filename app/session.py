@@ -315,7 +315,8 @@ class ReviewSession(ReviewQueue):
             heatmap_source=s.heatmap_source, capture_path=str(self.scene.folder.resolve()),
             capture_origin=self.capture.origin,
             reject_reason=s.reject_reason, model=self.proposal.model,
-            checkpoint=self.predictions.checkpoint_version, operator=self.operator,
+            checkpoint=self.proposal.checkpoint or self.predictions.checkpoint_version,
+            proposal_source=self.proposal.source, operator=self.operator,
             seconds_spent=round(self._spent_before + time.monotonic() - self._opened, 2))
         # the heatmap goes with the record once it is corrected or the record is final, so an
         # export holds the heatmap each record stands for (the model's, when accepted)

@@ -16,8 +16,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import viser
 
-from gaafdex_app.camera_view import aim, frustum, heat_overlay
 from gaafdex_app.execute_panel import ExecutePanel
+from gaafdex_app.framing import ViewFraming, grasp_points
 from gaafdex_app.hand_view import HandView, pose_matrix, wxyz_position
 from gaafdex_app.panel import Panel
 from gaafdex_app.scenes import SceneCloud
@@ -27,9 +27,6 @@ from gaafdex_core.records import ConflictError
 
 if TYPE_CHECKING:
     from gaafdex_app.server import ReviewApp
-
-POINT_SIZE_M = 0.0025
-FRUSTUM_SCALE_M = 0.08
 
 
 def _guarded(method: Callable[..., None]) -> Callable[..., None]:
@@ -91,6 +88,9 @@ class ClientView:
         for name, slider in p.sliders.items():
             slider.on_update(functools.partial(lambda n, _: self.on_joint(n), name))
         p.color.on_update(lambda _: self.on_colours())
+        p.photo.on_update(lambda _: self.on_colours())
+        p.camera_view.on_click(lambda _: self.on_camera_view())
+        p.frame_grasp.on_click(lambda _: self.on_frame_grasp())
         p.opacity.on_update(lambda _: self.on_colours())
         p.accept.on_click(lambda _: self.on_accept())
         p.reject.on_click(lambda _: self.on_reject())
@@ -125,6 +125,7 @@ class ClientView:
                                                 (250, 220, 0), point_size=0.003)
         self.wrist.on_update(self._on_wrist_event)
         scene.on_click()(self._on_click_event)
+        self.framing = ViewFraming(self.client)
 
     # ------------------------------------------------------------------ opening
 
@@ -162,23 +163,30 @@ class ClientView:
         cap = self.session.capture
         assert cap is not None
         self.cloud = SceneCloud(cap, self.app.max_points)
-        scene = self.client.scene
+        sizes = self.framing.new_scene(cap, len(self.cloud.points))
         heat = self._heat()
         mode = self.panel.color_mode
         self._colour_key = ("rgb",) if mode == "rgb" else None
-        self.cloud_handle = scene.add_point_cloud(
+        self.cloud_handle = self.client.scene.add_point_cloud(
             "/capture/cloud", self.cloud.points,
             self.cloud.colors(heat, mode, self.panel.opacity.value),
-            point_size=POINT_SIZE_M, point_shape="square")
-        scene.add_camera_frustum("/capture/camera", **frustum(cap), scale=FRUSTUM_SCALE_M,
-                                 image=cap.color, format="jpeg", jpeg_quality=85,
-                                 thickness=0.001)
-        self._draw_heat_overlay(heat)
+            point_size=sizes.point, point_shape="square")
+        self.framing.draw_frustum(heat, self.panel.photo.value)
+        self.contact.radius, self.fingertip.radius = sizes.contact, sizes.fingertip
+        self.top_points.point_size, self.wrist.scale = 2 * sizes.point, sizes.gizmo
         self.panel.message.content = self.app.startup_message or ""
         self.panel.sync(self.session, self._error_of, task_options=True)
         self._draw_grasp()
-        self._aim_camera()
         self._show_notices()
+
+    def _frame_grasp(self, *, new_proposal: bool = False) -> None:
+        """Fit the contact, the hand and the object into the view ("Frame grasp"); for a
+        new proposal, unless the operator has moved the camera."""
+        s = self.session
+        if s.state is None or s.capture is None or self.cloud is None:
+            return
+        pts = grasp_points(s.state.grasp, self.app.hand, self.cloud, s.state.object)
+        (self.framing.proposal_arrived if new_proposal else self.framing.frame)(pts)
 
     def _show_notices(self) -> None:
         """What the session asks the operator to know (a record set aside, …)."""
@@ -192,25 +200,6 @@ class ClientView:
         s, cap = self.session.state, self.session.capture
         assert cap is not None
         return s.heatmap if s is not None else np.zeros((cap.height, cap.width), np.float32)
-
-    def _draw_heat_overlay(self, heat: np.ndarray) -> None:
-        """The heatmap as a translucent image just in front of the frustum's photo."""
-        cap = self.session.capture
-        assert cap is not None
-        self.client.scene.add_camera_frustum(
-            "/capture/heat", **frustum(cap), scale=FRUSTUM_SCALE_M * 0.985,
-            image=heat_overlay(heat, cap), format="png", thickness=0.0005)
-
-    def _aim_camera(self) -> None:
-        """Look at the contact (else the cloud) from near the capture's camera."""
-        cap = self.session.capture
-        assert cap is not None
-        target = (self.session.contact_world() if self.session.state is not None
-                  else self.cloud.points.mean(axis=0) if self.cloud is not None
-                  else cap.T_world_camera[:3, 3])
-        eye, look_at, up = aim(cap, target)
-        self.client.camera.position, self.client.camera.look_at = eye, look_at
-        self.client.camera.up_direction = up
 
     # ------------------------------------------------------------------ drawing the grasp
 
@@ -238,7 +227,7 @@ class ClientView:
         if key != self._colour_key:
             self.cloud_handle.colors = self.cloud.colors(heat, mode, opacity)
             self._colour_key = key
-        self._draw_heat_overlay(heat)
+        self.framing.update(heat, self.panel.photo.value)
 
     def _after_edit(self, *, heat_changed: bool = False, task_options: bool = False) -> None:
         self._show_notices()
@@ -278,6 +267,7 @@ class ClientView:
             return
         self.session.open_task(task)
         self._after_edit(heat_changed=True)
+        self._frame_grasp(new_proposal=True)
 
     @_guarded
     def on_target(self) -> None:
@@ -286,6 +276,16 @@ class ClientView:
         if s.state is not None and (choice, tool) != (s.choice, s.tool):
             s.choose(choice, tool, keep_tool=False)
             self._after_edit(heat_changed=True)
+            self._frame_grasp(new_proposal=True)
+
+    @_guarded
+    def on_camera_view(self) -> None:
+        if self.session.capture is not None:
+            self.framing.camera_view()
+
+    @_guarded
+    def on_frame_grasp(self) -> None:
+        self._frame_grasp()
 
     @_guarded
     def on_gesture(self) -> None:

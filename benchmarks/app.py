@@ -12,6 +12,7 @@ Large folders are made of linked copies of the sample scenes: each copy has its 
 ``camera.json`` (its own capture id) and symbolic links to the sample's images.
 
     python benchmarks/app.py [--repeat 10] [--sizes 10 1000 10000] [--switches 200]
+    python benchmarks/app.py --proposals 10000 --switches 1000   # with precomputed proposals
 """
 
 from __future__ import annotations
@@ -256,6 +257,57 @@ def memory_over_edits(app: ReviewApp, edits: int) -> None:
           "(target ± 50)")
 
 
+def linked_proposals(scenes: Path, out: Path) -> Path:
+    """Precomputed proposals for every capture of a linked folder (``gaafdex predict
+    --tasks hold press`` once per sample scene, then linked under each copy's id)."""
+    from gaafdex_core.batch import capture_folders, item_paths, predict_folder
+    from gaafdex_core.predict import Predictor
+
+    base = out / "samples"
+    predict_folder(Predictor(), capture_folders([SAMPLE_SCENES]), ("hold", "press"), base,
+                   progress=False)
+    for folder in sorted(scenes.iterdir()):
+        sample = folder.name.rsplit("_", 1)[0]
+        for task in ("hold", "press"):
+            src_js, src_png = item_paths(base, sample, task)
+            if not src_js.exists():
+                continue
+            js, png = item_paths(out, folder.name, task)
+            js.parent.mkdir(parents=True, exist_ok=True)
+            obj = json.loads(src_js.read_text())
+            js.write_text(json.dumps(dict(obj, capture_id=folder.name)))
+            png.symlink_to(src_png)
+    return out
+
+
+def memory_with_proposals(scenes: Path, work: Path, switches: int) -> None:
+    """Resident memory over ``switches`` scene × task openings with precomputed proposals
+    for every capture (``--proposals``): the proposal cache stays within its bytes."""
+    props = linked_proposals(scenes, work / "props")
+    app = ReviewApp(scenes, out=work / "rev_props", port=0, prefetch=False, verbose=False,
+                    proposals=props)
+    try:
+        counter, view = connect(app)
+        me = psutil.Process()
+        rows = []
+        for k in range(1, switches + 1):
+            with view._lock:
+                view._open(k % len(app.scenes), "hold" if k % 2 else "press")
+            if k in (1, 10, 50, 100, 200, 500, switches):
+                rows.append((k, me.memory_info().rss / 2**20, len(app.predictions),
+                             app.predictions.cached_bytes / 2**20))
+        counter.stop()
+    finally:
+        app.stop()
+    print(f"\nmemory over {switches} openings with precomputed proposals for all "
+          f"{len(app.scenes):,} captures (cache ≤ {app.predictions.capacity} proposals, "
+          f"≤ {app.predictions.max_bytes / 2**20:.0f} MB of heatmaps)\n")
+    print("| openings | resident MB | proposals cached | their heatmaps MB |")
+    print("| --- | --- | --- | --- |")
+    for k, rss, n, mb in rows:
+        print(f"| {k} | {rss:.0f} | {n} | {mb:.0f} |")
+
+
 @contextlib.contextmanager
 def serving(scenes: Path, out: Path) -> Iterator[ReviewApp]:
     """A review server in this process (the demo model, no prefetch), stopped after."""
@@ -272,8 +324,16 @@ def main() -> None:
     ap.add_argument("--sizes", type=int, nargs="*", default=[10, 1_000, 10_000])
     ap.add_argument("--switches", type=int, default=200)
     ap.add_argument("--slider-edits", type=int, default=1000)
+    ap.add_argument("--proposals", type=int, default=0, metavar="N",
+                    help="only: memory with precomputed proposals for N linked captures")
     args = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="gaafdex_app_bench_"))
+    if args.proposals:
+        try:
+            memory_with_proposals(linked_folder(work, args.proposals), work, args.switches)
+        finally:
+            shutil.rmtree(work, ignore_errors=True)
+        return
     try:
         with serving(SAMPLE_SCENES, work / "rev") as app:
             switch_table(app, args.repeat)

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -178,7 +178,11 @@ class GraspProposal:
     candidates: list[dict[str, Any]] | None = None
     #: the arm's flange target (:class:`~gaafdex_core.robot.arm.ArmTarget`, base = world)
     arm: dict[str, Any] | None = None
+    #: the checkpoint that made it (name and weights hash; a batch run writes it)
+    checkpoint: str | None = None
     schema_version: int = SCHEMA_VERSION
+    #: where this copy came from ("model", or "batch DIR"); not written to the JSON
+    source: str | None = field(default=None, compare=False)
 
     def to_json(self) -> dict[str, Any]:
         """A JSON-ready dict."""
@@ -189,7 +193,8 @@ class GraspProposal:
                 "T_camera_hand": [list(r) for r in self.T_camera_hand],
                 "top_pixels": [list(p) for p in self.top_pixels],
                 "gesture_scores": self.gesture_scores, "model": self.model,
-                "object": self.object, "candidates": self.candidates, "arm": self.arm}
+                "object": self.object, "candidates": self.candidates, "arm": self.arm,
+                "checkpoint": self.checkpoint}
 
     @classmethod
     def from_json(cls, obj: Any, *, source: str | None = None) -> GraspProposal:
@@ -224,7 +229,8 @@ class GraspProposal:
                    str(obj["gesture_name"]), list(obj["normal_camera"]),
                    list(obj["normal_world"]), [list(r) for r in obj["T_camera_hand"]],
                    [list(p) for p in obj["top_pixels"]], obj.get("gesture_scores"),
-                   obj.get("model"), target, candidates, arm)
+                   obj.get("model"), target, candidates, arm,
+                   obj.get("checkpoint") if isinstance(obj.get("checkpoint"), str) else None)
 
     def save(self, path: str | Path) -> None:
         """Write the proposal as JSON (atomically)."""

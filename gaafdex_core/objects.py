@@ -576,9 +576,9 @@ def crop_image(rgb: np.ndarray, crop: tuple[int, int, int, int]) -> np.ndarray:
     """The crop of an image; outside the image filled with the image's median colour."""
     u0, v0, u1, v1 = crop
     h, w = rgb.shape[:2]
-    fill = np.median(rgb.reshape(-1, 3), axis=0).astype(np.uint8)
     out = np.empty((v1 - v0, u1 - u0, 3), dtype=np.uint8)
-    out[:] = fill
+    if u0 < 0 or v0 < 0 or u1 > w or v1 > h:  # the median only where it shows
+        out[:] = np.median(rgb.reshape(-1, 3), axis=0).astype(np.uint8)
     a, b, c, d = max(u0, 0), max(v0, 0), min(u1, w), min(v1, h)
     out[b - v0:d - v0, a - u0:c - u0] = rgb[b:d, a:c]
     return out

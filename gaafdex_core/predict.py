@@ -12,11 +12,15 @@ crop, :func:`~gaafdex_core.model.inference.heads_maps`) and the best one is chos
 
 from __future__ import annotations
 
+import hashlib
+import threading
+from collections import OrderedDict
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 from gaafdex_core.capture import RGBDCapture
 from gaafdex_core.errors import InputError
@@ -24,7 +28,7 @@ from gaafdex_core.grasp import GraspProposal, propose_grasp
 from gaafdex_core.hand.model import InspireHand
 from gaafdex_core.model.backbone import cache_dir, load_backbone, native_bf16
 from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT, load_checkpoint
-from gaafdex_core.model.inference import image_maps, images_maps
+from gaafdex_core.model.inference import image_maps, images_keys, task_maps
 from gaafdex_core.objects import SceneObjects, Target, crop_box, crop_image, masked_heat, paste_map
 from gaafdex_core.taxonomy import check_task, check_tool, gesture_for
 
@@ -32,11 +36,17 @@ from gaafdex_core.taxonomy import check_task, check_tool, gesture_for
 class Predictor:
     """GAAF-Dex inference. ``checkpoint`` defaults to the demo checkpoint; ``backbone_weights``
     is needed for a checkpoint trained on DINO ViT-S/16; ``autocast`` runs the backbone in
-    bf16 (default: where the device computes bf16 natively, :func:`native_bf16`)."""
+    bf16 (default: where the device computes bf16 natively, :func:`native_bf16`).
+
+    What the heads read of each image it sees (a capture, or an object's crop: the backbone's
+    keys through the heads' task-free layers) is kept in a bounded LRU (``feature_cache``
+    images, keyed by the pixels): every task reads it, so the six tasks of a capture cost one
+    backbone pass and one pass of the heads' convolutions."""
 
     def __init__(self, checkpoint: str | Path | None = None, *, device: str = "cpu",
                  backbone_weights: str | Path | None = None,
-                 autocast: bool | None = None) -> None:
+                 autocast: bool | None = None, feature_cache: int = 64,
+                 batch_size: int = 8) -> None:
         self.checkpoint = load_checkpoint(checkpoint or DEMO_CHECKPOINT, device=device)
         self.heads = self.checkpoint.heads
         self.device = device
@@ -45,6 +55,11 @@ class Predictor:
         self.backbone = load_backbone(self.checkpoint.backbone, backbone_weights).to(device)
         self.backbone_id = f"{self.checkpoint.backbone}:{backbone_weights or 'embedded'}"
         self.feature_cache = cache_dir() / "features"
+        self.batch_size = batch_size
+        self._features: OrderedDict[bytes, dict[str, torch.Tensor]] = OrderedDict()
+        self._features_capacity = feature_cache
+        self._features_lock = threading.Lock()
+        self.backbone_images = 0  # images the backbone has run on (the LRU's misses)
         if self.heads.config.dim != self.backbone.dim:
             raise InputError(self.checkpoint.path, "heads.dim",
                              f"the backbone's width {self.backbone.dim}", self.heads.config.dim)
@@ -65,15 +80,50 @@ class Predictor:
         return image_maps(self.backbone, self.heads, rgb, task, image_size=self.image_size,
                           device=self.device, autocast=self.autocast)
 
+    def features(self, images: list[np.ndarray]) -> dict[str, torch.Tensor]:
+        """What every task's heads read of RGB images (the heads' task-free outputs over the
+        backbone's keys, stacked): from the LRU where it has them, the others through the
+        backbone in batches of ``batch_size``."""
+        digests = [hashlib.blake2b(np.ascontiguousarray(im).tobytes(), digest_size=16,
+                                   person=str(im.shape).encode()[:16]).digest()
+                   for im in images]
+        with self._features_lock:
+            missing = list(dict.fromkeys(d for d in digests if d not in self._features))
+            first = {d: images[digests.index(d)] for d in missing}
+            for s in range(0, len(missing), self.batch_size):
+                chunk = missing[s:s + self.batch_size]
+                keys = images_keys(self.backbone, [first[d] for d in chunk],
+                                   image_size=self.image_size, device=self.device,
+                                   autocast=self.autocast, batch=self.batch_size)
+                with torch.no_grad():
+                    shared = self.heads.ego_shared(keys.to(self.device))
+                self.backbone_images += len(chunk)
+                for n, d in enumerate(chunk):
+                    self._features[d] = {k: v[n] for k, v in shared.items()}
+            found = [self._features[d] for d in digests]
+            for d in digests:
+                self._features.move_to_end(d)
+            while len(self._features) > max(self._features_capacity, len(set(digests))):
+                self._features.popitem(last=False)
+        return {k: torch.stack([f[k] for f in found]) for k in found[0]} if found else {}
+
+    def clear_features(self) -> None:
+        """Forget every image's features (the next call runs the backbone again)."""
+        with self._features_lock:
+            self._features.clear()
+
+    def target_images(self, capture: RGBDCapture, targets: list[Target]) -> list[np.ndarray]:
+        """What the model sees of each target: the whole image, or the object's crop."""
+        return [capture.color if t.box is None else crop_image(capture.color, crop_box(t.box))
+                for t in targets]
+
     def target_maps(self, capture: RGBDCapture, task: str, targets: list[Target]
                     ) -> list[dict[str, np.ndarray]]:
         """:meth:`maps` of each target, at the capture's size: an object's maps come from its
         crop, pasted back and masked to it."""
         crops = [None if t.box is None else crop_box(t.box) for t in targets]
-        images = [capture.color if c is None else crop_image(capture.color, c) for c in crops]
-        out = images_maps(self.backbone, self.heads, images, task,
-                          image_size=self.image_size, device=self.device,
-                          autocast=self.autocast)
+        images = self.target_images(capture, targets)
+        out = task_maps(self.heads, self.features(images), task, [im.shape[:2] for im in images])
         shape = (capture.height, capture.width)
         for m, t, c in zip(out, targets, crops, strict=True):
             if c is None or t.mask is None:

@@ -95,6 +95,7 @@ class CorrectionRecord:
     reject_reason: str | None = None
     model: str | None = None
     checkpoint: str | None = None
+    proposal_source: str | None = None  # "model" (live) or "batch DIR" (precomputed)
     operator: str = "operator"
     utc_time: str = ""
     seconds_spent: float = 0.0
@@ -161,7 +162,7 @@ def _check_fields(rec: CorrectionRecord, source: str | None) -> None:
     if rec.capture_origin is not None and not isinstance(rec.capture_origin, dict):
         raise InputError(source, "capture_origin", "an object (where the frame was recorded)",
                          rec.capture_origin)
-    for name in ("capture_path", "reject_reason", "model", "checkpoint"):
+    for name in ("capture_path", "reject_reason", "model", "checkpoint", "proposal_source"):
         value = getattr(rec, name)
         if value is not None and not isinstance(value, str):
             raise InputError(source, name, "text or null", value)

@@ -130,11 +130,19 @@ def cmd_propose(args: argparse.Namespace) -> int:
 
 
 def cmd_predict(args: argparse.Namespace) -> int:
-    from gaafdex_core.capture import import_capture
+    from gaafdex_core.capture import import_capture, is_capture_folder
     from gaafdex_core.objects import Target, find_objects
     from gaafdex_core.predict import Predictor
     from gaafdex_core.taxonomy import check_task, check_tool, gesture_for
 
+    if (args.tasks is not None or len(args.capture) > 1
+            or not (is_capture_folder(Path(args.capture[0])) or args.task)):
+        from gaafdex_core.cli.model import cmd_predict_batch
+
+        return cmd_predict_batch(args)
+    if args.task is None:
+        raise InputError(None, "--task", "a task (or --tasks … --out DIR for a folder)", None)
+    args.capture = args.capture[0]
     check_task(args.task, field="--task")
     if args.tool is not None:
         check_tool(args.tool, field="--tool")
@@ -185,9 +193,19 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     ges.add_argument("--json", action="store_true")
     ges.set_defaults(func=cmd_gestures)
 
-    pr = sub.add_parser("predict", help="heatmap, gesture and grasp for a capture and task")
-    pr.add_argument("capture")
-    pr.add_argument("--task", required=True)
+    pr = sub.add_parser("predict", help="heatmap, gesture and grasp for a capture and task; "
+                        "or every capture × task of folders (--tasks, --out DIR)")
+    pr.add_argument("capture", nargs="+", help="a capture (any importable source); for a "
+                    "batch, capture folders or folders of them")
+    pr.add_argument("--task", help="the task (one capture)")
+    pr.add_argument("--tasks", nargs="+", metavar="T", help="batch: 'all' or tasks")
+    pr.add_argument("--batch-size", type=positive_int, default=4,
+                    help="batch: captures (and their object crops) per backbone batch")
+    pr.add_argument("--workers", type=positive_int, default=1,
+                    help="batch: post-processing threads")
+    pr.add_argument("--shard", metavar="K/N", help="batch: this run's share (captures i "
+                    "with i mod N = K); under torchrun, RANK/WORLD_SIZE instead")
+    pr.add_argument("--quiet", action="store_true", help="batch: no progress bar")
     which = pr.add_mutually_exclusive_group()
     which.add_argument("--object", type=int, metavar="ID",
                        help="the object candidate to work on (gaafdex objects); default: "
@@ -201,7 +219,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     pr.add_argument("--checkpoint", help="default: the demo checkpoint")
     pr.add_argument("--backbone-weights", help="for a checkpoint trained on dino_vits16")
     pr.add_argument("--device", default="cpu", type=device, help="cpu | cuda | cuda:N")
-    pr.add_argument("--out", help="also write the proposal JSON here")
+    pr.add_argument("--out", help="also write the proposal JSON here (batch: the folder of "
+                    "proposals)")
     pr.add_argument("--heatmap-out", metavar="FILE.png", help="write the fine heatmap")
     pr.add_argument("--render", metavar="FILE.png",
                     help="draw the heatmap, the contact and the posed hand over the image")

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from dataclasses import MISSING, fields
 from pathlib import Path
 
@@ -72,6 +73,69 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         write_json(Path(args.json), result)
     print(format_table(result))
     return 0
+
+
+def _rank_world(args: argparse.Namespace) -> tuple[int, int, bool]:
+    """The process's shard: torchrun's RANK/WORLD_SIZE, else --shard, else 0/1; and
+    whether a process group was started (torchrun)."""
+    import os
+
+    from gaafdex_core.batch import parse_shard
+
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world > 1:
+        import torch.distributed as dist
+
+        if args.shard:
+            raise InputError(None, "--shard", "no --shard under torchrun (it shards by rank)",
+                             args.shard)
+        cuda = args.device.startswith("cuda")
+        dist.init_process_group("nccl" if cuda else "gloo")
+        return dist.get_rank(), dist.get_world_size(), True
+    return (*parse_shard(args.shard), False) if args.shard else (0, 1, False)
+
+
+def cmd_predict_batch(args: argparse.Namespace) -> int:
+    from gaafdex_core.batch import capture_folders, predict_folder
+    from gaafdex_core.predict import Predictor
+    from gaafdex_core.taxonomy import TASKS, check_task
+
+    if not args.out:
+        raise InputError(None, "--out", "the folder of proposals (a batch writes one file per "
+                         "capture × task)", None)
+    tasks = list(TASKS) if args.tasks in (None, ["all"]) else args.tasks
+    for t in tasks:
+        check_task(t, field="--tasks")
+    captures = capture_folders([Path(c) for c in args.capture])
+    rank, world, group = _rank_world(args)
+    device = args.device
+    if group and device.startswith("cuda"):
+        import os
+
+        device = f"cuda:{int(os.environ.get('LOCAL_RANK', '0'))}"
+    predictor = Predictor(args.checkpoint, device=device, backbone_weights=args.backbone_weights,
+                          batch_size=8)
+    summary = predict_folder(predictor, captures, tasks, Path(args.out),
+                             batch_size=args.batch_size, workers=args.workers,
+                             shard=(rank, world), progress=not args.quiet)
+    totals = [summary.written, summary.skipped, len(summary.failed), summary.captures]
+    if group:
+        import torch
+        import torch.distributed as dist
+
+        t = torch.tensor(totals, dtype=torch.int64)
+        dist.all_reduce(t)
+        totals = t.tolist()
+        dist.barrier()
+        dist.destroy_process_group()
+    for key, err in summary.failed.items():
+        print(f"failed {key}: {err}", file=sys.stderr)
+    if rank == 0:
+        print(f"predicted {totals[0]} items, skipped {totals[1]} already done, "
+              f"{totals[2]} failed; {totals[3]} captures × {len(tasks)} tasks over {world} "
+              f"shard(s); this shard {summary.seconds:.1f} s, {summary.backbone_images} "
+              f"backbone images → {args.out}")
+    return 1 if totals[2] else 0
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:

@@ -24,6 +24,7 @@ import hashlib
 import importlib.util
 import os
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 import torch
@@ -75,6 +76,19 @@ class Block(nn.Module):
         keys = k.transpose(1, 2).reshape(B, T, C) if return_attention else None
         return x, keys, attn
 
+    def keys_and_cls_attention(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """What the model reads of the last block, and only that: its keys (B×T×C) and the
+        CLS token's attention over the tokens (B×heads×T). The values, the other tokens'
+        queries, the T×T attention, the projection and the MLP are not computed."""
+        B, T, C = x.shape
+        d = C // self.heads
+        h = self.norm1(x)
+        w, b = self.qkv.weight, self.qkv.bias
+        k = F.linear(h, w[C:2 * C], b[C:2 * C]).reshape(B, T, self.heads, d)
+        q = F.linear(h[:, :1], w[:C], b[:C]).reshape(B, 1, self.heads, d)
+        attn = torch.einsum("bqhd,bthd->bhqt", q, k) * d ** -0.5
+        return k.reshape(B, T, C), attn.softmax(dim=-1)[:, :, 0]
+
 
 class ViT(nn.Module):
     """ViT-S: patch embedding, CLS token, 12 blocks, final LayerNorm."""
@@ -107,26 +121,31 @@ class ViT(nn.Module):
         grid = grid.to(patch_pos.dtype).permute(0, 2, 3, 1).reshape(1, h * w, self.dim)
         return torch.cat([cls_pos, grid], dim=1)
 
-    def forward(self, images: torch.Tensor) -> dict[str, torch.Tensor]:
-        """images: B×3×H×W, ImageNet-normalised, H and W multiples of the patch size."""
+    def forward(self, images: torch.Tensor, *, tokens: bool = False
+                ) -> dict[str, torch.Tensor]:
+        """images: B×3×H×W, ImageNet-normalised, H and W multiples of the patch size →
+        the last block's keys and CLS attention; ``tokens``: also the final normalised
+        tokens (the whole last block is then computed)."""
         B, _, H, W = images.shape
         p = self.patch_size
         assert H % p == 0 and W % p == 0, f"image sides should be multiples of {p}, got {H}×{W}"
         h, w = H // p, W // p
         x = self.patch_embed(images).flatten(2).transpose(1, 2)
         x = torch.cat([self.cls_token.expand(B, -1, -1), x], dim=1) + self._pos(h, w)
-        keys = attn = None
-        for i, block in enumerate(self.blocks):
-            x, k, a = block(x, return_attention=i == len(self.blocks) - 1)
-            if k is not None:
-                keys, attn = k, a
-        assert keys is not None and attn is not None
-        tokens = self.norm(x)
-        return {
-            "keys": keys[:, 1:].transpose(1, 2).reshape(B, self.dim, h, w),
-            "cls_attention": attn[:, :, 0, 1:].reshape(B, self.heads, h, w),
-            "tokens": tokens,
-        }
+        for block in self.blocks[:-1]:
+            x = block(x)[0]
+        last = cast(Block, self.blocks[-1])
+        out: dict[str, torch.Tensor] = {}
+        if tokens:
+            x, keys, attn = last(x, return_attention=True)
+            assert keys is not None and attn is not None
+            cls_attn = attn[:, :, 0]
+            out["tokens"] = self.norm(x)
+        else:
+            keys, cls_attn = last.keys_and_cls_attention(x)
+        out["keys"] = keys[:, 1:].transpose(1, 2).reshape(B, self.dim, h, w)
+        out["cls_attention"] = cls_attn[:, :, 1:].reshape(B, self.heads, h, w)
+        return out
 
 
 def native_bf16(device: str) -> bool:

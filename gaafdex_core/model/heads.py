@@ -110,11 +110,22 @@ class GAAFDexHeads(nn.Module):
         their task logits, the task CAMs' pooling weights (B×h×w, min–max normalised, summing
         to 1: what MAP() pools features by), gesture logits (B×G), and ``proj``, the centred
         projected features."""
+        return self.ego_task(self.ego_shared(keys), task)
+
+    def ego_shared(self, keys: torch.Tensor) -> dict[str, torch.Tensor]:
+        """What :meth:`ego` computes before the task is known (every task reads it): the
+        projected features, the branches' features and all T classes' CAMs."""
         proj = self.proj(keys)
         coarse_feat = self.ego_branch(proj)
         fine_feat = self.fine_branch(proj)
-        coarse_cam = self.coarse_cls(coarse_feat)
-        fine_cam = self.fine_cls(fine_feat)
+        return {"proj": proj, "coarse_feat": coarse_feat,
+                "coarse_cam": self.coarse_cls(coarse_feat), "fine_cam": self.fine_cls(fine_feat)}
+
+    def ego_task(self, shared: dict[str, torch.Tensor], task: torch.Tensor
+                 ) -> dict[str, torch.Tensor]:
+        """:meth:`ego`'s outputs for ``task`` from :meth:`ego_shared`'s."""
+        proj, coarse_feat = shared["proj"], shared["coarse_feat"]
+        coarse_cam, fine_cam = shared["coarse_cam"], shared["fine_cam"]
         idx = task.view(-1, 1, 1, 1).expand(-1, 1, *coarse_cam.shape[2:])
         coarse_t = coarse_cam.gather(1, idx)[:, 0]
         fine_t = fine_cam.gather(1, idx)[:, 0]

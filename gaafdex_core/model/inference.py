@@ -25,14 +25,28 @@ def heads_maps(heads: GAAFDexHeads, keys: torch.Tensor, task: torch.Tensor, devi
     fine, coarse, gesture, score = [], [], [], []
     for s in range(0, len(keys), batch):
         t = task[s:s + batch].to(device)
-        out = heads.ego(keys[s:s + batch].float().to(device), t)
-        fine.append(normalised_map(out["fine_task_cam"]).cpu())
-        coarse.append(normalised_map(out["coarse_task_cam"]).cpu())
-        gesture.append(out["gesture_logits"].float().softmax(1).cpu())
-        probs = (out["coarse_logits"].float().softmax(1) + out["fine_logits"].float().softmax(1))
-        score.append((probs.gather(1, t.view(-1, 1))[:, 0] / 2).cpu())
+        shared = heads.ego_shared(keys[s:s + batch].float().to(device))
+        f, c, g, sc = shared_maps(heads, shared, t)
+        fine.append(f)
+        coarse.append(c)
+        gesture.append(g)
+        score.append(sc)
     return (torch.cat(fine).float().numpy(), torch.cat(coarse).float().numpy(),
             torch.cat(gesture).numpy(), torch.cat(score).numpy())
+
+
+@torch.no_grad()
+def shared_maps(heads: GAAFDexHeads, shared: dict[str, torch.Tensor], task: torch.Tensor
+                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """:func:`heads_maps` for one batch from the heads' task-free outputs
+    (:meth:`~gaafdex_core.model.heads.GAAFDexHeads.ego_shared`), as CPU tensors."""
+    t = task.to(shared["proj"].device)
+    out = heads.ego_task(shared, t)
+    probs = (out["coarse_logits"].float().softmax(1) + out["fine_logits"].float().softmax(1))
+    return (normalised_map(out["fine_task_cam"]).cpu().float(),
+            normalised_map(out["coarse_task_cam"]).cpu().float(),
+            out["gesture_logits"].float().softmax(1).cpu(),
+            (probs.gather(1, t.view(-1, 1))[:, 0] / 2).cpu())
 
 
 def upsample(maps: np.ndarray, shape_hw: tuple[int, int]) -> np.ndarray:
@@ -55,21 +69,54 @@ def image_maps(backbone: ViT, heads: GAAFDexHeads, rgb: np.ndarray, task: str, *
 
 
 @torch.no_grad()
+def images_keys(backbone: ViT, rgbs: list[np.ndarray], *, image_size: int, device: str = "cpu",
+                autocast: bool = True, batch: int = 8) -> torch.Tensor:
+    """The backbone's keys (N×C×h×w, float32, on the CPU) of images resized to
+    ``image_size``, ``batch`` at a time: what every task's heads read."""
+    out = []
+    for s in range(0, len(rgbs), batch):
+        keys, _ = backbone_outputs(backbone, [view_image(r, image_size, 0)
+                                              for r in rgbs[s:s + batch]],
+                                   device, autocast=autocast)
+        out.append(keys.cpu())
+    return torch.cat(out) if out else torch.zeros((0, backbone.dim, 1, 1))
+
+
+@torch.no_grad()
+def keys_maps(heads: GAAFDexHeads, keys: torch.Tensor, task: str,
+              shapes: list[tuple[int, int]], device: str = "cpu") -> list[dict[str, np.ndarray]]:
+    """:func:`image_maps` from the images' keys (their sizes ``shapes``, H×W)."""
+    check_task(task)
+    fine, coarse, gesture, score = heads_maps(
+        heads, keys, torch.full((len(keys),), TASKS.index(task)), device)
+    return _image_size_maps(fine, coarse, gesture, score, shapes)
+
+
+@torch.no_grad()
+def task_maps(heads: GAAFDexHeads, shared: dict[str, torch.Tensor], task: str,
+              shapes: list[tuple[int, int]]) -> list[dict[str, np.ndarray]]:
+    """:func:`keys_maps` from the heads' task-free outputs of the images (every task of an
+    image reads the same ones: they are computed once)."""
+    check_task(task)
+    n = len(shapes)
+    f, c, g, s = shared_maps(heads, shared, torch.full((n,), TASKS.index(task)))
+    return _image_size_maps(f.numpy(), c.numpy(), g.numpy(), s.numpy(), shapes)
+
+
+def _image_size_maps(fine: np.ndarray, coarse: np.ndarray, gesture: np.ndarray,
+                     score: np.ndarray, shapes: list[tuple[int, int]]
+                     ) -> list[dict[str, np.ndarray]]:
+    return [{"fine": np.clip(upsample(fine[i], hw), 0, 1),
+             "coarse": np.clip(upsample(coarse[i], hw), 0, 1),
+             "gesture_scores": gesture[i], "task_score": score[i]}
+            for i, hw in enumerate(shapes)]
+
+
 def images_maps(backbone: ViT, heads: GAAFDexHeads, rgbs: list[np.ndarray], task: str, *,
                 image_size: int, device: str = "cpu", autocast: bool = True, batch: int = 8
                 ) -> list[dict[str, np.ndarray]]:
     """:func:`image_maps` of several images (an object's candidates), batched."""
     check_task(task)
-    out: list[dict[str, np.ndarray]] = []
-    for s in range(0, len(rgbs), batch):
-        chunk = rgbs[s:s + batch]
-        keys, _ = backbone_outputs(backbone, [view_image(r, image_size, 0) for r in chunk],
-                                   device, autocast=autocast)
-        fine, coarse, gesture, score = heads_maps(
-            heads, keys, torch.full((len(chunk),), TASKS.index(task)), device)
-        for i, rgb in enumerate(chunk):
-            h, w = rgb.shape[:2]
-            out.append({"fine": np.clip(upsample(fine[i], (h, w)), 0, 1),
-                        "coarse": np.clip(upsample(coarse[i], (h, w)), 0, 1),
-                        "gesture_scores": gesture[i], "task_score": score[i]})
-    return out
+    keys = images_keys(backbone, rgbs, image_size=image_size, device=device,
+                       autocast=autocast, batch=batch)
+    return keys_maps(heads, keys, task, [r.shape[:2] for r in rgbs], device)

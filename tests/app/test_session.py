@@ -356,3 +356,45 @@ def test_no_model_raises_a_clear_error_but_the_capture_opens(scenes, tmp_path):
     with pytest.raises(InputError, match="no such file"):
         s.open_scene(0, "press")
     assert s.capture is not None and s.state is None
+
+
+def test_precomputed_proposals_are_read_and_the_model_proposes_the_rest(scenes, tmp_path,
+                                                                         fake_predictor):
+    from gaafdex_app.predictions import AUTO, default_tool
+    from gaafdex_core.batch import item_paths, write_heat16
+    from gaafdex_core.io import write_json
+    from gaafdex_core.objects import find_objects
+
+    cap = load_capture_folder(scenes / "drill_press_hold")
+    batch = tmp_path / "batch"
+    prop, maps = fake_predictor.predict(cap, "press", objects=find_objects(cap), tool="drill")
+    prop.checkpoint = "batch-ckpt sha256:123"
+    js, png = item_paths(batch, cap.capture_id, "press")
+    write_heat16(png, maps["fine"])
+    write_json(js, prop.to_json())
+    fake_predictor.calls.clear()
+    cache = PredictionCache(fake_predictor, precomputed=batch)
+    got, heat = cache.get(cap, "press", AUTO, default_tool(cap, "press"))
+    assert fake_predictor.calls == [] and got.source == f"batch {batch}"
+    assert np.abs(heat - maps["fine"]).max() <= 1e-5 and got.grasp == prop.grasp
+    cache.get(cap, "hold", AUTO, default_tool(cap, "hold"))  # not in the batch: the model
+    assert fake_predictor.calls == [(cap.capture_id, "hold")]
+    s = ReviewSession(scan_scenes(scenes), ReviewStore(tmp_path / "rev"), cache)
+    s.open_scene(0, "press")
+    rec = s.accept()
+    assert rec.proposal_source == f"batch {batch}" and rec.checkpoint == "batch-ckpt sha256:123"
+    s.open_task("hold")
+    rec = s.accept()
+    assert rec.proposal_source == "model" and rec.checkpoint == fake_predictor.version
+
+
+def test_the_proposal_cache_is_bounded_by_its_bytes(scenes, fake_predictor):
+    from gaafdex_app.predictions import WHOLE
+
+    cap = load_capture_folder(scenes / "drill_press_hold")
+    per = cap.height * cap.width * 4
+    cache = PredictionCache(fake_predictor, capacity=1000, max_bytes=5 * per)
+    for task in ("hold", "press", "click", "clamp", "grip", "open"):
+        for tool in (None, "drill"):
+            cache.get(cap, task, WHOLE, tool)
+    assert len(cache) == 5 and cache.cached_bytes == 5 * per

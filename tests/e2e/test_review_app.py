@@ -141,6 +141,29 @@ def choose(page, label, option):
     page.get_by_role("option", name=option, exact=True).click()
 
 
+def object_point(view, obj) -> np.ndarray:
+    """A displayed cloud point of an object candidate, near the middle of its pixels
+    (world frame)."""
+    px = view.cloud.pixels
+    inside = obj.mask[px[:, 1], px[:, 0]]
+    pts = view.cloud.points[inside]
+    return pts[np.argmin(np.linalg.norm(pts - np.median(pts, axis=0), axis=1))]
+
+
+def on_screen(page, view, p_world) -> tuple[float, float]:
+    """Where a world point is drawn on the page: the tab's camera (viser's: OpenCV axes,
+    vertical field of view) projected onto the canvas."""
+    import viser.transforms as vtf
+
+    cam = view.client.camera
+    R = vtf.SO3(np.asarray(cam.wxyz)).as_matrix()
+    p = R.T @ (np.asarray(p_world, np.float64) - np.asarray(cam.position))
+    box = page.locator("canvas").first.bounding_box()
+    f = box["height"] / 2 / np.tan(cam.fov / 2)
+    return (box["x"] + box["width"] / 2 + f * p[0] / p[2],
+            box["y"] + box["height"] / 2 + f * p[1] / p[2])
+
+
 def scene_id(page_or_label) -> str:
     """The capture id of the open scene (or of a Scene label)."""
     label = page_or_label if isinstance(page_or_label, str) else value(page_or_label, "Scene")
@@ -292,11 +315,11 @@ def test_an_object_chosen_by_dropdown_and_by_click_moves_the_grasp(browser, cont
     wait_until(lambda: saved(review, scene, task)["tool"] is None, what="the tool unknown")
     choose(page, "Tool", "drill")
     wait_until(lambda: saved(review, scene, task)["tool"] == "drill", what="the drill again")
-    # a click on the cloud in "click selects" mode: the camera still looks at the first
-    # proposal's contact, on candidate 0
+    # a click on the cloud in "click selects" mode, on candidate 0 where the view shows it
     page.get_by_text("Click selects object", exact=True).click()
-    box = page.locator("canvas").first.bounding_box()
-    page.mouse.click(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+    view = next(iter(review.views.values()))
+    u, v = on_screen(page, view, object_point(view, objects[0]))
+    page.mouse.click(u, v)
     rec = wait_until(lambda: (r := saved(review, scene, task))["object"]["id"] == 0 and r,
                      what="the clicked object chosen")
     u, v = rec["grasp"]["contact_pixel"]
@@ -392,7 +415,7 @@ def test_the_execute_panel_grasps_with_the_simulated_hand(browser, contexts, rev
     page.get_by_role("button", name="Connect").click()
     page.get_by_text("no connection within", exact=False).first.wait_for(timeout=10_000)
     assert time.monotonic() - t < 2.0 + 1.0  # the message, and the browser's round trip
-    assert not page.get_by_role("button", name="Grasp").is_enabled()
+    assert not page.get_by_role("button", name="Grasp", exact=True).is_enabled()
     # the simulated hand: every finger meets the object 60 units before the gesture
     with SimServer(SimulatedHand(SimConfig(contact=dict.fromkeys(
             ("little", "ring", "middle", "index", "thumb_bend"), 980))), port=0) as sim:
@@ -402,9 +425,9 @@ def test_the_execute_panel_grasps_with_the_simulated_hand(browser, contexts, rev
         force = plot_canvas(page, "Force (g)")
         force.scroll_into_view_if_needed()
         before = force.screenshot()
-        wait_until(lambda: page.get_by_role("button", name="Grasp").is_enabled(),
+        wait_until(lambda: page.get_by_role("button", name="Grasp", exact=True).is_enabled(),
                    what="Grasp enabled")
-        page.get_by_role("button", name="Grasp").click()
+        page.get_by_role("button", name="Grasp", exact=True).click()
         rec = wait_until(lambda: (r := saved(review, scene, task)) and r.get("execution")
                          and r, timeout=60, what="the outcome in the record")
         assert rec["execution"]["result"] == "stable", rec["execution"]["message"]
@@ -423,3 +446,44 @@ def test_the_execute_panel_grasps_with_the_simulated_hand(browser, contexts, rev
     wait_until(lambda: saved(review, scene, task)["status"] == "accepted", what="accepted")
     rec = saved(review, scene, task)
     assert rec["execution"]["success"] is True and rec["arm"]["ur_pose"]
+
+
+def test_a_real_capture_is_framed_with_the_hand_in_sight(browser, contexts, sample_scene_copies,
+                                                         tmp_path, fake_predictor):
+    scenes = sample_scene_copies(("real_blue_mug",))
+    app = start_app(scenes, tmp_path / "rev", fake_predictor)
+    try:
+        page = open_page(contexts, browser, app)
+        img = wait_for_drawing(page, what="the real capture's cloud")
+        view = next(iter(app.views.values()))
+        # the cloud covers most of the canvas, in many colours (not one flat quad)
+        colours = img.reshape(-1, 3) // 8
+        values, counts = np.unique(colours, axis=0, return_counts=True)
+        assert counts.max() / counts.sum() < 0.5  # no single colour (the background) dominates
+        assert len(values) > 300
+        # the hand is on screen: its pixels disappear when it is hidden
+        view.hand_view.urdf.show_visual = False
+        hidden = wait_for_drawing(page, img, what="the view without the hand")
+        changed = np.abs(hidden - img).sum(axis=2) > 60
+        assert changed.mean() > 0.002, "the hand covers no pixels"
+        ys, xs = np.nonzero(changed)
+        h, w = changed.shape  # the hand's pixels are well inside the canvas, not at an edge
+        assert 0.05 * w < xs.mean() < 0.95 * w and 0.05 * h < ys.mean() < 0.95 * h
+        view.hand_view.urdf.show_visual = True
+        shown = wait_for_drawing(page, hidden, what="the hand again")
+        # the contact is drawn inside the canvas
+        box = page.locator("canvas").first.bounding_box()
+        u, v = on_screen(page, view, view.session.contact_world())
+        assert box["x"] < u < box["x"] + box["width"] and box["y"] < v < box["y"] + box["height"]
+        # "Frame grasp" then "Camera view": the view moves each time
+        eye = np.asarray(view.client.camera.position)
+        page.get_by_role("button", name="Frame grasp").click()
+        wait_until(lambda: np.linalg.norm(np.asarray(view.client.camera.position) - eye) > 1e-3,
+                   what="the grasp framed")
+        framed = wait_for_drawing(page, shown, what="the framed grasp")
+        page.get_by_role("button", name="Camera view").click()
+        wait_until(lambda: np.linalg.norm(np.asarray(view.client.camera.position) - eye) < 1e-3,
+                   what="the view through the camera again")
+        wait_for_drawing(page, framed, what="the view through the camera")
+    finally:
+        app.stop()

@@ -38,7 +38,7 @@ def test_conversion_matches_the_onnx_graph_on_real_images(shared, vits14):
     x = normalise(torch.from_numpy(np.ascontiguousarray(imgs)))
     ref = onnx_backbone_tokens(x.numpy())[:, 1:]
     with torch.no_grad():
-        ours = vits14(x)["tokens"][:, 1:].numpy()
+        ours = vits14(x, tokens=True)["tokens"][:, 1:].numpy()
     cos = (ref * ours).sum(-1) / np.linalg.norm(ref, axis=-1) / np.linalg.norm(ours, axis=-1)
     assert cos.min() >= 0.999
 
@@ -51,6 +51,9 @@ def test_outputs_at_any_multiple_of_the_patch(vits14):
     assert out["cls_attention"].shape == (2, 6, 32, 24)
     att = out["cls_attention"].sum(dim=(2, 3))
     assert torch.all(att < 1.0) and torch.all(att > 0.5)  # CLS attends mostly to patches
+    full = vits14(x, tokens=True)  # the lean last block computes the same keys and CLS row
+    torch.testing.assert_close(out["keys"], full["keys"], atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(out["cls_attention"], full["cls_attention"], atol=1e-6, rtol=1e-5)
     with pytest.raises(AssertionError, match="multiples of 14"):
         vits14(torch.randn(1, 3, 100, 100))
 
