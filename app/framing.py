@@ -50,7 +50,8 @@ def scene_sizes(capture: RGBDCapture, displayed: int) -> SceneSizes:
     d = float(np.median(valid)) if valid.size else 1.0
     stride = max(1.0, float(np.sqrt(valid.size / max(displayed, 1))))
     footprint = d / capture.intrinsics.fx
-    return SceneSizes(d, 1.5 * footprint * stride, 0.008 * d, 0.012 * d, 0.008 * d, 0.2 * d)
+    gizmo = float(np.clip(0.2 * d, 0.05, 0.12))  # about the hand's half length, at most
+    return SceneSizes(d, 1.5 * footprint * stride, 0.008 * d, 0.012 * d, 0.008 * d, gizmo)
 
 
 def fov_y(capture: RGBDCapture) -> float:
