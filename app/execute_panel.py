@@ -12,7 +12,6 @@ the tab's lock, so Stop is heard while a grasp runs.
 from __future__ import annotations
 
 import threading
-import time
 import traceback
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
@@ -22,13 +21,7 @@ import viser
 
 from gaafdex_core.errors import InputError
 from gaafdex_core.hand import CONTROLLER_CHANNELS, to_controller
-from gaafdex_core.robot.fafm import (
-    ExecuteConfig,
-    GraspOutcome,
-    fafm_grasp,
-    planned_writes,
-    preshape_units,
-)
+from gaafdex_core.robot.fafm import ExecuteConfig, GraspOutcome, StoppedError, fafm_grasp, preshape
 from gaafdex_core.robot.inspire import BENDING, HandError, HandState, InspireClient
 
 if TYPE_CHECKING:
@@ -169,22 +162,16 @@ class ExecutePanel:
 
     def _do_preshape(self) -> None:
         units, finger = self._units()
-        cfg = self.config
         assert self.client is not None
         with self._hand_lock:
-            plan = planned_writes(units, finger, cfg)
-            self.client.read_state()  # a faulted hand is never driven
-            self.client.set_speeds(plan[0][1])
-            self.client.set_forces(plan[1][1])
-            self.client.set_angles(preshape_units(units, finger, cfg.preshape_margin))
-            end = time.monotonic() + cfg.preshape_timeout_s
-            while time.monotonic() < end and not self._stop.is_set():
-                self._on_sample(self.client.read_state())
-                time.sleep(1.0 / cfg.sample_hz)
-            if self._stop.is_set():
-                self.client.open()
+            try:
+                preshape(self.client, units, finger, self.config, on_sample=self._on_sample,
+                         stop=self._stop)
+                said = "Pre-shaped."
+            except StoppedError:
+                said = "Stopped; the hand was opened."
         self._plot()
-        self._say("Pre-shaped." if not self._stop.is_set() else "Stopped; the hand was opened.")
+        self._say(said)
         self._enable()
 
     def _do_grasp(self) -> None:

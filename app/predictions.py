@@ -19,7 +19,7 @@ from gaafdex_core.capture import RGBDCapture
 from gaafdex_core.errors import InputError
 from gaafdex_core.grasp import GraspProposal
 from gaafdex_core.hand import InspireHand
-from gaafdex_core.objects import SceneObjects, Target, find_objects
+from gaafdex_core.objects import SceneObjects, Target, objects_or_none
 from gaafdex_core.taxonomy import gesture_for
 
 DEFAULT_CACHED_PROPOSALS = 64
@@ -109,10 +109,7 @@ class PredictionCache:
             if hit is not None:
                 self._objects.move_to_end(capture.capture_id)
                 return hit
-            try:
-                found = find_objects(capture)
-            except InputError:
-                found = SceneObjects(None, [])
+            found = objects_or_none(capture)
             self._objects[capture.capture_id] = found
             while len(self._objects) > CACHED_OBJECT_SETS:
                 self._objects.popitem(last=False)

@@ -31,7 +31,7 @@ from gaafdex_core.capture import RGBDCapture, import_capture, is_capture_folder
 from gaafdex_core.errors import InputError
 from gaafdex_core.grasp import GraspProposal
 from gaafdex_core.io import atomic_write_bytes, encode_image, read_heatmap, write_json
-from gaafdex_core.objects import SceneObjects, Target, find_objects
+from gaafdex_core.objects import SceneObjects, Target, objects_or_none
 from gaafdex_core.taxonomy import check_task, gesture_for
 
 if TYPE_CHECKING:
@@ -115,13 +115,6 @@ class BatchSummary:
                 "backbone_images": self.backbone_images}
 
 
-def _objects(capture: RGBDCapture) -> SceneObjects:
-    try:
-        return find_objects(capture)
-    except InputError:
-        return SceneObjects(None, [])
-
-
 def predict_folder(predictor: Predictor, captures: Sequence[Path], tasks: Sequence[str],
                    out: Path, *, batch_size: int = 4, workers: int = 1,
                    shard: tuple[int, int] = (0, 1), progress: bool = True) -> BatchSummary:
@@ -154,7 +147,7 @@ def predict_folder(predictor: Predictor, captures: Sequence[Path], tasks: Sequen
                 if bar is not None:
                     bar.update(len(tasks) - len(todo))
                 if todo:
-                    chunk.append((cap, _objects(cap), todo))
+                    chunk.append((cap, objects_or_none(cap), todo))
             # one backbone batch for every image the chunk's items will look at
             images = [im for cap, objs, _ in chunk for im in predictor.target_images(
                 cap, [Target.of(o) for o in objs.objects] or [Target()])]

@@ -366,6 +366,15 @@ def _close_mask(mask: np.ndarray, capture: RGBDCapture) -> np.ndarray:
     return filled | (enclosed & holes)
 
 
+def objects_or_none(capture: RGBDCapture) -> SceneObjects:
+    """:func:`find_objects`, or no candidates where the capture has no valid depth (the
+    whole image is then worked on)."""
+    try:
+        return find_objects(capture)
+    except InputError:
+        return SceneObjects(None, [])
+
+
 def find_objects(capture: RGBDCapture, params: ObjectParams = ObjectParams()) -> SceneObjects:
     """The support plane and the object candidates of a capture (module docstring)."""
     flat, pts = _pixel_points(capture)

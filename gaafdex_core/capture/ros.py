@@ -7,6 +7,7 @@ Every error names the bag, the topic and the field (``source`` is ``BAG:TOPIC``)
 
 from __future__ import annotations
 
+import bisect
 import struct
 from collections import defaultdict
 from typing import Any
@@ -150,13 +151,13 @@ class TFBuffer:
             T = transform_matrix(ts.transform)
             if static:
                 self.static[key] = T
-            else:
-                self.dynamic[key].append((stamp_ns(ts.header), T))
+            else:  # kept in time order
+                bisect.insort(self.dynamic[key], (stamp_ns(ts.header), T), key=lambda s: s[0])
 
     def _edge(self, key: tuple[str, str], t_ns: int, max_gap_ns: int) -> np.ndarray | None:
         if key in self.static:
             return self.static[key]
-        samples = sorted(self.dynamic.get(key, []), key=lambda s: s[0])
+        samples = self.dynamic.get(key, [])
         if not samples:
             return None
         times = np.array([s[0] for s in samples])

@@ -207,21 +207,8 @@ def fafm_grasp(client: InspireClient, gesture: Mapping[str, int], functional_fin
                             samples / max(time.monotonic() - t_start, 1e-9), message)
 
     try:
-        client.read_state()  # a faulted hand is never driven
-        for name, values in plan[:2]:
-            (client.set_speeds if name == "SPEED_SET" else client.set_forces)(values)
-        pre = plan[2][1]
-        client.set_angles(pre)
-        contact: dict[str, int | None] = dict.fromkeys(BENDING)
         t0 = time.monotonic()
-        while time.monotonic() - t0 < cfg.preshape_timeout_s:
-            s = sample()
-            for ch in BENDING:  # a finger may meet the object while pre-shaping
-                if contact[ch] is None and s.force[ch] >= cfg.contact_force_g:
-                    contact[ch] = s.angle[ch]
-            if all(abs(s.angle[ch] - pre[ch]) <= 8 or s.status[ch] == 3 for ch in CHANNELS):
-                break
-            time.sleep(period)
+        s, contact = _preshape(client, plan, cfg, sample)
         preshape_s = time.monotonic() - t0
         target = plan[3][1]
         cmd = {ch: float(s.angle[ch]) for ch in BENDING}
@@ -282,6 +269,52 @@ def fafm_grasp(client: InspireClient, gesture: Mapping[str, int], functional_fin
         _safe_open(client)
         return outcome("error", str(err))
     except KeyboardInterrupt:
+        _safe_open(client)
+        raise
+
+
+def _preshape(client: InspireClient, plan: list[tuple[str, dict[str, int]]],
+              cfg: ExecuteConfig, sample: Callable[[], HandState]
+              ) -> tuple[HandState, dict[str, int | None]]:
+    """Steps 1–3: a faulted hand refused, speeds and forces written, the pre-shape reached
+    (or its timeout); returns the last state and where fingers met the object meanwhile."""
+    client.read_state()  # a faulted hand is never driven
+    for name, values in plan[:2]:
+        (client.set_speeds if name == "SPEED_SET" else client.set_forces)(values)
+    pre = plan[2][1]
+    client.set_angles(pre)
+    contact: dict[str, int | None] = dict.fromkeys(BENDING)
+    end = time.monotonic() + cfg.preshape_timeout_s
+    while True:
+        s = sample()
+        for ch in BENDING:  # a finger may meet the object while pre-shaping
+            if contact[ch] is None and s.force[ch] >= cfg.contact_force_g:
+                contact[ch] = s.angle[ch]
+        if time.monotonic() >= end or all(
+                abs(s.angle[ch] - pre[ch]) <= 8 or s.status[ch] == 3 for ch in CHANNELS):
+            return s, contact
+        time.sleep(1.0 / cfg.sample_hz)
+
+
+def preshape(client: InspireClient, gesture: Mapping[str, int], functional_finger: str,
+             cfg: ExecuteConfig, *, on_sample: Callable[[HandState], None] | None = None,
+             stop: threading.Event | None = None) -> HandState:
+    """The pre-shape alone (steps 1–3; the app's Pre-shape button). A stop or an error bit
+    opens the hand and raises (:class:`StoppedError`, :class:`HandFaultError`)."""
+    stop = stop or threading.Event()
+
+    def sample() -> HandState:
+        if stop.is_set():
+            raise StoppedError("stopped by the operator")
+        s = client.read_state()
+        if on_sample is not None:
+            on_sample(s)
+        return s
+
+    try:
+        return _preshape(client, planned_writes(gesture, functional_finger, cfg), cfg,
+                         sample)[0]
+    except (StoppedError, HandFaultError):
         _safe_open(client)
         raise
 
