@@ -20,7 +20,7 @@ import numpy as np
 import viser
 
 from gaafdex_core.errors import InputError
-from gaafdex_core.hand import CONTROLLER_CHANNELS, to_controller
+from gaafdex_core.hand import controller_units
 from gaafdex_core.robot.fafm import ExecuteConfig, GraspOutcome, StoppedError, fafm_grasp, preshape
 from gaafdex_core.robot.inspire import BENDING, HandError, HandState, InspireClient
 
@@ -116,8 +116,7 @@ class ExecutePanel:
         state = self.view.session.state
         if state is None:
             raise InputError(None, "grasp", "an open record", "none")
-        values = to_controller(self.view.app.hand, state.grasp.joints)
-        return (dict(zip([c for c, _ in CONTROLLER_CHANNELS], values, strict=True)),
+        return (controller_units(self.view.app.hand, state.grasp.joints),
                 state.grasp.functional_finger)
 
     def _on_sample(self, s: HandState) -> None:

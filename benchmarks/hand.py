@@ -24,15 +24,14 @@ import time
 
 import numpy as np
 
-from gaafdex_core.hand import CONTROLLER_CHANNELS, default_gestures, load_hand, to_controller
+from gaafdex_core.hand import controller_units, default_gestures, load_hand
 from gaafdex_core.robot.fafm import FINGER_CHANNEL, ExecuteConfig, fafm_grasp
 from gaafdex_core.robot.inspire import BENDING, InspireClient
 from gaafdex_core.robot.sim import SimConfig, SimServer, SimulatedHand
 
 
 def _units(joints: dict[str, float]) -> dict[str, int]:
-    values = to_controller(load_hand(), joints)
-    return dict(zip([c for c, _ in CONTROLLER_CHANNELS], values, strict=True))
+    return controller_units(load_hand(), joints)
 
 
 def latency(url: str, repeats: int) -> list[float]:

@@ -22,12 +22,11 @@ if TYPE_CHECKING:
 def cmd_hand(args: argparse.Namespace) -> int:
     from gaafdex_core.hand import (
         ACTUATED_JOINTS,
-        CONTROLLER_CHANNELS,
+        controller_units,
         from_controller,
         get_gesture,
         load_hand,
         open_hand,
-        to_controller,
     )
 
     hand = load_hand(Path(args.urdf)) if args.urdf else load_hand()
@@ -39,8 +38,7 @@ def cmd_hand(args: argparse.Namespace) -> int:
         joints = dict(open_hand(), **parse_joints(args.joints or []))
     joints = hand.check_actuated(joints, source="--joints")
     tips = {f: T[:3, 3].tolist() for f, T in hand.tip_poses(joints).items()}
-    controller = dict(zip([c for c, _ in CONTROLLER_CHANNELS], to_controller(hand, joints),
-                          strict=True))
+    controller = controller_units(hand, joints)
     if args.json:
         print_json({"urdf": str(hand.urdf_path), "joints": joints,
                      "limits": {n: hand.limits(n) for n in ACTUATED_JOINTS},

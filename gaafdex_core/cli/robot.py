@@ -58,15 +58,8 @@ def _base_world(args: argparse.Namespace, src: GraspFile) -> tuple[np.ndarray, s
     return T_bc @ np.linalg.inv(src.T_world_camera), f"T_base_camera from {args.base_camera}"
 
 
-def _units(grasp: Any) -> dict[str, int]:
-    from gaafdex_core.hand import CONTROLLER_CHANNELS, load_hand, to_controller
-
-    values = to_controller(load_hand(), grasp.joints)
-    return dict(zip([c for c, _ in CONTROLLER_CHANNELS], values, strict=True))
-
-
 def cmd_execute(args: argparse.Namespace) -> int:
-    from gaafdex_core.hand import load_hand
+    from gaafdex_core.hand import controller_units, load_hand
     from gaafdex_core.robot.arm import arm_target
     from gaafdex_core.robot.fafm import fafm_grasp, load_execute_config, planned_writes
     from gaafdex_core.robot.inspire import InspireClient
@@ -78,7 +71,7 @@ def cmd_execute(args: argparse.Namespace) -> int:
     arm = arm_target(load_hand(), g.joints, g.functional_finger, g.T_world_hand,
                      T_base_world=T_bw, T_flange_hand=np.asarray(cfg.flange_to_hand),
                      approach_m=cfg.approach_m).to_json()
-    units = _units(g)
+    units = controller_units(load_hand(), g.joints)
     plan = planned_writes(units, g.functional_finger, cfg)
     report: dict[str, Any] = {"grasp": str(src.path), "kind": src.kind, "base": base,
                               "arm": arm, "gesture_units": units,

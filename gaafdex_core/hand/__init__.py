@@ -1,6 +1,11 @@
 """The Inspire right hand: URDF, joints, gestures, forward kinematics and the wrist solve."""
 
-from gaafdex_core.hand.controller import CONTROLLER_CHANNELS, from_controller, to_controller
+from gaafdex_core.hand.controller import (
+    CONTROLLER_CHANNELS,
+    controller_units,
+    from_controller,
+    to_controller,
+)
 from gaafdex_core.hand.gestures import Gesture, default_gestures, get_gesture, load_gestures
 from gaafdex_core.hand.model import (
     ACTUATED_JOINTS,
@@ -26,6 +31,7 @@ __all__ = [
     "TIP_LINKS",
     "Gesture",
     "InspireHand",
+    "controller_units",
     "default_gestures",
     "from_controller",
     "get_gesture",

@@ -35,6 +35,12 @@ def to_controller(hand: InspireHand, joints: Mapping[str, float]) -> list[int]:
     return out
 
 
+def controller_units(hand: InspireHand, joints: Mapping[str, float]) -> dict[str, int]:
+    """:func:`to_controller` by channel name (little, ring, …, thumb_rotation)."""
+    return dict(zip([c for c, _ in CONTROLLER_CHANNELS], to_controller(hand, joints),
+                    strict=True))
+
+
 def from_controller(hand: InspireHand, values: Sequence[int | float]) -> dict[str, float]:
     """Joint angles (radians, by name) from the 6 controller values."""
     if len(values) != len(CONTROLLER_CHANNELS):

@@ -181,30 +181,20 @@ def fafm_grasp(client: InspireClient, gesture: Mapping[str, int], functional_fin
                stop: threading.Event | None = None) -> GraspOutcome:
     """Pre-shape and close ``gesture`` (controller units by channel) on the hand, with force
     feedback; the hand is opened on any error, timeout or stop (the outcome says which)."""
-    stop = stop or threading.Event()
     plan = planned_writes(gesture, functional_finger, cfg)
     period = 1.0 / cfg.sample_hz
     t_start = time.monotonic()
-    samples = 0
     fingers: dict[str, FingerOutcome] = {}
     preshape_s = close_s = 0.0
-
-    def sample() -> HandState:
-        nonlocal samples
-        if stop.is_set():
-            raise StoppedError("stopped by the operator")
-        s = client.read_state()
-        samples += 1
-        if on_sample is not None:
-            on_sample(s)
-        return s
+    sample = _Sampler(client, stop or threading.Event(), on_sample)
 
     def outcome(result: str, message: str = "") -> GraspOutcome:
         stable = [f.time_s for f in fingers.values()]
         done = result == "stable"
         return GraspOutcome(str(client.url), result, fingers, preshape_s, close_s,
-                            preshape_s + max(stable, default=0.0) if done else None, samples,
-                            samples / max(time.monotonic() - t_start, 1e-9), message)
+                            preshape_s + max(stable, default=0.0) if done else None,
+                            sample.count,
+                            sample.count / max(time.monotonic() - t_start, 1e-9), message)
 
     try:
         t0 = time.monotonic()
@@ -273,6 +263,23 @@ def fafm_grasp(client: InspireClient, gesture: Mapping[str, int], functional_fin
         raise
 
 
+class _Sampler:
+    """One reading of the hand per call (counted), after checking for a stop."""
+
+    def __init__(self, client: InspireClient, stop: threading.Event,
+                 on_sample: Callable[[HandState], None] | None) -> None:
+        self.client, self.stop, self.on_sample, self.count = client, stop, on_sample, 0
+
+    def __call__(self) -> HandState:
+        if self.stop.is_set():
+            raise StoppedError("stopped by the operator")
+        s = self.client.read_state()
+        self.count += 1
+        if self.on_sample is not None:
+            self.on_sample(s)
+        return s
+
+
 def _preshape(client: InspireClient, plan: list[tuple[str, dict[str, int]]],
               cfg: ExecuteConfig, sample: Callable[[], HandState]
               ) -> tuple[HandState, dict[str, int | None]]:
@@ -301,16 +308,7 @@ def preshape(client: InspireClient, gesture: Mapping[str, int], functional_finge
              stop: threading.Event | None = None) -> HandState:
     """The pre-shape alone (steps 1–3; the app's Pre-shape button). A stop or an error bit
     opens the hand and raises (:class:`StoppedError`, :class:`HandFaultError`)."""
-    stop = stop or threading.Event()
-
-    def sample() -> HandState:
-        if stop.is_set():
-            raise StoppedError("stopped by the operator")
-        s = client.read_state()
-        if on_sample is not None:
-            on_sample(s)
-        return s
-
+    sample = _Sampler(client, stop or threading.Event(), on_sample)
     try:
         return _preshape(client, planned_writes(gesture, functional_finger, cfg), cfg,
                          sample)[0]

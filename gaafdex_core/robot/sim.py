@@ -266,11 +266,9 @@ class SimServer:
 # -- where the fingers meet the measured surface ----------------------------------------
 def _finger_links(hand: InspireHand) -> dict[str, list[str]]:
     """The links each bending channel moves (thumb rotation moves none on its own)."""
-    from gaafdex_core.robot.inspire import CHANNEL_FINGER
-
     links = {v.link for v in hand.visuals()}
     return {ch: sorted(lk for lk in links if lk.startswith(f"R_{finger}_"))
-            for ch, finger in CHANNEL_FINGER.items()}
+            for ch, finger in reg.CHANNEL_FINGER.items()}
 
 
 def contact_angles(hand: InspireHand, joints: Mapping[str, float], T_camera_hand: np.ndarray,

@@ -18,7 +18,7 @@ from gaafdex_core.cli import main
 from gaafdex_core.errors import InputError
 from gaafdex_core.geometry import point_cloud
 from gaafdex_core.grasp import GraspProposal, propose_grasp
-from gaafdex_core.hand import CONTROLLER_CHANNELS, get_gesture, load_hand, to_controller
+from gaafdex_core.hand import controller_units, get_gesture, load_hand
 from gaafdex_core.robot.arm import DEFAULT_T_FLANGE_HAND, arm_target, ur_pose, ur_pose_matrix
 from gaafdex_core.robot.fafm import ExecuteConfig, fafm_grasp, load_execute_config
 from gaafdex_core.robot.inspire import (
@@ -33,8 +33,7 @@ from gaafdex_core.robot.sim import SimConfig, SimServer, SimulatedHand, contact_
 
 
 def gesture_units(gid: int) -> dict[str, int]:
-    values = to_controller(load_hand(), get_gesture(gid).joints)
-    return dict(zip([c for c, _ in CONTROLLER_CHANNELS], values, strict=True))
+    return controller_units(load_hand(), get_gesture(gid).joints)
 
 
 @pytest.fixture
@@ -208,8 +207,7 @@ def test_a_proposal_carries_its_arm_target_and_sim_contacts(tmp_path):
     contact = contact_angles(load_hand(), prop.grasp.joints, T_camera_hand,
                              point_cloud(capture, stride=2).points)
     func = {"index": "index"}[prop.grasp.functional_finger]
-    units = dict(zip([c for c, _ in CONTROLLER_CHANNELS],
-                     to_controller(load_hand(), prop.grasp.joints), strict=True))
+    units = controller_units(load_hand(), prop.grasp.joints)
     # the functional tip was put on the surface: its finger touches by the gesture's angle
     assert contact[func] is not None and contact[func] >= units[func] - 10
 
