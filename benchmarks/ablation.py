@@ -39,17 +39,21 @@ KS = (2, 3, 5)
 
 
 FULL, PROJECTED = "full (the paper's defaults)", "L_cos in the projected space"
+ADAMW = "AdamW, lr 5e-4, weight decay 1e-4 (ours)"
 
 
 def runs(scale: float) -> dict[str, dict[str, Any]]:
     """Each run's changes to the paper's defaults (r scaled from 448 to the input)."""
     ours = {k: v for k, v in OUR_RECIPE.items() if k not in ("image_size", "resize")}  # r: at 224
     study = {"proto_space": "projected"}
+    adamw = {k: OUR_RECIPE[k] for k in ("optimizer", "lr", "weight_decay")}
     out: dict[str, dict[str, Any]] = {
         FULL: {},
         "w/o PartSelect (CAM prototype)": {"part_select": "cam"},
         "w/o concentration loss": {"lam": 0.0},
         PROJECTED: study,
+        ADAMW: adamw,
+        f"{PROJECTED} + AdamW": {**study, **adamw},
         "ours (every departure)": ours,
     }
     for r in R_AT_448:

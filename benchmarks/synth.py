@@ -11,6 +11,7 @@ issue 12, ≥ 3 images/s per core.
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import tempfile
 import time
@@ -40,6 +41,11 @@ def main() -> None:
     parser.add_argument("--samples", type=int, default=34, help="renders per kind")
     parser.add_argument("--dataset", type=int, default=0, metavar="N",
                         help="also time a full dataset with N images per pair")
+    parser.add_argument("--clutter", type=int, nargs=2, default=(0, 0), metavar=("LO", "HI"),
+                        help="the dataset's clutter (as gaafdex synth dataset)")
+    parser.add_argument("--look", default="plain", help="the dataset's look: plain | real")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="the dataset's processes (default: as gaafdex synth dataset)")
     args = parser.parse_args()
     hand = load_hand()
     render_exo("drill", "press", np.random.default_rng(0), hand)  # warm caches and imports
@@ -53,6 +59,8 @@ def main() -> None:
          rate(lambda t, o, r: render_ego(o, r, clutter=(2, 6)), args.samples)),
         ("egocentric, test, clutter 2–6",
          rate(lambda t, o, r: render_ego(o, r, task=t, clutter=(2, 6)), args.samples)),
+        ("egocentric, train, clutter 2–6, real look",
+         rate(lambda t, o, r: render_ego(o, r, clutter=(2, 6), look="real"), args.samples)),
         ("egocentric, test, clutter 2–6, real look",
          rate(lambda t, o, r: render_ego(o, r, task=t, clutter=(2, 6), look="real"),
               args.samples)),
@@ -69,10 +77,14 @@ def main() -> None:
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
             manifest = generate_dataset(Path(tmp), per_pair=args.dataset, seed=0,
-                                        progress=False)
+                                        progress=False, clutter=tuple(args.clutter),
+                                        look=args.look, workers=args.workers)
             wall = time.perf_counter() - t0
-        print(f"\nfull dataset: {manifest['images']} images ({manifest['counts']}) in "
-              f"{wall:.0f} s = {manifest['images'] / wall:.2f} images/s")
+        workers = args.workers or min(2, os.cpu_count() or 1)
+        rate_all = manifest["images"] / wall
+        print(f"\nfull dataset (clutter {args.clutter[0]}–{args.clutter[1]}, look {args.look}, "
+              f"{workers} process(es)): {manifest['images']} images ({manifest['counts']}) in "
+              f"{wall:.0f} s = {rate_all:.2f} images/s = {rate_all / workers:.2f} per process")
 
 
 if __name__ == "__main__":

@@ -29,12 +29,15 @@ class Texture:
     def pattern(self, p_frame: np.ndarray) -> np.ndarray:
         """Pattern values in [0, 1] at N×3 points given in the mesh's frame (a photograph:
         tiled over the frame's x–y plane, ``scale`` metres a pixel, darker is more)."""
-        p = transform_points(self.T_part_frame, p_frame) / self.scale
         if self.kind == "photo" and self.photo is not None:
+            # only x + z and y of the part-frame point are needed: two rows of the transform
+            T = self.T_part_frame
+            A = np.stack([T[0, :3] + T[2, :3], T[1, :3]]) / self.scale
+            b = np.array([T[0, 3] + T[2, 3], T[1, 3]]) / self.scale
+            xy = np.floor(p_frame @ A.T + b).astype(np.int64)
             h, w = self.photo.shape
-            x = np.floor(p[:, 0] + p[:, 2]).astype(np.int64) % w
-            y = np.floor(p[:, 1]).astype(np.int64) % h
-            return 1.0 - self.photo[y, x]
+            return 1.0 - self.photo[xy[:, 1] % h, xy[:, 0] % w]
+        p = transform_points(self.T_part_frame, p_frame) / self.scale
         if self.kind == "stripes":
             return 0.5 + 0.5 * np.sin(2 * np.pi * p[:, 0])
         if self.kind == "checker":

@@ -17,6 +17,7 @@ import numpy as np
 
 from gaafdex_core.capture import CameraIntrinsics, RGBDCapture
 from gaafdex_core.errors import InputError
+from gaafdex_core.geometry import project_points
 from gaafdex_core.hand.model import InspireHand
 from gaafdex_core.hand.surface import hand_parts
 from gaafdex_core.meshes import MeshPart
@@ -89,20 +90,31 @@ def look_at(eye: Sequence[float] | np.ndarray, target: Sequence[float] | np.ndar
     return T
 
 
-@lru_cache(maxsize=8)
-def _unit_rays_camera(intrinsics: CameraIntrinsics) -> np.ndarray:
-    u, v = np.meshgrid(np.arange(intrinsics.width, dtype=np.float64),
-                       np.arange(intrinsics.height, dtype=np.float64))
+def _unit_rays(intrinsics: CameraIntrinsics, window: tuple[int, int, int, int] | None = None
+               ) -> np.ndarray:
+    """h×w×3 unit ray directions in the camera frame through the pixel centres of
+    ``window`` (u0, v0, u1, v1, end exclusive; default the whole image)."""
+    u0, v0, u1, v1 = window or (0, 0, intrinsics.width, intrinsics.height)
+    u, v = np.meshgrid(np.arange(u0, u1, dtype=np.float64), np.arange(v0, v1, dtype=np.float64))
     d = np.stack([(u - intrinsics.cx) / intrinsics.fx, (v - intrinsics.cy) / intrinsics.fy,
                   np.ones_like(u)], axis=-1)
     d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    return d
+
+
+@lru_cache(maxsize=8)
+def _unit_rays_camera(intrinsics: CameraIntrinsics) -> np.ndarray:
+    """:func:`_unit_rays` of the whole image (read-only, cached per intrinsics)."""
+    d = _unit_rays(intrinsics)
     d.flags.writeable = False
     return d
 
 
-def camera_rays(intrinsics: CameraIntrinsics, T_world_camera: np.ndarray) -> np.ndarray:
-    """H×W×6 float32 rays (origin, unit direction) in the world frame, one per pixel centre."""
-    d = _unit_rays_camera(intrinsics)
+def camera_rays(intrinsics: CameraIntrinsics, T_world_camera: np.ndarray,
+                window: tuple[int, int, int, int] | None = None) -> np.ndarray:
+    """H×W×6 float32 rays (origin, unit direction) in the world frame, one per pixel centre
+    (of ``window`` only, when given)."""
+    d = _unit_rays_camera(intrinsics) if window is None else _unit_rays(intrinsics, window)
     d_world = d @ T_world_camera[:3, :3].T
     origin = np.broadcast_to(T_world_camera[:3, 3], d_world.shape)
     return np.concatenate([origin, d_world], axis=-1).astype(np.float32)
@@ -113,6 +125,58 @@ def _tensor(array: np.ndarray, dtype: type) -> Any:
     import open3d as o3d
 
     return o3d.core.Tensor(np.ascontiguousarray(array, dtype))  # type: ignore[call-overload]
+
+
+def _cast(parts: Sequence[MeshPart], intrinsics: CameraIntrinsics, T_world_camera: np.ndarray,
+          window: tuple[int, int, int, int] | None = None
+          ) -> tuple[np.ndarray, dict[str, Any]]:
+    """The camera's rays (:func:`camera_rays`) and Open3D's first hits of them on ``parts``."""
+    import open3d as o3d
+
+    scene = o3d.t.geometry.RaycastingScene()
+    for p in parts:
+        scene.add_triangles(_tensor(p.vertices, np.float32), _tensor(p.triangles, np.uint32))
+    rays = camera_rays(intrinsics, T_world_camera, window)
+    return rays, scene.cast_rays(_tensor(rays, np.float32))
+
+
+def _footprint_window(parts: Sequence[MeshPart], intrinsics: CameraIntrinsics,
+                      T_world_camera: np.ndarray) -> tuple[int, int, int, int] | None:
+    """The pixels the parts' vertices project to, grown by 2 px and clipped to the image
+    (None: the whole image, when a vertex is not in front of the camera)."""
+    v = np.concatenate([p.vertices for p in parts])
+    T_cw = np.linalg.inv(T_world_camera)
+    pc = v @ T_cw[:3, :3].T + T_cw[:3, 3]
+    if len(pc) == 0 or pc[:, 2].min() <= 1e-6:
+        return None
+    uv = project_points(pc, intrinsics)
+    u0, v0 = np.floor(uv.min(0)).astype(int) - 2
+    u1, v1 = np.ceil(uv.max(0)).astype(int) + 3
+    u0, v0 = max(int(u0), 0), max(int(v0), 0)
+    u1, v1 = min(int(u1), intrinsics.width), min(int(v1), intrinsics.height)
+    return (u0, v0, max(u1, u0), max(v1, v0))
+
+
+def render_hits(parts: Sequence[MeshPart], intrinsics: CameraIntrinsics,
+                T_world_camera: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """What :func:`render` returns as ``part`` and ``points_world``, without shading, and
+    casting only the rays through the parts' projected footprint: for masks, at a fraction
+    of a render's cost."""
+    H, W = intrinsics.height, intrinsics.width
+    window = _footprint_window(parts, intrinsics, T_world_camera) or (0, 0, W, H)
+    u0, v0, u1, v1 = window
+    part = np.full((H, W), -1, dtype=np.int32)
+    points = np.full((H, W, 3), np.nan, dtype=np.float32)
+    if u1 <= u0 or v1 <= v0:
+        return part, points
+    rays, hits = _cast(parts, intrinsics, T_world_camera, window)
+    t_hit = hits["t_hit"].numpy()
+    hit = np.isfinite(t_hit)
+    part[v0:v1, u0:u1] = np.where(hit, hits["geometry_ids"].numpy().astype(np.int64), -1)
+    with np.errstate(invalid="ignore"):
+        points[v0:v1, u0:u1] = np.where(
+            hit[..., None], rays[..., :3] + rays[..., 3:] * t_hit[..., None], np.nan)
+    return part, points
 
 
 def render(parts: Sequence[MeshPart], intrinsics: CameraIntrinsics, T_world_camera: np.ndarray,
@@ -129,13 +193,7 @@ def render(parts: Sequence[MeshPart], intrinsics: CameraIntrinsics, T_world_came
     (key) light is blocked where a shadow ray towards it hits the scene (parts named wall or
     floor cast and take none).
     """
-    import open3d as o3d
-
-    scene = o3d.t.geometry.RaycastingScene()
-    for p in parts:
-        scene.add_triangles(_tensor(p.vertices, np.float32), _tensor(p.triangles, np.uint32))
-    rays = camera_rays(intrinsics, T_world_camera)
-    hits = scene.cast_rays(_tensor(rays, np.float32))
+    rays, hits = _cast(parts, intrinsics, T_world_camera)
     t_hit = hits["t_hit"].numpy()
     geom = hits["geometry_ids"].numpy().astype(np.int64)
     hit = np.isfinite(t_hit)
@@ -160,67 +218,80 @@ def render(parts: Sequence[MeshPart], intrinsics: CameraIntrinsics, T_world_came
         lambert = np.abs(normal_world @ light)
         shade = np.clip(ambient + (1.0 - ambient) * lambert, 0.0, 1.0)[..., None]
     else:
-        shade, highlight = _lit(scene, parts, geom, hit, points, normal_world, rays, lights,
+        shade, highlight = _lit(parts, geom, hit, t_hit, normal_world, rays, lights,
                                 ambient, shadows)
     rgb = albedo[np.where(hit, geom, len(parts))] * shade * 255.0
+    pattern = np.ones(hit.shape)  # the procedural textures' factors, one multiply at the end
     for i, p in enumerate(parts):
+        if p.image is None and (p.texture is None or p.texture.kind == "plain"):
+            continue
         sel = part == i
-        if p.image is not None and sel.any():  # a scanned mesh's image texture
+        if not sel.any():
+            continue
+        if p.image is not None:  # a scanned mesh's image texture
             rgb[sel] *= p.texels(hits["primitive_ids"].numpy()[sel].astype(np.int64),
                                  hits["primitive_uvs"].numpy()[sel].astype(np.float64))
-        if p.texture is None or p.texture.kind == "plain":
-            continue
-        if sel.any():
-            rgb[sel] *= (1.0 - p.texture.strength * p.texture.pattern(points[sel]))[:, None]
-    rgb = rgb + highlight * 255.0
+        if p.texture is not None and p.texture.kind != "plain":
+            pattern[sel] = 1.0 - p.texture.strength * p.texture.pattern(points[sel])
+    rgb = rgb * pattern[..., None] + highlight * 255.0
     color = np.where(hit[..., None], rgb, np.asarray(background, dtype=np.float64))
     return Render(np.clip(np.round(color), 0, 255).astype(np.uint8), depth, part,
                   np.where(hit[..., None], normal_cam, 0.0).astype(np.float32),
                   points.astype(np.float32))
 
 
-def _lit(scene: Any, parts: Sequence[MeshPart], geom: np.ndarray, hit: np.ndarray,
-         points: np.ndarray, normal: np.ndarray, rays: np.ndarray,
+def _lit(parts: Sequence[MeshPart], geom: np.ndarray, hit: np.ndarray,
+         t_hit: np.ndarray, normal: np.ndarray, rays: np.ndarray,
          lights: Sequence[tuple[np.ndarray, float]], ambient: float, shadows: bool
          ) -> tuple[np.ndarray, np.ndarray]:
     """Shade (H×W×1) and specular highlight (H×W×1) under several lights (see render); with
-    ``shadows`` the first (key) light casts them, the fill lights do not."""
-    idx = np.flatnonzero(hit)
-    d = rays.reshape(-1, 6)[idx, 3:].astype(np.float32)
-    view = -d / np.sqrt(np.einsum("ij,ij->i", d, d))[:, None]
-    n = normal.reshape(-1, 3)[idx].astype(np.float32)
-    n *= np.where(np.einsum("ij,ij->i", n, view) < 0, -1.0, 1.0).astype(np.float32)[:, None]
-    spec = np.array([p.specular for p in parts], dtype=np.float64)
-    g = geom.reshape(-1)[idx]
+    ``shadows`` the first (key) light casts them (:func:`_shadowed`), the fill lights do
+    not. float32 over the whole image (a miss has a zero normal, so it takes no light):
+    the shading is quantised to 8-bit colour anyway."""
+    flat_rays = rays.reshape(-1, 6)
+    view = -flat_rays[:, 3:]  # unit already (camera_rays)
+    n = normal.reshape(-1, 3)
+    n = n * np.where(np.einsum("ij,ij->i", n, view) < 0, -1.0, 1.0).astype(np.float32)[:, None]
+    g = np.where(hit, geom, len(parts)).reshape(-1)
+    spec = np.array([p.specular for p in parts] + [(0.0, 1.0)], dtype=np.float32)
     ks, shininess = spec[g, 0], spec[g, 1]
+    shiny = np.flatnonzero(ks > 0)
     # the room (walls, floor) casts no shadow, the lights being inside it, and takes none
-    casts = np.array([p.name not in ("wall", "floor") for p in parts] + [False])
-    receives = casts[:-1]
-    shade = np.full(len(idx), ambient)
-    highlight = np.zeros(len(idx))
+    casts = [p.name not in ("wall", "floor") for p in parts]
+    receives = np.array([*casts, False])[g]
+    shade = np.full(len(g), ambient, dtype=np.float32)
+    highlight = np.zeros(len(g), dtype=np.float32)
     for k, (direction, intensity) in enumerate(lights):
         to_light = -np.asarray(direction, np.float32)
         to_light /= np.linalg.norm(to_light)
         lam = np.clip(n @ to_light, 0.0, None)
-        visible = np.ones(len(idx))
-        facing = np.flatnonzero((lam > 0) & receives[g])
-        if shadows and k == 0 and facing.size:
-            origin = points.reshape(-1, 3)[idx[facing]] + 1e-3 * n[facing]
-            r = np.concatenate([origin, np.broadcast_to(to_light, origin.shape)], axis=1)
-            found = scene.cast_rays(_tensor(r, np.float32))
-            by = np.minimum(found["geometry_ids"].numpy().astype(np.int64), len(parts))
-            visible[facing] = np.where(np.isfinite(found["t_hit"].numpy()) & casts[by], 0, 1)
-        shade += intensity * lam * visible
-        if ks.any():
-            half = view + to_light
+        if shadows and k == 0 and any(casts):
+            facing = np.flatnonzero((lam > 0) & receives)
+            r = flat_rays[facing]
+            origin = r[:, :3] + r[:, 3:] * t_hit.reshape(-1)[facing, None] + 1e-3 * n[facing]
+            lam[facing[_shadowed(parts, casts, origin, to_light)]] = 0.0
+        shade += np.float32(intensity) * lam
+        if shiny.size:
+            s = shiny[lam[shiny] > 0]
+            half = view[s] + to_light
             half /= np.sqrt(np.einsum("ij,ij->i", half, half))[:, None] + 1e-12
-            cos_h = np.clip(np.einsum("ij,ij->i", n, half), 0.0, 1.0)
-            highlight += intensity * visible * ks * cos_h ** shininess * (lam > 0)
-    out_shade = np.full(hit.shape, ambient)
-    out_high = np.zeros(hit.shape)
-    out_shade.reshape(-1)[idx] = np.clip(shade, 0.0, 1.2)
-    out_high.reshape(-1)[idx] = highlight
-    return out_shade[..., None], out_high[..., None]
+            cos_h = np.clip(np.einsum("ij,ij->i", n[s], half), 0.0, 1.0)
+            highlight[s] += np.float32(intensity) * ks[s] * cos_h ** shininess[s]
+    shade = np.where(hit.reshape(-1), np.clip(shade, 0.0, 1.2), np.float32(ambient))
+    return shade.reshape(*hit.shape, 1), highlight.reshape(*hit.shape, 1)
+
+
+def _shadowed(parts: Sequence[MeshPart], casts: Sequence[bool], origin: np.ndarray,
+              to_light: np.ndarray) -> np.ndarray:
+    """Whether a ray from each origin (N×3) towards the light meets a part that ``casts``."""
+    import open3d as o3d
+
+    casters = o3d.t.geometry.RaycastingScene()
+    for p, c in zip(parts, casts, strict=True):
+        if c:
+            casters.add_triangles(_tensor(p.vertices, np.float32), _tensor(p.triangles, np.uint32))
+    r = np.concatenate([origin, np.broadcast_to(to_light, origin.shape)], axis=1)
+    return casters.test_occlusions(_tensor(r, np.float32)).numpy().astype(bool)
 
 
 def gesture_contact_sheet(hand: InspireHand, gestures: Sequence[Gesture], *, tile: int = 240,

@@ -7,6 +7,7 @@ Joint values always travel as ``{joint name: radians}`` mappings.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import lru_cache
@@ -138,6 +139,7 @@ class InspireHand:
                 order.append(j)
                 stack.append(j.child)
         self._order = order
+        self._poses: OrderedDict[tuple, dict[str, np.ndarray]] = OrderedDict()  # link_poses'
         reached = {ROOT_LINK} | {j.child for j in order}
         for link in (*TIP_LINKS.values(),):
             if link not in reached:
@@ -194,7 +196,22 @@ class InspireHand:
     # ------------------------------------------------------------------ kinematics
 
     def link_poses(self, actuated: Mapping[str, float]) -> dict[str, np.ndarray]:
-        """``T_hand_link`` (4×4) of every link for the given actuated joint values."""
+        """``T_hand_link`` (4×4) of every link for the given actuated joint values (the
+        last 64 configurations' poses are kept: a grasp search asks for the same ones again
+        and again; each call gets its own copies)."""
+        key = tuple(sorted((k, float(v)) for k, v in actuated.items()))
+        cached = self._poses.get(key)
+        if cached is None:
+            cached = self._forward(actuated)
+            self._poses[key] = cached
+            if len(self._poses) > 64:
+                self._poses.popitem(last=False)
+        else:
+            self._poses.move_to_end(key)
+        return {k: v.copy() for k, v in cached.items()}
+
+    def _forward(self, actuated: Mapping[str, float]) -> dict[str, np.ndarray]:
+        """Forward kinematics: ``T_hand_link`` of every link, walking the joint tree."""
         full = self.full_configuration(actuated)
         poses = {ROOT_LINK: np.eye(4)}
         for j in self._order:

@@ -23,7 +23,7 @@ from gaafdex_core.hand.model import InspireHand, load_hand
 from gaafdex_core.hand.surface import hand_parts
 from gaafdex_core.hand.wrist import hand_orientation_from_surface
 from gaafdex_core.meshes import TEXTURES, MeshPart, Texture, primitive_mesh, surface_samples
-from gaafdex_core.render import Render, look_at, render
+from gaafdex_core.render import Render, look_at, render, render_hits
 from gaafdex_core.taxonomy import gesture_for
 
 WIDTH, HEIGHT = 640, 480
@@ -233,9 +233,10 @@ def region_projection(tool: Tool, task: str, T_world_tool: np.ndarray,
                       intr: CameraIntrinsics, T_world_camera: np.ndarray) -> np.ndarray:
     """H×W bool: the task's functional region projected into the view, whatever hides it."""
     part = tool.parts[tool.part_index(tool.regions[task].part)]
-    r = render([part.mesh().transformed(T_world_tool)], intr, T_world_camera)
-    return tool.region_mask(task, np.where(r.part == 0, tool.part_index(part.name), -1),
-                            r.points_world, T_world_tool)
+    hit_part, points = render_hits([part.mesh().transformed(T_world_tool)], intr,
+                                   T_world_camera)
+    return tool.region_mask(task, np.where(hit_part == 0, tool.part_index(part.name), -1),
+                            points, T_world_tool)
 
 
 # ---------------------------------------------------------------------------- the hand
