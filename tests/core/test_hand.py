@@ -203,3 +203,19 @@ def test_urdf_loads_in_viser_urdf(which, request):
             view.set_joints(dict(default_gestures()[9].joints, R_index_proximal_joint=9.0))
     finally:
         server.stop()
+
+
+def test_cached_forward_kinematics_hands_out_copies_and_follows_the_joints():
+    hand = load_hand()
+    rng = np.random.default_rng(5)
+    q = random_actuated(hand, rng)
+    first = hand.link_poses(q)
+    first["R_index_tip"][:3, 3] += 1.0  # a caller's change stays the caller's
+    again = hand.link_poses(q)
+    assert np.allclose(again["R_index_tip"][:3, 3], first["R_index_tip"][:3, 3] - 1.0)
+    assert np.allclose(again["R_index_tip"], hand._forward(q)["R_index_tip"])
+    for _ in range(70):  # more configurations than the cache keeps
+        other = random_actuated(hand, rng)
+        assert np.allclose(hand.link_poses(other)["R_thumb_tip"],
+                           hand._forward(other)["R_thumb_tip"])
+    assert len(hand._poses) == 64

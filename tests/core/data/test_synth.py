@@ -193,6 +193,28 @@ def test_shadows_darken_what_a_part_hides_from_the_light():
     assert r0.color[top][:, 0].max() > 0.8 * 255 * (0.35 + 0.8) * 0.99
 
 
+
+def test_render_hits_is_the_render_s_geometry_cast_through_the_footprint_only():
+    from gaafdex_core.capture import CameraIntrinsics
+    from gaafdex_core.geometry import pose
+    from gaafdex_core.meshes import MeshPart, primitive_mesh
+    from gaafdex_core.render import look_at, render, render_hits
+
+    intr = CameraIntrinsics(160, 120, 150.0, 150.0, 80.0, 60.0)
+    T = look_at((0.0, -0.01, 1.2), (0, 0, 0))
+    v, f = primitive_mesh("box", (0.1, 0.1, 0.1))
+    for where in ((0, 0, 0.3), (0.45, 0.0, 0.0), (2.0, 0.0, 0.0), (0.0, 0.0, 1.5)):
+        # in view, cut by the image's edge, out of view, around the camera (no footprint)
+        part = [MeshPart("block", v, f, (0.8, 0.2, 0.2)).transformed(pose(None, where))]
+        hit_part, points = render_hits(part, intr, T)
+        full = render(part, intr, T)
+        assert np.array_equal(hit_part, full.part)
+        assert np.array_equal(np.isnan(points), np.isnan(full.points_world))
+        assert np.array_equal(points[~np.isnan(points)],
+                              full.points_world[~np.isnan(full.points_world)])
+    assert (render_hits([MeshPart("b", v, f, (1, 1, 1)).transformed(pose(None, (2.0, 0, 0)))],
+                        intr, T)[0] == -1).all()
+
 def test_clutter_option_of_the_dataset_command(tmp_path):
     assert main(["synth", "dataset", "--out", str(tmp_path / "d"), "--per-pair", "1",
                  "--pairs", "press/drill", "--workers", "1", "--quiet", "--clutter", "2",
