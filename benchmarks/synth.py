@@ -11,7 +11,6 @@ issue 12, ≥ 3 images/s per core.
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import tempfile
 import time
@@ -19,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gaafdex_core.data.synth.dataset import generate_dataset
+from gaafdex_core.data.synth.dataset import default_workers, generate_dataset
 from gaafdex_core.data.synth.render_samples import render_ego, render_exo, render_scene
 from gaafdex_core.data.synth.tools import SYNTH_PAIRS
 from gaafdex_core.hand import load_hand
@@ -80,7 +79,7 @@ def main() -> None:
                                         progress=False, clutter=tuple(args.clutter),
                                         look=args.look, workers=args.workers)
             wall = time.perf_counter() - t0
-        workers = args.workers or min(2, os.cpu_count() or 1)
+        workers = args.workers or default_workers()
         rate_all = manifest["images"] / wall
         print(f"\nfull dataset (clutter {args.clutter[0]}–{args.clutter[1]}, look {args.look}, "
               f"{workers} process(es)): {manifest['images']} images ({manifest['counts']}) in "

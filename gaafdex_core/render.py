@@ -131,13 +131,18 @@ def _cast(parts: Sequence[MeshPart], intrinsics: CameraIntrinsics, T_world_camer
           window: tuple[int, int, int, int] | None = None
           ) -> tuple[np.ndarray, dict[str, Any]]:
     """The camera's rays (:func:`camera_rays`) and Open3D's first hits of them on ``parts``."""
+    rays = camera_rays(intrinsics, T_world_camera, window)
+    return rays, _scene(parts).cast_rays(_tensor(rays, np.float32))
+
+
+def _scene(parts: Sequence[MeshPart]) -> Any:
+    """An Open3D ``RaycastingScene`` of the parts (geometry id = index in ``parts``)."""
     import open3d as o3d
 
     scene = o3d.t.geometry.RaycastingScene()
     for p in parts:
         scene.add_triangles(_tensor(p.vertices, np.float32), _tensor(p.triangles, np.uint32))
-    rays = camera_rays(intrinsics, T_world_camera, window)
-    return rays, scene.cast_rays(_tensor(rays, np.float32))
+    return scene
 
 
 def _footprint_window(parts: Sequence[MeshPart], intrinsics: CameraIntrinsics,
@@ -284,12 +289,7 @@ def _lit(parts: Sequence[MeshPart], geom: np.ndarray, hit: np.ndarray,
 def _shadowed(parts: Sequence[MeshPart], casts: Sequence[bool], origin: np.ndarray,
               to_light: np.ndarray) -> np.ndarray:
     """Whether a ray from each origin (N×3) towards the light meets a part that ``casts``."""
-    import open3d as o3d
-
-    casters = o3d.t.geometry.RaycastingScene()
-    for p, c in zip(parts, casts, strict=True):
-        if c:
-            casters.add_triangles(_tensor(p.vertices, np.float32), _tensor(p.triangles, np.uint32))
+    casters = _scene([p for p, c in zip(parts, casts, strict=True) if c])
     r = np.concatenate([origin, np.broadcast_to(to_light, origin.shape)], axis=1)
     return casters.test_occlusions(_tensor(r, np.float32)).numpy().astype(bool)
 

@@ -157,6 +157,11 @@ def _write_item_args(args: tuple[Path, int, Item, tuple[int, int], tuple[str, ..
     return write_item(*args)
 
 
+def default_workers() -> int:
+    """The generator's processes when none are asked for: up to 2."""
+    return min(2, os.cpu_count() or 1)
+
+
 def generate_dataset(out: Path, *, per_pair: int, seed: int,
                      pairs: Sequence[tuple[str, str]] = SYNTH_PAIRS,
                      splits: Sequence[str] = SPLITS, workers: int | None = None,
@@ -183,7 +188,7 @@ def generate_dataset(out: Path, *, per_pair: int, seed: int,
     if unknown:
         raise InputError(None, "--splits", f"some of {', '.join(SPLITS)}", unknown[0])
     items = dataset_items(per_pair, pairs, splits)
-    workers = workers or min(2, os.cpu_count() or 1)
+    workers = workers or default_workers()
     bar = None
     if progress:
         from tqdm import tqdm
