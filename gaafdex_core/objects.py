@@ -22,7 +22,9 @@ and the square crops around them that the model sees.
    ``hybrid`` (the default): DBSCAN, and a cluster wider than ``max_object_m`` (more than
    one hand-held tool: objects that touch) cut into components. Parts under ``min_pixels``
    are noise; a part lying mostly (``contained_fraction``) inside a larger one's box is
-   merged into it; candidates wider than ``max_candidate_m`` (a wall, a shelf) are dropped.
+   merged into it, and so are two parts whose tops are one circle at one height (an open
+   container's wall and its inside, :func:`_merge_rims`); candidates wider than
+   ``max_candidate_m`` (a wall, a shelf) are dropped.
    Each candidate's mask is closed over the depth holes inside it (a sensor's holes on
    shiny or dark surfaces).
 
@@ -418,6 +420,8 @@ def find_objects(capture: RGBDCapture, params: ObjectParams = ObjectParams()) ->
         parts = split
     parts = [m for m in parts if int(m.sum()) >= params.min_pixels]
     parts = _merge_contained(parts, pts, lookup, plane, capture, params)
+    if plane is not None:
+        parts = _merge_rims(parts, pts, lookup, plane, capture, params)
     parts = [m for m in parts if max(_centre_extent(
         pts[lookup[np.flatnonzero(m & capture.valid_depth)]], plane)[1]) <= params.max_candidate_m]
     parts.sort(key=lambda m: -int(m.sum()))
@@ -454,6 +458,51 @@ def _merge_contained(parts: list[np.ndarray], pts: np.ndarray, lookup: np.ndarra
             c = pj @ axes.T
             inside = np.all((c >= lo - params.eps_m) & (c <= hi + params.eps_m), axis=1)
             if inside.mean() >= params.contained_fraction:
+                parts[i] = parts[i] | parts[j]
+                merged[j] = True
+                break
+    return [m for m, gone in zip(parts, merged, strict=True) if not gone]
+
+
+def _circle(xy: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """The least-squares circle through 2-D points (Kåsa's algebraic fit): centre, radius
+    and the RMS of the points' distances from it."""
+    a = np.c_[xy, np.ones(len(xy))]
+    (d, e, f), *_ = np.linalg.lstsq(a, -(xy ** 2).sum(1), rcond=None)
+    centre = -np.array([d, e]) / 2
+    radius = float(np.sqrt(max(centre @ centre - f, 0.0)))
+    return centre, radius, float(np.sqrt(np.mean((np.linalg.norm(xy - centre, axis=1)
+                                                  - radius) ** 2)))
+
+
+def _merge_rims(parts: list[np.ndarray], pts: np.ndarray, lookup: np.ndarray,
+                plane: SupportPlane, capture: RGBDCapture, params: ObjectParams
+                ) -> list[np.ndarray]:
+    """Merge two parts that are one open container seen past its rim (a bowl's outer wall
+    and its inside; a mug's body and its inner back wall, which a depth edge and the
+    sensor's shadow along the rim cut apart): their tops are at one height (within the
+    plane's inlier distance), the points of both tops lie on one circle in the plane
+    (RMS within ``voxel_m``, the cloud's resolution; radius at most half of
+    ``max_object_m``), and the smaller part lies inside that circle (within ``eps_m``)."""
+    basis = _plane_basis(plane.normal)
+    tol = plane.distance_m
+    tops = []
+    for m in parts:
+        p = pts[lookup[np.flatnonzero(m & capture.valid_depth)]]
+        h = plane.height(p)
+        top = float(np.percentile(h, 98)) if len(h) else 0.0
+        tops.append((p @ basis.T, top, (p @ basis.T)[h >= top - tol]))
+    merged = [False] * len(parts)
+    for j in range(len(parts) - 1, 0, -1):
+        uv_j, top_j, rim_j = tops[j]
+        for i in range(j):
+            _, top_i, rim_i = tops[i]
+            if merged[i] or abs(top_i - top_j) > tol or len(rim_i) < 3 or len(rim_j) < 3:
+                continue
+            centre, radius, rms = _circle(np.concatenate([rim_i, rim_j]))
+            if rms > params.voxel_m or radius > params.max_object_m / 2:
+                continue
+            if np.percentile(np.linalg.norm(uv_j - centre, axis=1), 99) <= radius + params.eps_m:
                 parts[i] = parts[i] | parts[j]
                 merged[j] = True
                 break

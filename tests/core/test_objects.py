@@ -118,5 +118,10 @@ def test_real_captures_each_annotated_object_is_found(shared: Path, name: str) -
     for obj_name, box in notes["objects"].items():
         best = max(iou(o.box, box) for o in scene.objects)
         # one candidate covers most of the object (docs/objects.md lists what is missed:
-        # the drill's battery, cut off by its depthless black grip; a bowl's inside)
+        # the drill's battery, cut off by its depthless black grip)
         assert best >= 0.6, (name, obj_name, best)
+    if notes["source"].startswith("6dofgraspnet/"):
+        # a single object is one candidate: the bowl's inside and the blue mug's inner back
+        # wall, cut off at the rim by a depth edge, are merged by their common rim
+        assert len(scene.objects) == 1, (name, [o.box for o in scene.objects])
+        assert iou(scene.objects[0].box, next(iter(notes["objects"].values()))) >= 0.9
