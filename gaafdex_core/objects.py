@@ -48,6 +48,10 @@ from gaafdex_core.errors import InputError
 METHODS = ("hybrid", "dbscan", "components")
 #: How much of an object's size its crop adds on each side (:func:`crop_box`).
 CROP_MARGIN = 0.15
+#: The crops' width : height (:func:`crop_box`): square. 4 / 3 (the training images' 640 ×
+#: 480, squashed to the square input as an object in such a crop would be) measured worse on
+#: synthetic scenes (``benchmarks/crops.py``, docs/objects.md).
+CROP_ASPECT = 1.0
 
 
 @dataclass(frozen=True)
@@ -619,15 +623,19 @@ def render_objects(capture: RGBDCapture, scene: SceneObjects) -> np.ndarray:
 # ---------------------------------------------------------------------------- crops
 
 
-def crop_box(box: tuple[int, int, int, int], margin: float = CROP_MARGIN
-             ) -> tuple[int, int, int, int]:
-    """The square crop (u0, v0, u1, v1; it may reach outside the image) centred on a box,
-    ``margin`` of the box's larger side added on each side."""
+def crop_box(box: tuple[int, int, int, int], margin: float = CROP_MARGIN,
+             aspect: float = CROP_ASPECT) -> tuple[int, int, int, int]:
+    """The crop (u0, v0, u1, v1; it may reach outside the image) centred on a box, of width :
+    height ``aspect``, the smallest that holds the box with ``margin`` of the box's larger
+    side (in the crop's aspect) added on each side."""
+    if not (np.isfinite(aspect) and aspect > 0):
+        raise InputError(None, "aspect", "a positive width : height", aspect)
     u0, v0, u1, v1 = box
-    side = round(max(u1 - u0, v1 - v0) * (1 + 2 * margin))
+    h = round(max(v1 - v0, (u1 - u0) / aspect) * (1 + 2 * margin))
+    w = round(h * aspect)
     cu, cv = (u0 + u1) / 2, (v0 + v1) / 2
-    a, b = round(cu - side / 2), round(cv - side / 2)
-    return a, b, a + side, b + side
+    a, b = round(cu - w / 2), round(cv - h / 2)
+    return a, b, a + w, b + h
 
 
 def crop_image(rgb: np.ndarray, crop: tuple[int, int, int, int]) -> np.ndarray:

@@ -1,11 +1,13 @@
 """Prediction: a checkpoint + the frozen backbone → heatmaps, gesture scores and a grasp, on
 the whole image or on one object of it.
 
-On an object (a candidate of :mod:`gaafdex_core.objects`, or a box): the model sees a square
-crop centred on the object, ``crop_margin`` of its size around it (FAH's egocentric images
-show one tool filling most of the frame); the heatmap is mapped back to the full image and
-masked to the object (its mask, or the box); the contact is taken from that object's depth
-only (the wrist's orientation still avoids the whole scene's surfaces). With no object named
+On an object (a candidate of :mod:`gaafdex_core.objects`, or a box): the model sees a crop
+centred on the object, a margin of its size around it (FAH's egocentric images show one tool
+filling most of the frame; ``crop_margin``), of width : height ``crop_aspect`` (defaults
+:data:`~gaafdex_core.objects.CROP_MARGIN` and :data:`~gaafdex_core.objects.CROP_ASPECT`);
+the heatmap is mapped back to the full image and masked to the object (its mask, or the
+box); the contact is taken from that object's depth only (the wrist's orientation still
+avoids the whole scene's surfaces). With no object named
 and candidates given, every candidate is scored for the task (the model's task score on its
 crop, :func:`~gaafdex_core.model.inference.heads_maps`) and the best one is chosen.
 """
@@ -29,7 +31,16 @@ from gaafdex_core.hand.model import InspireHand
 from gaafdex_core.model.backbone import cache_dir, load_backbone, native_bf16
 from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT, load_checkpoint
 from gaafdex_core.model.inference import image_maps, images_keys, task_maps
-from gaafdex_core.objects import SceneObjects, Target, crop_box, crop_image, masked_heat, paste_map
+from gaafdex_core.objects import (
+    CROP_ASPECT,
+    CROP_MARGIN,
+    SceneObjects,
+    Target,
+    crop_box,
+    crop_image,
+    masked_heat,
+    paste_map,
+)
 from gaafdex_core.taxonomy import check_task, check_tool, gesture_for
 
 
@@ -46,7 +57,8 @@ class Predictor:
     def __init__(self, checkpoint: str | Path | None = None, *, device: str = "cpu",
                  backbone_weights: str | Path | None = None,
                  autocast: bool | None = None, feature_cache: int = 64,
-                 batch_size: int = 8) -> None:
+                 batch_size: int = 8, crop_margin: float = CROP_MARGIN,
+                 crop_aspect: float = CROP_ASPECT) -> None:
         self.checkpoint = load_checkpoint(checkpoint or DEMO_CHECKPOINT, device=device)
         self.heads = self.checkpoint.heads
         self.device = device
@@ -56,6 +68,8 @@ class Predictor:
         self.backbone_id = f"{self.checkpoint.backbone}:{backbone_weights or 'embedded'}"
         self.feature_cache = cache_dir() / "features"
         self.batch_size = batch_size
+        self.crop_margin = crop_margin
+        self.crop_aspect = crop_aspect
         self._features: OrderedDict[bytes, dict[str, torch.Tensor]] = OrderedDict()
         self._features_capacity = feature_cache
         self._features_lock = threading.Lock()
@@ -114,14 +128,19 @@ class Predictor:
 
     def target_images(self, capture: RGBDCapture, targets: list[Target]) -> list[np.ndarray]:
         """What the model sees of each target: the whole image, or the object's crop."""
-        return [capture.color if t.box is None else crop_image(capture.color, crop_box(t.box))
+        return [capture.color if t.box is None else crop_image(capture.color, self.crop(t))
                 for t in targets]
+
+    def crop(self, target: Target) -> tuple[int, int, int, int]:
+        """The crop the model sees of a target with a box (:func:`crop_box`)."""
+        assert target.box is not None
+        return crop_box(target.box, self.crop_margin, self.crop_aspect)
 
     def target_maps(self, capture: RGBDCapture, task: str, targets: list[Target]
                     ) -> list[dict[str, np.ndarray]]:
         """:meth:`maps` of each target, at the capture's size: an object's maps come from its
         crop, pasted back and masked to it."""
-        crops = [None if t.box is None else crop_box(t.box) for t in targets]
+        crops = [None if t.box is None else self.crop(t) for t in targets]
         images = self.target_images(capture, targets)
         out = task_maps(self.heads, self.features(images), task, [im.shape[:2] for im in images])
         shape = (capture.height, capture.width)

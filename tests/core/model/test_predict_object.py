@@ -24,8 +24,15 @@ from gaafdex_core.objects import (
 from gaafdex_core.taxonomy import gesture_for
 
 
-def test_crop_is_square_around_the_box_with_the_margin() -> None:
-    assert crop_box((100, 50, 200, 110)) == (85, 15, 215, 145)  # 100 wide → 130 square
+def test_crop_is_centred_on_the_box_with_the_margin_at_its_aspect() -> None:
+    box = (100, 50, 200, 110)
+    assert crop_box(box, aspect=1.0) == (85, 15, 215, 145)  # 100 wide → 130 square
+    # 4 : 3 (the training images'): 100 × 60 → 131 × 98 (the width sets it), centred
+    assert crop_box(box, aspect=4 / 3) == (84, 31, 215, 129)
+    # a tall box: its height sets the crop, the width follows the aspect
+    assert crop_box((0, 0, 30, 100), aspect=4 / 3) == (-72, -15, 101, 115)
+    with pytest.raises(InputError, match="aspect"):
+        crop_box(box, aspect=0.0)
     rgb = np.zeros((60, 80, 3), np.uint8)
     rgb[:, :40] = 200
     c = crop_image(rgb, (-10, -10, 30, 30))  # reaches outside: filled with the median

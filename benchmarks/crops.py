@@ -1,0 +1,77 @@
+"""Benchmark: the margin and aspect of the crop the model sees of an object, measured on
+synthetic RGB-D scenes (each tool of the generator among 1–3 distractors, its GT heatmap
+known).
+
+``python benchmarks/crops.py [--repeats 4] [--seed 4242] [--checkpoint CK] [--margins …]
+[--aspects …]`` renders every
+synthetic task–tool pair ``--repeats`` times as a scene (:func:`render_scene`, the sample
+scenes' renderer), finds the object candidates, takes the one holding most of the GT heat
+(the tool, as an operator would choose it) and predicts on its crop at each margin of
+``--margins`` (of the box's larger side, on each side) and aspect of ``--aspects`` (width :
+height; 1.0 square, 1.333 the training images' 640 × 480), and on the whole image. Per crop:
+the fine map's KLD / SIM / NSS against the GT (``--protocol gt-size``), how often the contact
+pixel (the map's peak) lies where the GT heat is at least half its maximum, and the gesture
+accuracy. Prints a Markdown table. Synthetic data only: the real captures are not used.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from gaafdex_core.data.synth.dataset import SYNTH_PAIRS
+from gaafdex_core.data.synth.render_samples import render_scene
+from gaafdex_core.metrics import kld, nss, sim
+from gaafdex_core.objects import Target, find_objects
+from gaafdex_core.predict import Predictor
+from gaafdex_core.taxonomy import gesture_for
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=4)
+    ap.add_argument("--seed", type=int, default=4242)
+    ap.add_argument("--checkpoint", default=None)
+    ap.add_argument("--margins", type=float, nargs="+", default=[0.15, 0.5])
+    ap.add_argument("--aspects", type=float, nargs="+", default=[1.0, 4 / 3])
+    args = ap.parse_args()
+    first = Predictor(args.checkpoint)
+    variants: list[tuple[str, Predictor, bool]] = [("whole image", first, True)]
+    for margin in args.margins:
+        for aspect in args.aspects:
+            p = Predictor(args.checkpoint, crop_margin=margin, crop_aspect=aspect)
+            p.backbone = first.backbone  # one backbone in memory
+            variants.append((f"margin {margin:.2f}, aspect {aspect:.3f}", p, False))
+    rows: dict[str, list[tuple[float, float, float, bool, bool]]] = {v[0]: [] for v in variants}
+    skipped = 0
+    for i, (task, tool) in enumerate(SYNTH_PAIRS):
+        for k in range(args.repeats):
+            rng = np.random.default_rng([args.seed, i, k])
+            capture, heat = render_scene(tool, (task,), rng, f"{tool}_{task}_{k}")
+            gt = heat[task]
+            scene = find_objects(capture)
+            mass = [float(gt[o.mask].sum()) for o in scene.objects]
+            if not mass or max(mass) <= 0:
+                skipped += 1
+                continue
+            obj = Target.of(scene.objects[int(np.argmax(mass))])
+            for name, pred, whole in variants:
+                m = pred.target_maps(capture, task, [Target() if whole else obj])[0]
+                v, u = np.unravel_index(int(np.argmax(m["fine"])), m["fine"].shape)
+                rows[name].append((kld(m["fine"], gt), sim(m["fine"], gt), nss(m["fine"], gt),
+                                bool(gt[v, u] >= 0.5 * gt.max()),
+                                int(np.argmax(m["gesture_scores"])) == gesture_for(task, tool)))
+    n = len(rows["whole image"])
+    print(f"{n} synthetic scenes ({len(SYNTH_PAIRS)} pairs × {args.repeats}, seed {args.seed}; "
+          f"{skipped} without a candidate on the tool)\n")
+    print("| what the model sees | KLD ↓ | SIM ↑ | NSS ↑ | contact on the GT region | gesture |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    for name, r in rows.items():
+        x = np.array(r, dtype=float)
+        print(f"| {name} | {x[:, 0].mean():.3f} | {x[:, 1].mean():.3f} | {x[:, 2].mean():.3f} "
+              f"| {x[:, 3].mean():.0%} | {x[:, 4].mean():.0%} |")
+
+
+if __name__ == "__main__":
+    main()
