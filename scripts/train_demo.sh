@@ -1,17 +1,20 @@
 #!/usr/bin/env bash
-# Trains the demo checkpoint with the paper's defaults (TrainConfig: 512 → random 448 crops,
-# SGD, P() 384 wide with BatchNorm, LOCATE's PartSelect, FuncExtract's two equations) on
-# synthetic data (seed 0, 40 per pair), 12 epochs, fp32 heads, the best epoch by validation
-# loss exported as fp16 to checkpoints/demo/, then docs/model_eval.md and docs/model_eval.jpg.
-# About 3½ hours on the 2-core dev machine (518-px features ≈ 1.4 s a view, training ≈ 3.8
-# images/s); the checkpoint shipped now predates this recipe (docs/model.md, "The demo
-# checkpoint").
+# Trains the demo checkpoint: our recipe (OUR_RECIPE in gaafdex_core/model/config.py, every
+# departure from the paper as its named option; P() 256 wide) on synthetic data (seed 0, 40
+# per pair), 18 epochs, fp32 heads, the best epoch by validation loss exported as fp16 to
+# checkpoints/demo/, then docs/model_eval.md and docs/model_eval.jpg. The paper's defaults
+# (`gaafdex train` without options) measured 3.83 KLD against this recipe's 2.83 on the same
+# test split (docs/model.md, "Retraining at full scale"). About 1 h 15 min on the 2-core
+# dev machine.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 WORK=${WORK:-out/demo_training}
 .venv/bin/gaafdex synth dataset --out "$WORK/data" --per-pair 40 --seed 0
-.venv/bin/gaafdex train --data "$WORK/data" --out "$WORK/run" --epochs 12 --fp32 --seed 0
+.venv/bin/gaafdex train --data "$WORK/data" --out "$WORK/run" --epochs 18 --fp32 --seed 0 \
+  --image-size 224 --resize 224 --batch-size 8 --optimizer adamw --lr 5e-4 --weight-decay 1e-4 \
+  --concentration task --proto-space projected --part-select soft --func-rule first-extended \
+  --roi-radius-px 13.44 --width 256 --no-norm --gesture-head mlp
 .venv/bin/python - "$WORK/run/best" <<'PY'
 import sys
 from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT, load_checkpoint, save_checkpoint

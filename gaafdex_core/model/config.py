@@ -19,8 +19,9 @@ PROTO_SPACES = ("frozen", "projected")
 PART_SELECT_MODES = ("locate", "soft", "cam")  # the modes of gaafdex_core.model.prototypes
 GESTURE_HEADS = ("fc", "mlp")  # the gesture heads of gaafdex_core.model.heads
 
-#: Our recipe before issue 11, which trained the first demo checkpoint: every departure from
-#: the paper is a named option of TrainConfig, and this is all of them at once.
+#: Our recipe (before issue 11, the only one): every departure from the paper is a named
+#: option of TrainConfig, and this is all of them at once. With P() 256 wide it trains the
+#: demo checkpoint (scripts/train_demo.sh; docs/model.md).
 OUR_RECIPE: dict[str, Any] = {
     "image_size": 224, "resize": 224, "optimizer": "adamw", "lr": 5e-4, "weight_decay": 1e-4,
     "batch_size": 8, "concentration": "task", "proto_space": "projected", "part_select": "soft",
