@@ -36,6 +36,7 @@ is cut at the footprint.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -441,6 +442,20 @@ def find_objects(capture: RGBDCapture, params: ObjectParams = ObjectParams()) ->
     return SceneObjects(plane, objects, params)
 
 
+def _merge_into_larger(parts: list[np.ndarray], accepts: Callable[[int, int], bool]
+                       ) -> list[np.ndarray]:
+    """Merge each part, the smallest first, into the first larger one (a lower index: the
+    parts are sorted by decreasing size) for which ``accepts(larger, smaller)``."""
+    merged = [False] * len(parts)
+    for j in range(len(parts) - 1, 0, -1):
+        for i in range(j):
+            if not merged[i] and accepts(i, j):
+                parts[i] = parts[i] | parts[j]
+                merged[j] = True
+                break
+    return [m for m, gone in zip(parts, merged, strict=True) if not gone]
+
+
 def _merge_contained(parts: list[np.ndarray], pts: np.ndarray, lookup: np.ndarray,
                      plane: SupportPlane | None, capture: RGBDCapture,
                      params: ObjectParams) -> list[np.ndarray]:
@@ -448,24 +463,16 @@ def _merge_contained(parts: list[np.ndarray], pts: np.ndarray, lookup: np.ndarra
     part's box (its extent grown by ``eps_m``) into that part: the inside of a mug or a
     bowl, seen past its rim, is of the mug."""
     parts = sorted(parts, key=lambda m: -int(m.sum()))
-    boxes = []
-    for m in parts:
-        p = pts[lookup[np.flatnonzero(m & capture.valid_depth)]]
-        boxes.append((p, _box_frame(p, plane)))
-    merged = [False] * len(parts)
-    for j in range(len(parts) - 1, 0, -1):
-        pj = boxes[j][0]
-        for i in range(j):
-            if merged[i]:
-                continue
-            axes, lo, hi = boxes[i][1]
-            c = pj @ axes.T
-            inside = np.all((c >= lo - params.eps_m) & (c <= hi + params.eps_m), axis=1)
-            if inside.mean() >= params.contained_fraction:
-                parts[i] = parts[i] | parts[j]
-                merged[j] = True
-                break
-    return [m for m, gone in zip(parts, merged, strict=True) if not gone]
+    points = [pts[lookup[np.flatnonzero(m & capture.valid_depth)]] for m in parts]
+    frames = [_box_frame(p, plane) for p in points]
+
+    def inside(i: int, j: int) -> bool:
+        axes, lo, hi = frames[i]
+        c = points[j] @ axes.T
+        return bool(np.all((c >= lo - params.eps_m) & (c <= hi + params.eps_m), axis=1).mean()
+                    >= params.contained_fraction)
+
+    return _merge_into_larger(parts, inside)
 
 
 def _circle(xy: np.ndarray) -> tuple[np.ndarray, float, float]:
@@ -490,27 +497,25 @@ def _merge_rims(parts: list[np.ndarray], pts: np.ndarray, lookup: np.ndarray,
     ``max_object_m``), and the smaller part lies inside that circle (within ``eps_m``)."""
     basis = _plane_basis(plane.normal)
     tol = plane.distance_m
-    tops = []
+    uv, tops, rims = [], [], []
     for m in parts:
         p = pts[lookup[np.flatnonzero(m & capture.valid_depth)]]
         h = plane.height(p)
         top = float(np.percentile(h, 98)) if len(h) else 0.0
-        tops.append((p @ basis.T, top, (p @ basis.T)[h >= top - tol]))
-    merged = [False] * len(parts)
-    for j in range(len(parts) - 1, 0, -1):
-        uv_j, top_j, rim_j = tops[j]
-        for i in range(j):
-            _, top_i, rim_i = tops[i]
-            if merged[i] or abs(top_i - top_j) > tol or len(rim_i) < 3 or len(rim_j) < 3:
-                continue
-            centre, radius, rms = _circle(np.concatenate([rim_i, rim_j]))
-            if rms > params.voxel_m or radius > params.max_object_m / 2:
-                continue
-            if np.percentile(np.linalg.norm(uv_j - centre, axis=1), 99) <= radius + params.eps_m:
-                parts[i] = parts[i] | parts[j]
-                merged[j] = True
-                break
-    return [m for m, gone in zip(parts, merged, strict=True) if not gone]
+        uv.append(p @ basis.T)
+        tops.append(top)
+        rims.append(uv[-1][h >= top - tol])
+
+    def one_rim(i: int, j: int) -> bool:
+        if abs(tops[i] - tops[j]) > tol or len(rims[i]) < 3 or len(rims[j]) < 3:
+            return False
+        centre, radius, rms = _circle(np.concatenate([rims[i], rims[j]]))
+        if rms > params.voxel_m or radius > params.max_object_m / 2:
+            return False
+        return bool(np.percentile(np.linalg.norm(uv[j] - centre, axis=1), 99)
+                    <= radius + params.eps_m)
+
+    return _merge_into_larger(parts, one_rim)
 
 
 def _box_frame(p: np.ndarray, plane: SupportPlane | None

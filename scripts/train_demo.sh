@@ -4,8 +4,8 @@
 # per pair), 18 epochs, fp32 heads, the best epoch by validation loss exported as fp16 to
 # checkpoints/demo/, then docs/model_eval.md and docs/model_eval.jpg. The paper's defaults
 # (`gaafdex train` without options) measured 3.83 KLD against this recipe's 2.83 on the same
-# test split (docs/model.md, "Retraining at full scale"). About 1 h 15 min on the 2-core
-# dev machine.
+# test split (docs/model.md, "Retraining at full scale"). About an hour on the 2-core dev
+# machine (measured in its parts).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
