@@ -36,13 +36,10 @@ def main() -> None:
     ap.add_argument("--margins", type=float, nargs="+", default=[0.15, 0.5])
     ap.add_argument("--aspects", type=float, nargs="+", default=[1.0, 4 / 3])
     args = ap.parse_args()
-    first = Predictor(args.checkpoint)
-    variants: list[tuple[str, Predictor, bool]] = [("whole image", first, True)]
-    for margin in args.margins:
-        for aspect in args.aspects:
-            p = Predictor(args.checkpoint, crop_margin=margin, crop_aspect=aspect)
-            p.backbone = first.backbone  # one backbone in memory
-            variants.append((f"margin {margin:.2f}, aspect {aspect:.3f}", p, False))
+    pred = Predictor(args.checkpoint)  # one backbone; each variant sets the crop it uses
+    variants: list[tuple[str, tuple[float, float] | None]] = [("whole image", None)]
+    variants += [(f"margin {m:.2f}, aspect {a:.3f}", (m, a)) for m in args.margins
+                 for a in args.aspects]
     rows: dict[str, list[tuple[float, float, float, bool, bool]]] = {v[0]: [] for v in variants}
     skipped = 0
     for i, (task, tool) in enumerate(SYNTH_PAIRS):
@@ -56,8 +53,10 @@ def main() -> None:
                 skipped += 1
                 continue
             obj = Target.of(scene.objects[int(np.argmax(mass))])
-            for name, pred, whole in variants:
-                m = pred.target_maps(capture, task, [Target() if whole else obj])[0]
+            for name, crop in variants:
+                if crop is not None:
+                    pred.crop_margin, pred.crop_aspect = crop
+                m = pred.target_maps(capture, task, [Target() if crop is None else obj])[0]
                 v, u = np.unravel_index(int(np.argmax(m["fine"])), m["fine"].shape)
                 rows[name].append((kld(m["fine"], gt), sim(m["fine"], gt), nss(m["fine"], gt),
                                 bool(gt[v, u] >= 0.5 * gt.max()),

@@ -7,9 +7,9 @@ filling most of the frame; ``crop_margin``), of width : height ``crop_aspect`` (
 :data:`~gaafdex_core.objects.CROP_MARGIN` and :data:`~gaafdex_core.objects.CROP_ASPECT`);
 the heatmap is mapped back to the full image and masked to the object (its mask, or the
 box); the contact is taken from that object's depth only (the wrist's orientation still
-avoids the whole scene's surfaces). With no object named
-and candidates given, every candidate is scored for the task (the model's task score on its
-crop, :func:`~gaafdex_core.model.inference.heads_maps`) and the best one is chosen.
+avoids the whole scene's surfaces). With no object named and candidates given, every
+candidate is scored for the task (the model's task score on its crop,
+:func:`~gaafdex_core.model.inference.heads_maps`) and the best one is chosen.
 """
 
 from __future__ import annotations

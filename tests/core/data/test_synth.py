@@ -193,7 +193,6 @@ def test_shadows_darken_what_a_part_hides_from_the_light():
     assert r0.color[top][:, 0].max() > 0.8 * 255 * (0.35 + 0.8) * 0.99
 
 
-
 def test_render_hits_is_the_render_s_geometry_cast_through_the_footprint_only():
     from gaafdex_core.capture import CameraIntrinsics
     from gaafdex_core.geometry import pose
@@ -214,6 +213,7 @@ def test_render_hits_is_the_render_s_geometry_cast_through_the_footprint_only():
                               full.points_world[~np.isnan(full.points_world)])
     assert (render_hits([MeshPart("b", v, f, (1, 1, 1)).transformed(pose(None, (2.0, 0, 0)))],
                         intr, T)[0] == -1).all()
+
 
 def test_clutter_option_of_the_dataset_command(tmp_path):
     assert main(["synth", "dataset", "--out", str(tmp_path / "d"), "--per-pair", "1",
