@@ -17,15 +17,54 @@ accuracy. Prints a Markdown table. Synthetic data only: the real captures are no
 from __future__ import annotations
 
 import argparse
+from collections.abc import Iterator
 
 import numpy as np
 
+from gaafdex_core.capture import RGBDCapture
 from gaafdex_core.data.synth.dataset import SYNTH_PAIRS
 from gaafdex_core.data.synth.render_samples import render_scene
 from gaafdex_core.metrics import kld, nss, sim
 from gaafdex_core.objects import Target, find_objects
 from gaafdex_core.predict import Predictor
 from gaafdex_core.taxonomy import gesture_for
+
+
+def scenes(repeats: int, seed: int) -> Iterator[tuple[str, str, RGBDCapture, np.ndarray,
+                                                   Target | None]]:
+    """Every synthetic task–tool pair rendered ``repeats`` times as a scene: the task, the
+    tool, the capture, the task's GT heatmap and the candidate holding most of the GT heat
+    (None when no candidate holds any)."""
+    for i, (task, tool) in enumerate(SYNTH_PAIRS):
+        for k in range(repeats):
+            rng = np.random.default_rng([seed, i, k])
+            capture, heat = render_scene(tool, (task,), rng, f"{tool}_{task}_{k}")
+            gt = heat[task]
+            found = find_objects(capture).objects
+            mass = [float(gt[o.mask].sum()) for o in found]
+            obj = Target.of(found[int(np.argmax(mass))]) if mass and max(mass) > 0 else None
+            yield task, tool, capture, gt, obj
+
+
+def score(m: dict, gt: np.ndarray, task: str, tool: str
+          ) -> tuple[float, float, float, bool, bool]:
+    """A prediction's fine-map KLD / SIM / NSS against the GT, whether its peak is where the
+    GT is at least half its maximum, and whether its gesture is the pair's."""
+    v, u = np.unravel_index(int(np.argmax(m["fine"])), m["fine"].shape)
+    return (kld(m["fine"], gt), sim(m["fine"], gt), nss(m["fine"], gt),
+            bool(gt[v, u] >= 0.5 * gt.max()),
+            int(np.argmax(m["gesture_scores"])) == gesture_for(task, tool))
+
+
+def print_table(rows: dict[str, list[tuple[float, float, float, bool, bool]]], first: str
+                ) -> None:
+    """The Markdown table of :func:`score`'s means per variant (``first``: its column head)."""
+    print(f"| {first} | KLD ↓ | SIM ↑ | NSS ↑ | contact on the GT region | gesture |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    for name, r in rows.items():
+        x = np.array(r, dtype=float)
+        print(f"| {name} | {x[:, 0].mean():.3f} | {x[:, 1].mean():.3f} | {x[:, 2].mean():.3f} "
+              f"| {x[:, 3].mean():.0%} | {x[:, 4].mean():.0%} |")
 
 
 def main() -> None:
@@ -42,34 +81,19 @@ def main() -> None:
                  for a in args.aspects]
     rows: dict[str, list[tuple[float, float, float, bool, bool]]] = {v[0]: [] for v in variants}
     skipped = 0
-    for i, (task, tool) in enumerate(SYNTH_PAIRS):
-        for k in range(args.repeats):
-            rng = np.random.default_rng([args.seed, i, k])
-            capture, heat = render_scene(tool, (task,), rng, f"{tool}_{task}_{k}")
-            gt = heat[task]
-            scene = find_objects(capture)
-            mass = [float(gt[o.mask].sum()) for o in scene.objects]
-            if not mass or max(mass) <= 0:
-                skipped += 1
-                continue
-            obj = Target.of(scene.objects[int(np.argmax(mass))])
-            for name, crop in variants:
-                if crop is not None:
-                    pred.crop_margin, pred.crop_aspect = crop
-                m = pred.target_maps(capture, task, [Target() if crop is None else obj])[0]
-                v, u = np.unravel_index(int(np.argmax(m["fine"])), m["fine"].shape)
-                rows[name].append((kld(m["fine"], gt), sim(m["fine"], gt), nss(m["fine"], gt),
-                                bool(gt[v, u] >= 0.5 * gt.max()),
-                                int(np.argmax(m["gesture_scores"])) == gesture_for(task, tool)))
+    for task, tool, capture, gt, obj in scenes(args.repeats, args.seed):
+        if obj is None:
+            skipped += 1
+            continue
+        for name, crop in variants:
+            if crop is not None:
+                pred.crop_margin, pred.crop_aspect = crop
+            m = pred.target_maps(capture, task, [Target() if crop is None else obj])[0]
+            rows[name].append(score(m, gt, task, tool))
     n = len(rows["whole image"])
     print(f"{n} synthetic scenes ({len(SYNTH_PAIRS)} pairs × {args.repeats}, seed {args.seed}; "
           f"{skipped} without a candidate on the tool)\n")
-    print("| what the model sees | KLD ↓ | SIM ↑ | NSS ↑ | contact on the GT region | gesture |")
-    print("| --- | --- | --- | --- | --- | --- |")
-    for name, r in rows.items():
-        x = np.array(r, dtype=float)
-        print(f"| {name} | {x[:, 0].mean():.3f} | {x[:, 1].mean():.3f} | {x[:, 2].mean():.3f} "
-              f"| {x[:, 3].mean():.0%} | {x[:, 4].mean():.0%} |")
+    print_table(rows, "what the model sees")
 
 
 if __name__ == "__main__":

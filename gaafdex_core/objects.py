@@ -20,7 +20,9 @@ and the square crops around them that the model sees.
    neighbouring depths jump by more than ``edge_rel`` × depth or the surface folds inwards
    by more than ``crease_deg``, a concave crease where one object meets another);
    ``hybrid`` (the default): DBSCAN, and a cluster wider than ``max_object_m`` (more than
-   one hand-held tool: objects that touch) cut into components. Parts under ``min_pixels``
+   one hand-held tool: objects that touch) cut into components and neighbouring parts
+   joined again, the most compact join first, while the join fits ``max_object_m``
+   (:func:`_rejoin`: a cut through one object is undone). Parts under ``min_pixels``
    are noise; a part lying mostly (``contained_fraction``) inside a larger one's box is
    merged into it, and so are two parts whose tops are one circle at one height (an open
    container's wall and its inside, :func:`_merge_rims`); candidates wider than
@@ -412,16 +414,17 @@ def find_objects(capture: RGBDCapture, params: ObjectParams = ObjectParams()) ->
     lookup = np.full(H * W, -1, dtype=np.int64)
     lookup[flat] = np.arange(len(flat))
     parts = [labels_img == lab for lab in np.unique(labels_img[labels_img >= 0])]
+    def size_of(m: np.ndarray) -> float:  # a part's longest side along the plane
+        return float(max(_centre_extent(pts[lookup[np.flatnonzero(m & capture.valid_depth)]],
+                                        plane)[1][:2]))
+
     if params.method == "hybrid":  # a cluster too large for one tool: split at edges
         split = []
         for m in parts:
-            _, ext = _centre_extent(pts[lookup[np.flatnonzero(m & capture.valid_depth)]],
-                                    plane)
-            if max(ext[:2]) <= params.max_object_m:
+            if size_of(m) <= params.max_object_m:
                 split.append(m)
                 continue
-            sub = _component_labels(capture, m, params)
-            split += [sub == lab for lab in np.unique(sub[sub >= 0])]
+            split += _rejoin(_component_labels(capture, m, params), size_of, params)
         parts = split
     parts = [m for m in parts if int(m.sum()) >= params.min_pixels]
     parts = _merge_contained(parts, pts, lookup, plane, capture, params)
@@ -440,6 +443,28 @@ def find_objects(capture: RGBDCapture, params: ObjectParams = ObjectParams()) ->
         box = (int(us.min()), int(vs.min()), int(us.max()) + 1, int(vs.max()) + 1)
         objects.append(ObjectCandidate(i, box, closed, centre, extent, int(m_valid.sum())))
     return SceneObjects(plane, objects, params)
+
+
+def _rejoin(sub: np.ndarray, size_of: Callable[[np.ndarray], float], params: ObjectParams
+            ) -> list[np.ndarray]:
+    """The parts of a cut cluster (``sub``: H×W labels, −1 none), neighbours joined again
+    while the joined part still fits one tool (``size_of`` at most ``max_object_m``), the
+    most compact join first: the edges that cut one object from another are kept, those
+    within one object (a drill's grip meeting its battery at a crease) are undone."""
+    groups = {int(lab): sub == lab for lab in np.unique(sub[sub >= 0])}
+    pairs: set[tuple[int, int]] = set()
+    for a, b in ((sub[:, :-1], sub[:, 1:]), (sub[:-1], sub[1:])):
+        touch = (a >= 0) & (b >= 0) & (a != b)
+        pairs |= {(int(min(x, y)), int(max(x, y))) for x, y in zip(a[touch], b[touch],
+                                                                     strict=True)}
+    while pairs:
+        size, i, j = min((size_of(groups[i] | groups[j]), i, j) for i, j in pairs)
+        if size > params.max_object_m:
+            break
+        groups[i] |= groups.pop(j)
+        pairs = {(min(x, y), max(x, y)) for x, y in ((i if a == j else a, i if b == j else b)
+                                                      for a, b in pairs) if x != y}
+    return list(groups.values())
 
 
 def _merge_into_larger(parts: list[np.ndarray], accepts: Callable[[int, int], bool]
@@ -635,6 +660,8 @@ def crop_box(box: tuple[int, int, int, int], margin: float = CROP_MARGIN,
     side (in the crop's aspect) added on each side."""
     if not (np.isfinite(aspect) and aspect > 0):
         raise InputError(None, "aspect", "a positive width : height", aspect)
+    if not (np.isfinite(margin) and margin >= 0):
+        raise InputError(None, "margin", "a non-negative fraction of the box", margin)
     u0, v0, u1, v1 = box
     h = round(max(v1 - v0, (u1 - u0) / aspect) * (1 + 2 * margin))
     w = round(h * aspect)

@@ -59,6 +59,7 @@ class Predictor:
                  autocast: bool | None = None, feature_cache: int = 64,
                  batch_size: int = 8, crop_margin: float = CROP_MARGIN,
                  crop_aspect: float = CROP_ASPECT) -> None:
+        crop_box((0, 0, 1, 1), crop_margin, crop_aspect)  # refuses a bad margin or aspect
         self.checkpoint = load_checkpoint(checkpoint or DEMO_CHECKPOINT, device=device)
         self.heads = self.checkpoint.heads
         self.device = device

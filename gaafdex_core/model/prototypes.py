@@ -57,16 +57,21 @@ def kmeans(x: torch.Tensor, k: int, *, iters: int = 20, cosine: bool = True,
         probs = d / d.sum() if d.sum() > 0 else torch.full_like(d, 1.0 / n)
         centroids.append(x[torch.multinomial(probs, 1, generator=generator)[0]])
     c = torch.stack(centroids)
-    labels = torch.zeros(n, dtype=torch.long, device=x.device)
-    for _ in range(iters):
-        labels = (x @ c.T).argmax(dim=1) if cosine else torch.cdist(x, c).argmin(dim=1)
-        new = torch.stack([x[labels == j].mean(0) if (labels == j).any() else c[j]
-                           for j in range(k)])
+    sq = (x * x).sum(1, keepdim=True)
+    labels = torch.full((n,), -1, dtype=torch.long, device=x.device)
+    for _ in range(iters):  # Lloyd's, until no point changes cluster
         if cosine:
-            new = F.normalize(new, dim=1)
-        if torch.allclose(new, c, atol=1e-6):
+            new_labels = (x @ c.T).argmax(dim=1)
+        else:  # ‖x − c‖² = ‖x‖² − 2 x·c + ‖c‖², one matrix product
+            new_labels = (sq - 2 * x @ c.T + (c * c).sum(1)).argmin(dim=1)
+        if torch.equal(new_labels, labels):
             break
-        c = new
+        labels = new_labels
+        onehot = F.one_hot(labels, k).to(x.dtype)
+        counts = onehot.sum(0)[:, None]
+        c = torch.where(counts > 0, onehot.T @ x / counts.clamp_min(1), c)
+        if cosine:
+            c = F.normalize(c, dim=1)
     return c, labels
 
 

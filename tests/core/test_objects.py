@@ -15,7 +15,7 @@ from real import iou
 from gaafdex_core.capture import RGBDCapture, import_capture
 from gaafdex_core.cli import main
 from gaafdex_core.errors import InputError
-from gaafdex_core.objects import ObjectParams, find_objects, render_objects
+from gaafdex_core.objects import ObjectParams, _rejoin, find_objects, render_objects
 
 ANNOTATIONS = json.loads(ANNOTATIONS_FILE.read_text())
 def _best(scene, mask: np.ndarray) -> tuple[float, int]:
@@ -117,11 +117,28 @@ def test_real_captures_each_annotated_object_is_found(shared: Path, name: str) -
     assert scene.plane is not None
     for obj_name, box in notes["objects"].items():
         best = max(iou(o.box, box) for o in scene.objects)
-        # one candidate covers most of the object (docs/objects.md lists what is missed:
-        # the drill's battery, cut off by its depthless black grip)
-        assert best >= 0.6, (name, obj_name, best)
+        # one candidate covers the object (the drill's battery, which a crease cuts from its
+        # grip, is joined to it again: the most compact join of the cut cluster's parts)
+        assert best >= 0.9, (name, obj_name, best)
     if notes["source"].startswith("6dofgraspnet/"):
         # a single object is one candidate: the bowl's inside and the blue mug's inner back
         # wall, cut off at the rim by a depth edge, are merged by their common rim
         assert len(scene.objects) == 1, (name, [o.box for o in scene.objects])
         assert iou(scene.objects[0].box, next(iter(notes["objects"].values()))) >= 0.9
+
+
+def test_a_cut_cluster_is_joined_again_most_compact_first_within_one_tool() -> None:
+    # four parts in a row, 10, 10, 5 and 12 px wide; a part's size: its width / 100 (m)
+    sub = np.array([[0] * 10 + [1] * 10 + [2] * 5 + [3] * 12] * 6, dtype=np.int32)
+
+    def size_of(m: np.ndarray) -> float:
+        us = np.nonzero(m.any(0))[0]
+        return float(us.max() - us.min() + 1) / 100
+
+    parts = _rejoin(sub, size_of, ObjectParams(max_object_m=0.2))
+    # 1 + 2 (0.15) is the most compact join; then 0 + (1 2) would be 0.25 and (1 2) + 3
+    # 0.27, over 0.2: three parts (joining 0 + 1 first, 0.20, would have left 2 + 3)
+    assert sorted(size_of(m) for m in parts) == pytest.approx([0.10, 0.12, 0.15])
+    assert sum(int(m.sum()) for m in parts) == sub.size
+    assert len(_rejoin(sub, size_of, ObjectParams(max_object_m=1.0))) == 1
+    assert len(_rejoin(sub, size_of, ObjectParams(max_object_m=0.01))) == 4

@@ -21,6 +21,7 @@ from gaafdex_core.objects import (
     masked_heat,
     paste_map,
 )
+from gaafdex_core.predict import Predictor
 from gaafdex_core.taxonomy import gesture_for
 
 
@@ -33,6 +34,12 @@ def test_crop_is_centred_on_the_box_with_the_margin_at_its_aspect() -> None:
     assert crop_box((0, 0, 30, 100), aspect=4 / 3) == (-72, -15, 101, 115)
     with pytest.raises(InputError, match="aspect"):
         crop_box(box, aspect=0.0)
+    assert crop_box(box, margin=0.0) == (100, 30, 200, 130)  # no margin: the box's side
+    for margin in (-0.1, float("nan")):
+        with pytest.raises(InputError, match="margin"):
+            crop_box(box, margin=margin)
+    with pytest.raises(InputError, match="margin"):  # before any checkpoint is read
+        Predictor(crop_margin=-0.5)
     rgb = np.zeros((60, 80, 3), np.uint8)
     rgb[:, :40] = 200
     c = crop_image(rgb, (-10, -10, 30, 30))  # reaches outside: filled with the median
