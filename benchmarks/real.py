@@ -16,9 +16,9 @@ each annotated object, and the time.
 
 It prints one row per case and mode (the object worked on and its box IoU with the annotated
 object, the contact pixel, hit or miss, the gesture), the hit rates per mode, the cases whose
-object instance was seen in training apart from the unseen ones (none of these instances is
-in our synthetic training data), and draws a contact sheet. The real captures are evaluation
-data only: nothing is trained or tuned on them.
+object instance was seen in training apart from the unseen ones (``--seen``; the demo
+checkpoint's fine-tuning set has the scanned YCB drill), and draws a contact sheet. The real
+captures are evaluation data only: nothing is trained or tuned on them.
 """
 
 from __future__ import annotations
@@ -40,8 +40,9 @@ from gaafdex_core.render import blend_heat
 
 ANNOTATIONS = Path(__file__).with_name("real_annotations.json")
 MODES = ("whole image", "auto object", "chosen object")
-#: instances of our synthetic training data (the YCB drill, once its scan is used)
-SEEN_INSTANCES: set[str] = set()
+#: the annotated objects whose instance the demo checkpoint was trained on (``--seen``: those
+#: of another checkpoint)
+DEMO_SEEN: tuple[str, ...] = ("drill",)  # the YCB drill scan, in its fine-tuning set
 
 
 def iou(a: list[int] | tuple[int, ...], b: list[int] | tuple[int, ...]) -> float:
@@ -83,7 +84,8 @@ def tile(capture: Any, heat: np.ndarray, pixel: tuple[int, int], case: dict, obj
     return crop
 
 
-def run(shared: Path, checkpoint: str | None, sheet: Path | None) -> list[dict]:
+def run(shared: Path, checkpoint: str | None, sheet: Path | None, seen: set[str]
+        ) -> list[dict]:
     """Every case in every mode; returns the rows (and writes the sheet)."""
     notes = json.loads(ANNOTATIONS.read_text())
     predictor = Predictor(checkpoint)
@@ -113,7 +115,7 @@ def run(shared: Path, checkpoint: str | None, sheet: Path | None) -> list[dict]:
                     "object_iou": 0.0 if worked is None else iou(worked, obj_box),
                     "contact": list(pixel), "hit": hit, "gesture": prop.grasp.gesture_id,
                     "gesture_name": prop.gesture_name,
-                    "seen": case["object"] in SEEN_INSTANCES})
+                    "seen": case["object"] in seen})
                 label = f"{name} {case['task']} · {mode}: {'HIT' if hit else 'miss'}"
                 row_tiles.append(tile(capture, m["fine"], pixel, case, obj_box, worked, label))
             tiles.append(np.hstack(row_tiles))
@@ -152,10 +154,15 @@ def main() -> None:
     p.add_argument("--sheet", default="docs/real_captures.jpg")
     p.add_argument("--json", help="also write the rows here")
     p.add_argument("--objects", action="store_true", help="also measure the object methods")
+    p.add_argument("--seen", nargs="*", metavar="OBJECT",
+                   help="the annotated objects whose instance the checkpoint was trained on "
+                   f"(default: the demo checkpoint's, {list(DEMO_SEEN)}; none for another)")
     args = p.parse_args()
+    seen = set(args.seen if args.seen is not None else () if args.checkpoint else DEMO_SEEN)
     if args.objects:
         objects_table(Path(args.shared))
-    rows = run(Path(args.shared), args.checkpoint, Path(args.sheet) if args.sheet else None)
+    rows = run(Path(args.shared), args.checkpoint, Path(args.sheet) if args.sheet else None,
+               seen)
     print("| capture | task | mode | object (IoU) | contact | hit | gesture |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
     for r in rows:

@@ -1,11 +1,16 @@
 #!/usr/bin/env bash
-# Trains the demo checkpoint: our recipe (OUR_RECIPE in gaafdex_core/model/config.py, every
-# departure from the paper as its named option; P() 256 wide) on synthetic data (seed 0, 40
-# per pair), 18 epochs, fp32 heads, the best epoch by validation loss exported as fp16 to
-# checkpoints/demo/, then docs/model_eval.md and docs/model_eval.jpg. The paper's defaults
-# (`gaafdex train` without options) measured 3.83 KLD against this recipe's 2.83 on the same
-# test split (docs/model.md, "Retraining at full scale"). About an hour on the 2-core dev
-# machine (measured in its parts).
+# Trains the demo checkpoint in two stages, then exports it (fp16, checkpoints/demo/) and writes
+# docs/model_eval.md and docs/model_eval.jpg:
+# 1. our recipe (OUR_RECIPE in gaafdex_core/model/config.py, every departure from the paper as
+#    its named option; P() 256 wide) on plain synthetic data (seed 0, 40 per pair), 18
+#    epochs, fp32 heads, the best epoch by validation loss;
+# 2. fine-tuned from it (`--init`) for 4 epochs on that data together with a cluttered,
+#    real-look set with the scanned YCB drill (seed 1, 16 per pair; issue 12), with the
+#    paper's concentration loss (summed over the classes: it measured better than ours,
+#    docs/model.md), the best epoch by validation loss.
+# The paper's defaults (`gaafdex train` without options) measured 3.83 KLD against 2.70 for
+# this checkpoint on the same test split (docs/model.md, "Retraining at full scale"). About
+# 1½ hours on the 2-core dev machine (measured in its parts).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
@@ -15,7 +20,24 @@ WORK=${WORK:-out/demo_training}
   --image-size 224 --resize 224 --batch-size 8 --optimizer adamw --lr 5e-4 --weight-decay 1e-4 \
   --concentration task --proto-space projected --part-select soft --func-rule first-extended \
   --roi-radius-px 13.44 --width 256 --no-norm --gesture-head mlp
-.venv/bin/python - "$WORK/run/best" <<'PY'
+# stage 2: the two sets side by side in one FAH folder (the second's files prefixed r_)
+.venv/bin/gaafdex synth dataset --out "$WORK/real" --per-pair 16 --seed 1 --clutter 2 6 \
+  --look real --scans benchmarks/scans/ycb_035_power_drill.yaml
+rm -rf "$WORK/mix"
+for src in data real; do
+  prefix=""; [ "$src" = real ] && prefix=r_
+  (cd "$WORK/$src" && find Seen/trainset -type f) | while read -r f; do
+    mkdir -p "$WORK/mix/$(dirname "$f")"
+    ln -s "$(realpath "$WORK/$src/$f")" "$WORK/mix/$(dirname "$f")/$prefix$(basename "$f")"
+  done
+done
+cp -r "$WORK/data/Seen/testset" "$WORK/mix/Seen/testset"
+.venv/bin/gaafdex train --data "$WORK/mix" --out "$WORK/fine_tune" --init "$WORK/run/best" \
+  --epochs 4 --fp32 --seed 0 \
+  --image-size 224 --resize 224 --batch-size 8 --optimizer adamw --lr 5e-4 --weight-decay 1e-4 \
+  --concentration all-classes --proto-space projected --part-select soft \
+  --func-rule first-extended --roi-radius-px 13.44 --width 256 --no-norm --gesture-head mlp
+.venv/bin/python - "$WORK/fine_tune/best" <<'PY'
 import sys
 from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT, load_checkpoint, save_checkpoint
 ck = load_checkpoint(sys.argv[1])

@@ -35,6 +35,27 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
             item.add_marker(pytest.mark.e2e)
 
 
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    session.config.stash[_EXIT_STATUS] = int(exitstatus)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config: pytest.Config) -> None:
+    """Leave with pytest's exit status, skipping the interpreter's finalisation: a native
+    worker thread left by a library (seen once, 2026-12-14, after every test had passed) can
+    abort the process there ("FATAL: exception not rethrown", status 134) when CPython ends the
+    daemon threads."""
+    if _EXIT_STATUS in config.stash:
+        import sys
+
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(config.stash[_EXIT_STATUS])
+
+
+_EXIT_STATUS = pytest.StashKey[int]()
+
+
 @pytest.fixture(scope="session")
 def shared() -> Path:
     """``$GAAFDEX_SHARED`` (the reference data); tests that need it skip without it."""
