@@ -414,6 +414,7 @@ def find_objects(capture: RGBDCapture, params: ObjectParams = ObjectParams()) ->
     lookup = np.full(H * W, -1, dtype=np.int64)
     lookup[flat] = np.arange(len(flat))
     parts = [labels_img == lab for lab in np.unique(labels_img[labels_img >= 0])]
+
     def size_of(m: np.ndarray) -> float:  # a part's longest side along the plane
         return float(max(_centre_extent(pts[lookup[np.flatnonzero(m & capture.valid_depth)]],
                                         plane)[1][:2]))
@@ -457,13 +458,15 @@ def _rejoin(sub: np.ndarray, size_of: Callable[[np.ndarray], float], params: Obj
         touch = (a >= 0) & (b >= 0) & (a != b)
         pairs |= {(int(min(x, y)), int(max(x, y))) for x, y in zip(a[touch], b[touch],
                                                                      strict=True)}
-    while pairs:
-        size, i, j = min((size_of(groups[i] | groups[j]), i, j) for i, j in pairs)
+    joined = {(i, j): size_of(groups[i] | groups[j]) for i, j in pairs}  # each join's size
+    while joined:
+        (i, j), size = min(joined.items(), key=lambda kv: (kv[1], kv[0]))
         if size > params.max_object_m:
             break
-        groups[i] |= groups.pop(j)
-        pairs = {(min(x, y), max(x, y)) for x, y in ((i if a == j else a, i if b == j else b)
-                                                      for a, b in pairs) if x != y}
+        groups[i] |= groups.pop(j)  # j's neighbours become i's; only i's joins change size
+        nbrs = {x for pair in joined if i in pair or j in pair for x in pair} - {i, j}
+        joined = {p: v for p, v in joined.items() if i not in p and j not in p}
+        joined |= {(min(i, x), max(i, x)): size_of(groups[i] | groups[x]) for x in nbrs}
     return list(groups.values())
 
 
