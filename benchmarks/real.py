@@ -158,11 +158,12 @@ def main() -> None:
                    help="the annotated objects whose instance the checkpoint was trained on "
                    f"(default: the demo checkpoint's, {list(DEMO_SEEN)}; none for another)")
     args = p.parse_args()
-    seen = set(args.seen if args.seen is not None else () if args.checkpoint else DEMO_SEEN)
+    if args.seen is None:  # the demo's, unless another checkpoint is named
+        args.seen = [] if args.checkpoint else list(DEMO_SEEN)
     if args.objects:
         objects_table(Path(args.shared))
     rows = run(Path(args.shared), args.checkpoint, Path(args.sheet) if args.sheet else None,
-               seen)
+               set(args.seen))
     print("| capture | task | mode | object (IoU) | contact | hit | gesture |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
     for r in rows:

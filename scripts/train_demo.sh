@@ -10,16 +10,19 @@
 #    docs/model.md), the best epoch by validation loss.
 # The paper's defaults (`gaafdex train` without options) measured 3.83 KLD against 2.70 for
 # this checkpoint on the same test split (docs/model.md, "Retraining at full scale"). About
-# 1½ hours on the 2-core dev machine (measured in its parts).
+# 1½ hours on the 2-core dev machine (its parts measured, but for stage 2's data).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 WORK=${WORK:-out/demo_training}
 .venv/bin/gaafdex synth dataset --out "$WORK/data" --per-pair 40 --seed 0
-.venv/bin/gaafdex train --data "$WORK/data" --out "$WORK/run" --epochs 18 --fp32 --seed 0 \
-  --image-size 224 --resize 224 --batch-size 8 --optimizer adamw --lr 5e-4 --weight-decay 1e-4 \
-  --concentration task --proto-space projected --part-select soft --func-rule first-extended \
-  --roi-radius-px 13.44 --width 256 --no-norm --gesture-head mlp
+# what both stages share (OUR_RECIPE but the concentration loss, P() 256 wide)
+RECIPE=(--fp32 --seed 0 --image-size 224 --resize 224 --batch-size 8 --optimizer adamw
+        --lr 5e-4 --weight-decay 1e-4 --proto-space projected --part-select soft
+        --func-rule first-extended --roi-radius-px 13.44 --width 256 --no-norm
+        --gesture-head mlp)
+.venv/bin/gaafdex train --data "$WORK/data" --out "$WORK/run" --epochs 18 \
+  --concentration task "${RECIPE[@]}"
 # stage 2: the two sets side by side in one FAH folder (the second's files prefixed r_)
 .venv/bin/gaafdex synth dataset --out "$WORK/real" --per-pair 16 --seed 1 --clutter 2 6 \
   --look real --scans benchmarks/scans/ycb_035_power_drill.yaml
@@ -33,10 +36,7 @@ for src in data real; do
 done
 cp -r "$WORK/data/Seen/testset" "$WORK/mix/Seen/testset"
 .venv/bin/gaafdex train --data "$WORK/mix" --out "$WORK/fine_tune" --init "$WORK/run/best" \
-  --epochs 4 --fp32 --seed 0 \
-  --image-size 224 --resize 224 --batch-size 8 --optimizer adamw --lr 5e-4 --weight-decay 1e-4 \
-  --concentration all-classes --proto-space projected --part-select soft \
-  --func-rule first-extended --roi-radius-px 13.44 --width 256 --no-norm --gesture-head mlp
+  --epochs 4 --concentration all-classes "${RECIPE[@]}"
 .venv/bin/python - "$WORK/fine_tune/best" <<'PY'
 import sys
 from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT, load_checkpoint, save_checkpoint
