@@ -3,6 +3,7 @@ its commands find the URDF, the gestures, the demo checkpoint and the sample sce
 installed package."""
 
 import json
+import shutil
 import subprocess
 import sys
 import sysconfig
@@ -17,15 +18,29 @@ REPO = Path(__file__).resolve().parents[2]
 def run(cmd, cwd, timeout=600):
     proc = subprocess.run([str(c) for c in cmd], cwd=cwd, capture_output=True, text=True,
                           timeout=timeout)
-    assert proc.returncode == 0, f"{cmd}: {proc.stdout[-2000:]}\n{proc.stderr[-3000:]}"
+    if proc.returncode != 0:
+        # the lines that name the failure first (a build's own output buries them in warnings)
+        output = (proc.stdout + "\n" + proc.stderr).splitlines()
+        errors = [line for line in output if "error" in line.lower()]
+        pytest.fail(f"{cmd} exited {proc.returncode}\n" + "\n".join(errors[:40])
+                    + "\n--- the end of its output ---\n" + "\n".join(output[-60:]))
     return proc.stdout
+
+
+def _source_copy(dest: Path) -> Path:
+    """The repository's own files (no .venv, no build or egg-info left by other builds), so that
+    the wheel is built from what a clone holds, whatever state the working tree is in."""
+    junk = shutil.ignore_patterns(".git", ".venv", "build", "dist", "*.egg-info", "__pycache__",
+                                  ".mypy_cache", ".ruff_cache", ".pytest_cache")
+    return Path(shutil.copytree(REPO, dest / "src", ignore=junk, symlinks=True))
 
 
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("dist")
+    source = _source_copy(out)
     run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
-         "-w", out, REPO], cwd=out)
+         "-w", out, source], cwd=out)
     return next(out.glob("gaafdex_review-*.whl"))
 
 
