@@ -409,12 +409,12 @@ def test_the_execute_panel_grasps_with_the_simulated_hand(browser, contexts, rev
     scene, task = value(page, "Scene"), value(page, "Task")
     page.get_by_text("Execute", exact=True).click()
     page.get_by_role("button", name="Connect").wait_for(timeout=30_000)
-    # an unreachable hand: a clear message within 2 s, and the app keeps working
+    # an unreachable hand: a clear message naming the client's bound, and the app keeps
+    # working (how soon it gives up is timed in tests/core/test_robot.py, not through a
+    # software-rendered browser on a shared CPU)
     text_input(page, "Hand URL").fill("tcp://127.0.0.1:9")
-    t = time.monotonic()
     page.get_by_role("button", name="Connect").click()
-    page.get_by_text("no connection within", exact=False).first.wait_for(timeout=10_000)
-    assert time.monotonic() - t < 2.0 + 1.0  # the message, and the browser's round trip
+    page.get_by_text("no connection within 0.3 s", exact=False).first.wait_for(timeout=10_000)
     assert not page.get_by_role("button", name="Grasp", exact=True).is_enabled()
     # the simulated hand: every finger meets the object 60 units before the gesture
     with SimServer(SimulatedHand(SimConfig(contact=dict.fromkeys(
