@@ -21,7 +21,9 @@ GESTURE_HEADS = ("fc", "mlp")  # the gesture heads of gaafdex_core.model.heads
 
 #: Our recipe (before issue 11, the only one): every departure from the paper is a named
 #: option of TrainConfig, and this is all of them at once. With P() 256 wide it trains the
-#: demo checkpoint (scripts/train_demo.sh; docs/model.md).
+#: demo checkpoint's first stage (scripts/train_demo.sh; docs/model.md). Two of them measured
+#: worse than the paper's, each put back alone: no crop and the task-map concentration loss
+#: (docs/decisions.md).
 OUR_RECIPE: dict[str, Any] = {
     "image_size": 224, "resize": 224, "optimizer": "adamw", "lr": 5e-4, "weight_decay": 1e-4,
     "batch_size": 8, "concentration": "task", "proto_space": "projected", "part_select": "soft",
