@@ -28,11 +28,21 @@ def run(cmd, cwd, timeout=600):
 
 
 def _source_copy(dest: Path) -> Path:
-    """The repository's own files (no .venv, no build or egg-info left by other builds), so that
-    the wheel is built from what a clone holds, whatever state the working tree is in."""
-    junk = shutil.ignore_patterns(".git", ".venv", "build", "dist", "*.egg-info", "__pycache__",
-                                  ".mypy_cache", ".ruff_cache", ".pytest_cache")
-    return Path(shutil.copytree(REPO, dest / "src", ignore=junk, symlinks=True))
+    """What a clone of the repository holds (git's tracked and not-ignored files; without git,
+    the tree less .venv and build outputs), so that the wheel is built from that, whatever
+    else the working tree has (an in-tree build reads and writes build/ and egg-info)."""
+    src = dest / "src"
+    listed = subprocess.run(["git", "-C", str(REPO), "ls-files", "-z", "--cached", "--others",
+                             "--exclude-standard"], capture_output=True)
+    if listed.returncode != 0:
+        junk = shutil.ignore_patterns(".git", ".venv", "build", "dist", "*.egg-info",
+                                      "__pycache__", ".mypy_cache", ".ruff_cache")
+        return Path(shutil.copytree(REPO, src, ignore=junk, symlinks=True))
+    for name in filter(None, listed.stdout.decode().split("\0")):
+        if (REPO / name).is_file():  # not a tracked file deleted in the working tree
+            (src / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(REPO / name, src / name)
+    return src
 
 
 @pytest.fixture(scope="module")

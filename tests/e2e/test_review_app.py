@@ -99,6 +99,9 @@ def contexts(browser):
 def open_page(contexts, browser, app):
     """A fresh page on the app, once its panel shows a proposal (Accept enabled)."""
     context = browser.new_context(viewport={"width": 1280, "height": 800}, accept_downloads=True)
+    # patient actions: a click waits for the control to be stable, and with software WebGL
+    # on a loaded 2-core CPU (two pages drawing at once) that took over 30 s in one CI run
+    context.set_default_timeout(90_000)
     contexts.append(context)
     page = context.new_page()
     page.goto(app.url)
