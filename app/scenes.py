@@ -109,18 +109,22 @@ class CaptureCache:
         assert capacity >= 1, "capacity should be at least 1"
         self.capacity = capacity
         self._items: OrderedDict[Path, RGBDCapture] = OrderedDict()
-        self._errors: dict[Path, str] = {}
+        self._errors: dict[Path, InputError] = {}
         self._lock = threading.Lock()
 
     def error(self, entry: SceneEntry) -> str | None:
         """Why the entry cannot be opened, as far as is known (None: it can, or not tried)."""
-        return entry.error or self._errors.get(entry.folder)
+        known = self._errors.get(entry.folder)
+        return entry.error or (None if known is None else str(known))
 
     def get(self, entry: SceneEntry) -> RGBDCapture:
-        """The entry's capture (an unreadable one raises :class:`InputError`)."""
-        known = self.error(entry)
-        if known:
-            raise InputError(entry.folder, None, "a readable capture", known)
+        """The entry's capture (an unreadable one raises :class:`InputError`; one that failed
+        before raises that error again, whole, whichever thread met it first)."""
+        if entry.error:
+            raise InputError(entry.folder, None, "a readable capture", entry.error)
+        known = self._errors.get(entry.folder)
+        if known is not None:
+            raise InputError(known.source, known.field, known.expected, known.got)
         with self._lock:
             hit = self._items.get(entry.folder)
             if hit is not None:
@@ -129,7 +133,7 @@ class CaptureCache:
         try:
             capture = load_capture_folder(entry.folder, entry.meta)
         except InputError as err:
-            self._errors[entry.folder] = str(err)
+            self._errors[entry.folder] = err
             raise
         with self._lock:
             self._items[entry.folder] = capture

@@ -745,12 +745,10 @@ def test_a_capture_too_large_to_decode_does_not_stop_the_app(sample_scene_copies
     try:
         assert app.url.startswith("http://127.0.0.1:")
         bomb = next(e for e in app.scenes if e.folder.name == "cup_hold")
-        with pytest.raises(InputError):
-            app.captures.get(bomb)
-        # the reason, whichever read it first (this call, or the prefetch, whose error the
-        # call then names in short)
-        reason = app.captures.error(bomb)
-        assert "at most 100,000,000 pixels" in reason and "30000×30000" in reason
+        for _ in range(2):  # the first read (this call's or the prefetch's), then the cache's
+            with pytest.raises(InputError, match="at most 100,000,000 pixels"):
+                app.captures.get(bomb)
+        assert "30000×30000" in app.captures.error(bomb)
         good = next(e for e in app.scenes if e.folder.name == "mouse_click")
         assert app.captures.get(good).width == 640
     finally:
