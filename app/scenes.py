@@ -133,7 +133,9 @@ class CaptureCache:
         try:
             capture = load_capture_folder(entry.folder, entry.meta)
         except InputError as err:
-            self._errors[entry.folder] = err
+            # a copy: the raised error's traceback holds the failed read's frames (and data)
+            self._errors[entry.folder] = InputError(err.source, err.field, err.expected,
+                                                    err.got)
             raise
         with self._lock:
             self._items[entry.folder] = capture
