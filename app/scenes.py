@@ -100,6 +100,12 @@ def review_pairs(scenes: list[SceneEntry]) -> list[tuple[int, str]]:
     return [(i, t) for i, e in enumerate(scenes) for t in e.review_tasks()]
 
 
+def _without_traceback(err: InputError) -> InputError:
+    """A fresh copy of ``err``: a raised error's traceback holds the frames (and data) of the
+    call that raised it, so the cache keeps, and raises again, copies."""
+    return InputError(err.source, err.field, err.expected, err.got)
+
+
 class CaptureCache:
     """Decoded captures, the ``capacity`` most recently used (shared by every tab and the
     prefetch); each is decoded once while it stays in the cache. A capture whose images
@@ -124,7 +130,7 @@ class CaptureCache:
             raise InputError(entry.folder, None, "a readable capture", entry.error)
         known = self._errors.get(entry.folder)
         if known is not None:
-            raise InputError(known.source, known.field, known.expected, known.got)
+            raise _without_traceback(known)
         with self._lock:
             hit = self._items.get(entry.folder)
             if hit is not None:
@@ -133,9 +139,7 @@ class CaptureCache:
         try:
             capture = load_capture_folder(entry.folder, entry.meta)
         except InputError as err:
-            # a copy: the raised error's traceback holds the failed read's frames (and data)
-            self._errors[entry.folder] = InputError(err.source, err.field, err.expected,
-                                                    err.got)
+            self._errors[entry.folder] = _without_traceback(err)
             raise
         with self._lock:
             self._items[entry.folder] = capture

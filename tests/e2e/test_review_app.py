@@ -101,7 +101,7 @@ def open_page(contexts, browser, app):
     from playwright.sync_api import TimeoutError as PlaywrightTimeout
 
     # a small window: software WebGL's cost grows faster than the canvas (measured on the 2-core
-    # machine, a canvas screenshot took 3-19 s at 1280 x 800, ~1 s at 1024 x 640, 0.25 s here)
+    # machine, a canvas screenshot took 6-19 s at 1280 x 800, ~1 s at 1024 x 640, 0.25 s here)
     context = browser.new_context(viewport={"width": 800, "height": 500}, accept_downloads=True)
     # patient actions: a click waits for the control to be stable, and with software WebGL
     # on a loaded 2-core CPU (two pages drawing at once) that took over 30 s in one CI run
@@ -113,8 +113,8 @@ def open_page(contexts, browser, app):
     wait_until(lambda: page.get_by_role("button", name="Accept").is_enabled(),
                what="the first proposal")
     page.get_by_text("this record: draft", exact=False).wait_for(timeout=60_000)
-    # viser's notice about software WebGL covers the canvas' top left (a third of this small
-    # window): closed, as a person would
+    # viser's notice about software WebGL covers the top left of this small canvas, where
+    # tests click on the cloud: closed, as a person would
     notice = page.get_by_role("alert").filter(has_text="Software WebGL rendering detected")
     try:
         notice.wait_for(timeout=15_000)
