@@ -56,6 +56,12 @@ def task_ce(logits: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
     return F.cross_entropy(logits, task)
 
 
+def outlier_exposure_loss(logits: torch.Tensor) -> torch.Tensor:
+    """Cross-entropy of B×T task logits to the uniform distribution over the tasks (Hendrycks
+    et al., ICLR 2019's outlier exposure): zero gradient once an image favours no task."""
+    return -F.log_softmax(logits, dim=1).mean(dim=1).mean()
+
+
 def heatmap_kld_loss(cam: torch.Tensor, target: torch.Tensor, eps: float = 1e-12
                      ) -> torch.Tensor:
     """The evaluation's own KLD (DESIGN.md §4) as a loss: each B×h×w map min–max normalised

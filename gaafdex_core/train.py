@@ -18,6 +18,12 @@ map to the corrected heatmap (pooled to the feature grid; :func:`heatmap_kld_los
 gesture cross-entropy to the corrected gesture. The weakly supervised data keeps every
 other loss, which keeps the rest of the model from drifting.
 
+Negative crops (``negatives``, ours: :mod:`gaafdex_core.data.synth.negatives`): each step also
+takes a batch of crops of objects that are not tools and adds, weighted by
+``negative_weight``, the outlier-exposure loss of both egocentric branches' task logits (their
+cross-entropy to the uniform distribution over the tasks), so that scoring an object's
+candidates for a task (prediction with no object named) does not find a box confident.
+
 Reproducible: every epoch's shuffling and picks come from a generator seeded by (seed, epoch),
 so a run resumed from a checkpoint ends where an uninterrupted one does. Multi-process with
 ``torchrun`` (DistributedDataParallel, gloo on the CPU, NCCL on CUDA): each process takes
@@ -44,6 +50,7 @@ from gaafdex_core.losses import (
     class_concentration_loss,
     concentration_loss,
     heatmap_kld_loss,
+    outlier_exposure_loss,
     prototype_loss,
     task_ce,
 )
@@ -61,8 +68,8 @@ from gaafdex_core.taxonomy import TASKS
 from gaafdex_core.train_data import (
     TrainData,
     batch_features,
-    correction_batch,
     epoch_plan,
+    extra_batch,
     prepare,
     rank_world,
 )
@@ -71,11 +78,11 @@ from gaafdex_core.train_data import (
 def train_step(model: torch.nn.Module, heads: GAAFDexHeads, data: TrainData, plan: dict,
                idx: torch.Tensor, cfg: TrainConfig, epoch: int,
                corr_idx: torch.Tensor | None = None,
-               features: tuple[torch.Tensor, ...] | None = None
-               ) -> dict[str, torch.Tensor]:
+               features: tuple[torch.Tensor, ...] | None = None,
+               neg_idx: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
     """The losses of one batch of egocentric images ``idx`` (and of corrections
-    ``corr_idx``); ``features`` are the batch's :func:`batch_features` (read from the cache
-    when not given)."""
+    ``corr_idx``, of negative crops ``neg_idx``); ``features`` are the batch's
+    :func:`batch_features` (read from the cache when not given)."""
     dev = cfg.device
     B, E = len(idx), cfg.num_exo
     task = data.ego_task[idx].to(dev)
@@ -147,6 +154,15 @@ def train_step(model: torch.nn.Module, heads: GAAFDexHeads, data: TrainData, pla
                                                    data.corr_heat[corr_idx].to(dev))
         losses["corr_gesture"] = w * torch.nn.functional.cross_entropy(
             out["gesture_logits"].float(), data.corr_gesture[corr_idx].to(dev))
+    if neg_idx is not None:
+        assert data.neg_keys is not None
+        keys = data.neg_keys[neg_idx].float().to(dev).contiguous(
+            memory_format=torch.channels_last)
+        with torch.autocast(device_type, dtype=torch.bfloat16, enabled=cfg.bf16):
+            out = heads.ego(keys, torch.zeros(len(neg_idx), dtype=torch.long, device=dev))
+        losses["negative_oe"] = cfg.negative_weight * (
+            outlier_exposure_loss(out["coarse_logits"].float())
+            + outlier_exposure_loss(out["fine_logits"].float()))
     return losses
 
 
@@ -262,9 +278,11 @@ def train(cfg: TrainConfig, *, resume: bool = False, init: str | None = None
             bar = tqdm(total=len(mine), desc=f"epoch {epoch + 1}/{cfg.epochs}", unit="step")
         t_steps = time.perf_counter()
         for step, idx in enumerate(mine):
-            cidx = (correction_batch(plan, step * world + rank, cfg.correction_batch)
+            cidx = (extra_batch(plan, "corr_order", step * world + rank, cfg.correction_batch)
                     if data.corr_keys is not None else None)
-            losses = train_step(model, heads, data, plan, idx, cfg, epoch, cidx)
+            nidx = (extra_batch(plan, "neg_order", step * world + rank, cfg.negative_batch)
+                    if data.neg_keys is not None else None)
+            losses = train_step(model, heads, data, plan, idx, cfg, epoch, cidx, neg_idx=nidx)
             values = apply_step(opt, losses)
             for k, v in values.items():
                 sums[k] = sums.get(k, 0.0) + v

@@ -22,6 +22,7 @@ import torch.distributed as dist
 
 from gaafdex_core.data.corrections import CorrectionSet
 from gaafdex_core.data.fah import FAHDataset, FAHImage, read_landmarks
+from gaafdex_core.data.synth.negatives import negative_images
 from gaafdex_core.errors import InputError
 from gaafdex_core.funcfinger import FuncExtractConfig, func_extract
 from gaafdex_core.io import image_size
@@ -62,6 +63,7 @@ class TrainData:
     corr_task: torch.Tensor | None = None
     corr_heat: torch.Tensor | None = None  # N×h×w corrected heatmaps on the feature grid
     corr_gesture: torch.Tensor | None = None
+    neg_keys: torch.Tensor | None = None  # N×C×h×w negative crops' features (view 0)
 
 
 def rank_world() -> tuple[int, int]:
@@ -114,10 +116,12 @@ def prepare(cfg: TrainConfig, backbone: ViT | None = None) -> tuple[TrainData, V
     side = cached_side(cfg.resize, patch) if cfg.resize > cfg.image_size else cfg.image_size
     full, crop = side // patch, crop_cells(cfg.image_size, patch)
 
-    def feats(images: list[FAHImage], size: int, views: int, desc: str) -> FeatureSet:
+    def feats(images: list[FAHImage] | list[Path], size: int, views: int, desc: str
+              ) -> FeatureSet:
+        paths = [im if isinstance(im, Path) else im.path for im in images]
         if world > 1 and rank != 0:
             dist.barrier()  # process 0 computes first
-        f = cached_features(backbone, backbone_id, [im.path for im in images], size=size,
+        f = cached_features(backbone, backbone_id, paths, size=size,
                             views=views, cache_root=root, device=cfg.device,
                             progress=cfg.progress and rank == 0, desc=desc)
         if world > 1 and rank == 0:
@@ -154,6 +158,9 @@ def prepare(cfg: TrainConfig, backbone: ViT | None = None) -> tuple[TrainData, V
         data.partners.append(np.asarray(cand))
     if cfg.corrections:
         _add_corrections(data, cfg, lambda ims, d: feats(ims, cfg.image_size, 1, d), crop)
+    if cfg.negatives:
+        data.neg_keys = feats(negative_images(cfg.negatives), cfg.image_size, 1,
+                              "negative features").keys[:, 0]
     return data, backbone
 
 
@@ -197,12 +204,15 @@ def epoch_plan(data: TrainData, cfg: TrainConfig, epoch: int) -> dict[str, torch
             "exo_crop": torch.randint(room, (n, cfg.num_exo, 2), generator=g)}
     if data.corr_keys is not None:
         plan["corr_order"] = torch.randperm(len(data.corr_keys), generator=g)
+    if data.neg_keys is not None:
+        plan["neg_order"] = torch.randperm(len(data.neg_keys), generator=g)
     return plan
 
 
-def correction_batch(plan: dict, step: int, size: int) -> torch.Tensor:
-    """The step's correction indices: consecutive slices of the epoch's order, wrapping."""
-    order = plan["corr_order"]
+def extra_batch(plan: dict, key: str, step: int, size: int) -> torch.Tensor:
+    """The step's indices into an extra set (``corr_order``: the corrections, ``neg_order``:
+    the negatives): consecutive slices of the epoch's order, wrapping."""
+    order = plan[key]
     return order[(torch.arange(size) + step * size) % len(order)]
 
 

@@ -7,10 +7,14 @@
 # 2. fine-tuned from it (`--init`) for 4 epochs on that data together with a cluttered,
 #    real-look set with the scanned YCB drill (seed 1, 16 per pair; issue 12), with the
 #    paper's concentration loss (summed over the classes: it measured better than ours,
-#    docs/model.md), the best epoch by validation loss.
-# The paper's defaults (`gaafdex train` without options) measured 3.83 KLD against 2.70 for
+#    docs/model.md), the best epoch by validation loss, exported fp16 (as shipped until
+#    2026-12-17);
+# 3. fine-tuned from that for 3 epochs on the same data with 500 negative crops (candidates
+#    that are not tools; outlier exposure, ours: docs/model.md), the best by validation loss.
+# The paper's defaults (`gaafdex train` without options) measured 3.83 KLD against 2.74 for
 # this checkpoint on the same test split (docs/model.md, "Retraining at full scale"). About
-# 1½ hours on the 2-core dev machine (its parts measured, but for stage 2's data).
+# 2 hours on the 2-core dev machine (stages 1–2 about 1½ hours; stage 3's negatives 10 min,
+# its new features and 3 epochs 21 min, measured 2026-12-17).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
@@ -37,16 +41,24 @@ done
 cp -r "$WORK/data/Seen/testset" "$WORK/mix/Seen/testset"
 .venv/bin/gaafdex train --data "$WORK/mix" --out "$WORK/fine_tune" --init "$WORK/run/best" \
   --epochs 4 --concentration all-classes "${RECIPE[@]}"
-.venv/bin/python - "$WORK/fine_tune/best" <<'PY'
+export_fp16() {  # checkpoint stem → an fp16 copy with the training metadata
+  .venv/bin/python - "$1" "$2" <<'PY'
 import sys
-from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT, load_checkpoint, save_checkpoint
+from gaafdex_core.model.checkpoint import load_checkpoint, save_checkpoint
 ck = load_checkpoint(sys.argv[1])
 meta = {k: v for k, v in ck.meta.items()
         if k in ("epoch", "best_val_loss", "val_loss", "metrics", "train_config")}
-save_checkpoint(DEMO_CHECKPOINT, ck.heads, backbone=ck.backbone, image_size=ck.image_size,
+save_checkpoint(sys.argv[2], ck.heads, backbone=ck.backbone, image_size=ck.image_size,
                 meta=meta, half=True)
-print("exported", DEMO_CHECKPOINT)
+print("exported", sys.argv[2])
 PY
+}
+export_fp16 "$WORK/fine_tune/best" "$WORK/stage2_fp16"
+# stage 3: outlier exposure on crops of the candidates that are not tools
+.venv/bin/gaafdex synth negatives --out "$WORK/negatives" --count 500 --seed 11
+.venv/bin/gaafdex train --data "$WORK/mix" --out "$WORK/negatives_run" --init "$WORK/stage2_fp16" \
+  --epochs 3 --negatives "$WORK/negatives" --concentration all-classes "${RECIPE[@]}"
+export_fp16 "$WORK/negatives_run/best" checkpoints/demo/gaafdex_demo
 # evaluated on a fresh synthetic test split (another seed than training)
 .venv/bin/gaafdex synth dataset --out "$WORK/eval" --per-pair 12 --seed 777 --splits test
 .venv/bin/gaafdex evaluate --data "$WORK/eval" --json "$WORK/eval.json" \

@@ -107,6 +107,17 @@ def cmd_synth_dataset(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_synth_negatives(args: argparse.Namespace) -> int:
+    from gaafdex_core.data.synth.negatives import generate_negatives
+
+    manifest = generate_negatives(Path(args.out), count=args.count, seed=args.seed,
+                                  clutter=tuple(args.clutter), look=args.look,
+                                  progress=not args.quiet)
+    print(f"wrote {len(manifest['crops'])} negative crops from {manifest['scenes']} scenes "
+          f"to {args.out}")
+    return 0
+
+
 def cmd_synth_preview(args: argparse.Namespace) -> int:
     from gaafdex_core.data.synth.dataset import preview_sheet
     from gaafdex_core.io import write_image
@@ -226,6 +237,16 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                     "with shadows, camera blur, noise and JPEG (default plain: as before)")
     ds.add_argument("--quiet", action="store_true", help="no progress bar")
     ds.set_defaults(func=cmd_synth_dataset)
+    ng = syn_sub.add_parser("negatives", help="crops of the object candidates that are not "
+                            "tools, for `gaafdex train --negatives`")
+    ng.add_argument("--out", required=True)
+    ng.add_argument("--count", type=int, default=500, help="crops to write (default 500)")
+    ng.add_argument("--seed", type=int, default=0)
+    ng.add_argument("--clutter", type=int, nargs=2, default=[2, 6], metavar=("LO", "HI"),
+                    help="other objects around the scene's tool (default 2 6)")
+    ng.add_argument("--look", default="real", choices=("plain", "real"))
+    ng.add_argument("--quiet", action="store_true", help="no progress bar")
+    ng.set_defaults(func=cmd_synth_negatives)
     pv = syn_sub.add_parser("preview", help="a contact sheet of a synthetic dataset")
     pv.add_argument("dataset")
     pv.add_argument("--out", required=True, metavar="FILE.png|FILE.jpg")

@@ -96,15 +96,20 @@ class TrainConfig:
     correction_batch: int = _setting(8, "correction records per step")
     holdout_every: int = _setting(DEFAULT_HOLDOUT_EVERY, "hold out every N-th correction "
                                   "per task × tool (0: none)")
+    negatives: str | None = _setting(None, "a folder of negative crops (`gaafdex synth "
+                                     "negatives`; ours): their task logits are pushed towards "
+                                     "no task (outlier exposure)", metavar="DIR")
+    negative_weight: float = _setting(0.5, "weight of the negatives' outlier-exposure loss")
+    negative_batch: int = _setting(8, "negative crops per step")
 
     def __post_init__(self) -> None:
         positive = ("image_size", "resize", "epochs", "batch_size", "num_exo", "views",
-                    "kmeans_k", "width", "correction_batch", "val_every")
+                    "kmeans_k", "width", "correction_batch", "val_every", "negative_batch")
         for name in positive:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
                 raise InputError(None, name, "a positive integer", value)
-        for name in ("lr", "tau_deg", "roi_radius_px", "correction_weight"):
+        for name in ("lr", "tau_deg", "roi_radius_px", "correction_weight", "negative_weight"):
             value = getattr(self, name)
             if not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
                 raise InputError(None, name, "a positive number", value)

@@ -42,11 +42,38 @@ def shared_maps(heads: GAAFDexHeads, shared: dict[str, torch.Tensor], task: torc
     (:meth:`~gaafdex_core.model.heads.GAAFDexHeads.ego_shared`), as CPU tensors."""
     t = task.to(shared["proj"].device)
     out = heads.ego_task(shared, t)
-    probs = (out["coarse_logits"].float().softmax(1) + out["fine_logits"].float().softmax(1))
     return (normalised_map(out["fine_task_cam"]).cpu().float(),
             normalised_map(out["coarse_task_cam"]).cpu().float(),
             out["gesture_logits"].float().softmax(1).cpu(),
-            (probs.gather(1, t.view(-1, 1))[:, 0] / 2).cpu())
+            task_scores(out, t).cpu())
+
+
+#: How an image's task score can be read from the heads (what ranks an object's candidates
+#: for a task; ``python benchmarks/auto_object.py`` measures each): ``probability`` (what
+#: prediction uses: it chose the tool most often), the mean of the coarse and fine branches'
+#: softmax probability of the task (how much more the image looks like one for this task than
+#: for the others); ``logit``, the mean of the two branches' logits of the task (their CAMs'
+#: averages: how much evidence for the task the image holds, whatever the other tasks');
+#: ``peak``, the mean of the two task CAMs' maxima (the strongest local evidence, a small part
+#: on a large crop).
+SCORE_RULES = ("probability", "logit", "peak")
+
+
+def task_scores(out: dict[str, torch.Tensor], task: torch.Tensor, rule: str = "probability"
+                ) -> torch.Tensor:
+    """N task scores by ``rule`` (:data:`SCORE_RULES`) from :meth:`GAAFDexHeads.ego_task`'s
+    outputs for tasks ``task`` (N indices)."""
+    idx = task.to(out["coarse_logits"].device).view(-1, 1)
+    if rule == "probability":
+        probs = out["coarse_logits"].float().softmax(1) + out["fine_logits"].float().softmax(1)
+        return probs.gather(1, idx)[:, 0] / 2
+    if rule == "logit":
+        logits = out["coarse_logits"].float() + out["fine_logits"].float()
+        return logits.gather(1, idx)[:, 0] / 2
+    if rule == "peak":
+        return (out["coarse_task_cam"].float().flatten(1).amax(1)
+                + out["fine_task_cam"].float().flatten(1).amax(1)) / 2
+    raise ValueError(f"score rule {rule!r}: expected one of {', '.join(SCORE_RULES)}")
 
 
 def upsample(maps: np.ndarray, shape_hw: tuple[int, int]) -> np.ndarray:

@@ -92,6 +92,11 @@ def distractor_meshes(rng: np.random.Generator, keep_out: float, n: int) -> list
 CLUTTER_KINDS = ("tool", "box", "can", "fruit")
 
 
+#: How the meshes that are not tools are named (the table, the room, the distractors and the
+#: clutter's boxes, cans and fruit): every other mesh of a scene is part of a tool.
+NOT_TOOLS = ("table", "floor", "wall", "distractor_", "clutter_")
+
+
 def clutter_meshes(rng: np.random.Generator, tool_name: str, T_world_tool: np.ndarray,
                    centre_world: np.ndarray, radius: float, n: int) -> list[MeshPart]:
     """``n`` distractors around the tool, some touching it (their bounding spheres 0.85–1.3
@@ -442,6 +447,7 @@ class EgoSample:
     T_world_tool: np.ndarray
     T_world_camera: np.ndarray
     intrinsics: CameraIntrinsics
+    clutter_tool_mask: np.ndarray | None = None  # H×W bool: the other tools among the clutter
 
 
 def gt_heatmap(region_mask: np.ndarray, tool_mask: np.ndarray) -> np.ndarray:
@@ -486,20 +492,33 @@ def render_ego(tool_name: str, rng: np.random.Generator, *, task: str | None = N
         if task is None or masks[task].sum() >= min_region_px:
             break
     heat = {t: gt_heatmap(m, tool_mask) for t, m in masks.items()}
+    clutter_tools = [len(tool.parts) + j for j, m in enumerate(extra)
+                     if not m.name.startswith(NOT_TOOLS)]
     return EgoSample(r.color, r.depth_m, tool_mask, masks, heat, r.part, tool, T_wt, T_wc,
-                     intr)
+                     intr, np.isin(r.part, clutter_tools))
 
 
 def render_scene(tool_name: str, tasks: tuple[str, ...], rng: np.random.Generator,
-                 capture_id: str) -> tuple[RGBDCapture, dict[str, np.ndarray]]:
+                 capture_id: str, *, clutter: tuple[int, int] = (0, 0), look: str = "plain"
+                 ) -> tuple[RGBDCapture, dict[str, np.ndarray]]:
     """An RGB-D capture of the tool among distractors (D435-like depth noise and holes), with
-    the GT heatmap of each task.
+    the GT heatmap of each task; ``clutter`` and ``look`` as in :func:`render_ego` (the
+    defaults draw the sample scenes).
     """
+    capture, ego = render_scene_sample(tool_name, tasks, rng, capture_id, clutter=clutter,
+                                       look=look)
+    return capture, {t: ego.heatmaps[t] for t in tasks}
+
+
+def render_scene_sample(tool_name: str, tasks: tuple[str, ...], rng: np.random.Generator,
+                        capture_id: str, *, clutter: tuple[int, int] = (0, 0),
+                        look: str = "plain") -> tuple[RGBDCapture, EgoSample]:
+    """:func:`render_scene`'s capture and the rendering it came from (the tool's mask)."""
     ego = render_ego(tool_name, rng, task=tasks[0], distractors=int(rng.integers(1, 4)),
-                     fill=(0.28, 0.45))
+                     fill=(0.28, 0.45), clutter=clutter, look=look)
     depth = realsense_depth(ego.depth_m, rng)
     capture = RGBDCapture(ego.image, depth, ego.intrinsics, ego.T_world_camera,
                           tool=tool_name, tasks=tasks, capture_id=capture_id)
-    return capture, {t: ego.heatmaps[t] for t in tasks}
+    return capture, ego
 
 

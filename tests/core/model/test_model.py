@@ -21,6 +21,7 @@ from gaafdex_core.model.prototypes import (
     part_select,
     roi_weights,
 )
+from gaafdex_core.taxonomy import TASKS
 from gaafdex_core.train import TrainConfig, train
 
 REPO = Path(__file__).resolve().parents[2]
@@ -232,3 +233,96 @@ def test_the_paper_image_pipeline_in_feature_space_and_the_validation_split():
     one = class_concentration_loss(peak[None, None])
     assert one < class_concentration_loss(spread[None, None])
     assert class_concentration_loss(torch.stack([peak, peak])[None]) == pytest.approx(2 * one)
+
+
+@pytest.fixture(scope="module")
+def negatives(tmp_path_factory):
+    """Six negative crops and their manifest."""
+    from gaafdex_core.data.synth.negatives import generate_negatives
+
+    out = tmp_path_factory.mktemp("negatives")
+    manifest = generate_negatives(out, count=6, seed=5, progress=False)
+    return out, manifest
+
+
+def test_negative_crops_hold_no_tool_and_are_deterministic(negatives, tmp_path, capsys):
+    from gaafdex_core.data.synth.negatives import MANIFEST, negative_images
+
+    folder, manifest = negatives
+    paths = negative_images(folder)
+    assert [p.name for p in paths] == [f"neg_{i:05d}.jpg" for i in range(6)]
+    assert all(c["on_tool"] <= 0.01 for c in manifest["crops"])
+    assert manifest["scenes"] >= 1 and manifest["look"] == "real"
+    for c in manifest["crops"]:  # the crop prediction would take of the candidate's box
+        u0, v0, u1, v1 = c["box"]
+        cu0, cv0, cu1, cv1 = c["crop"]
+        assert cu0 <= u0 < u1 <= cu1 and cv0 <= v0 < v1 <= cv1
+        assert cu1 - cu0 == cv1 - cv0  # square
+    assert main(["synth", "negatives", "--out", str(tmp_path / "again"), "--count", "6",
+                 "--seed", "5", "--quiet"]) == 0
+    assert "wrote 6 negative crops" in capsys.readouterr().out
+    again = negative_images(tmp_path / "again")
+    assert all(a.read_bytes() == b.read_bytes() for a, b in zip(paths, again, strict=True))
+    assert main(["synth", "negatives", "--out", str(tmp_path / "none"), "--count", "0"]) == 2
+    assert "field 'count'" in capsys.readouterr().err
+    (tmp_path / "again" / "neg_00003.jpg").unlink()
+    with pytest.raises(InputError, match=r"neg_00003\.jpg"):
+        negative_images(tmp_path / "again")
+    (tmp_path / "again" / MANIFEST).write_text('{"crops": [{"file": "../x.jpg"}]}')
+    with pytest.raises(InputError, match=r"crops\[0\]\.file"):
+        negative_images(tmp_path / "again")
+
+
+def test_training_on_negatives_makes_them_favour_no_task(tiny, negatives, tmp_path,
+                                                         backbone_weights):
+    """The outlier-exposure loss is trained, and the negatives' task probabilities end
+    flatter than without it (the same run otherwise)."""
+    from gaafdex_core.data.synth.negatives import negative_images
+    from gaafdex_core.io import read_color
+    from gaafdex_core.model.backbone import load_backbone
+    from gaafdex_core.model.inference import images_keys
+
+    folder, _ = negatives
+    fast = dict(epochs=8, optimizer="adamw", lr=3e-3)  # a model confident on its tasks
+    train(config(tiny, tmp_path / "plain", **fast))
+    train(config(tiny, tmp_path / "oe", negatives=str(folder), negative_weight=1.0, **fast))
+    log = [json.loads(x) for x in (tmp_path / "oe" / "log.jsonl").read_text().splitlines()]
+    assert all(e["losses"]["negative_oe"] > 0 for e in log)
+    assert "negative_oe" not in json.loads(
+        (tmp_path / "plain" / "log.jsonl").read_text().splitlines()[0])["losses"]
+    backbone = load_backbone("dinov2_vits14")
+    images = [read_color(p) for p in negative_images(folder)]
+    keys = images_keys(backbone, images, image_size=112, device="cpu", autocast=False)
+    from gaafdex_core.losses import outlier_exposure_loss
+
+    uniform = np.log(len(TASKS))  # the loss of logits that favour no task
+    excess = {}
+    for run in ("plain", "oe"):
+        heads = load_checkpoint(tmp_path / run / "epoch_007").heads.float().eval()
+        with torch.no_grad():
+            out = heads.ego(keys, torch.zeros(len(keys), dtype=torch.long))
+        excess[run] = [float(outlier_exposure_loss(out[k])) - uniform
+                       for k in ("coarse_logits", "fine_logits")]
+    print(excess)
+    assert sum(excess["oe"]) < 0.6 * sum(excess["plain"]), excess
+
+
+def test_task_score_rules():
+    from gaafdex_core.model.inference import SCORE_RULES, task_scores
+
+    torch.manual_seed(0)
+    heads = GAAFDexHeads(HeadsConfig(dim=384, width=32)).eval()
+    task = torch.tensor([0, 3, 5])
+    with torch.no_grad():
+        out = heads.ego(torch.randn(3, 384, 8, 8), task)
+    c, f = out["coarse_logits"], out["fine_logits"]
+    rows = torch.arange(3)
+    expect = {"probability": (c.softmax(1)[rows, task] + f.softmax(1)[rows, task]) / 2,
+              "logit": (c[rows, task] + f[rows, task]) / 2,
+              "peak": (out["coarse_task_cam"].flatten(1).amax(1)
+                       + out["fine_task_cam"].flatten(1).amax(1)) / 2}
+    assert set(SCORE_RULES) == set(expect)
+    for rule, value in expect.items():
+        assert torch.allclose(task_scores(out, task, rule), value), rule
+    with pytest.raises(ValueError, match="score rule 'energy'"):
+        task_scores(out, task, "energy")
