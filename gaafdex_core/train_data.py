@@ -1,5 +1,6 @@
-"""What training reads: the dataset's labels, the cached backbone features of every view,
-the validation split, the fine ROI weights of every exocentric view, and each epoch's plan.
+"""What training reads: the dataset's labels, the cached backbone features of every view (and
+of the corrections and negative crops it is given), the validation split, the fine ROI
+weights of every exocentric view, and each epoch's plan.
 
 Views are cached at the resize side (the paper's 512, at the nearest multiple of the patch:
 518 with the ViT-S/14) and each step crops them in feature space to the input side (448 →
@@ -108,6 +109,7 @@ def exo_roi_weights(exo: list[FAHImage], cfg: TrainConfig, side: int, cells: int
 def prepare(cfg: TrainConfig, backbone: ViT | None = None) -> tuple[TrainData, ViT]:
     """Scan the dataset and compute (or read) the backbone features of every view."""
     ds = FAHDataset.load(cfg.data)
+    negatives = negative_images(cfg.negatives) if cfg.negatives else None  # checked first
     backbone = backbone or load_backbone(cfg.backbone, cfg.backbone_weights).to(cfg.device)
     backbone_id = f"{cfg.backbone}:{cfg.backbone_weights or 'embedded'}"
     root = Path(cfg.cache) if cfg.cache else cache_dir() / "features"
@@ -158,9 +160,8 @@ def prepare(cfg: TrainConfig, backbone: ViT | None = None) -> tuple[TrainData, V
         data.partners.append(np.asarray(cand))
     if cfg.corrections:
         _add_corrections(data, cfg, lambda ims, d: feats(ims, cfg.image_size, 1, d), crop)
-    if cfg.negatives:
-        data.neg_keys = feats(negative_images(cfg.negatives), cfg.image_size, 1,
-                              "negative features").keys[:, 0]
+    if negatives:
+        data.neg_keys = feats(negatives, cfg.image_size, 1, "negative features").keys[:, 0]
     return data, backbone
 
 

@@ -245,7 +245,7 @@ def negatives(tmp_path_factory):
     return out, manifest
 
 
-def test_negative_crops_hold_no_tool_and_are_deterministic(negatives, tmp_path, capsys):
+def test_negative_crops_hold_no_tool_and_are_deterministic(negatives, tiny, tmp_path, capsys):
     from gaafdex_core.data.synth.negatives import MANIFEST, negative_images
 
     folder, manifest = negatives
@@ -271,6 +271,11 @@ def test_negative_crops_hold_no_tool_and_are_deterministic(negatives, tmp_path, 
     (tmp_path / "again" / MANIFEST).write_text('{"crops": [{"file": "../x.jpg"}]}')
     with pytest.raises(InputError, match=r"crops\[0\]\.file"):
         negative_images(tmp_path / "again")
+    # training checks the folder before it computes any feature
+    assert main(["train", "--data", str(tiny / "data"), "--out", str(tmp_path / "run"),
+                 "--negatives", str(tmp_path / "nowhere"), "--quiet"]) == 2
+    assert f"{tmp_path / 'nowhere' / MANIFEST}: expected an existing JSON file" in \
+        capsys.readouterr().err
 
 
 def test_training_on_negatives_makes_them_favour_no_task(tiny, negatives, tmp_path,
