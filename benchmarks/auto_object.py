@@ -1,7 +1,7 @@
 """Benchmark: how often prediction with no object named ("auto") chooses the tool, by each
 rule for scoring a candidate, on synthetic cluttered RGB-D scenes.
 
-``python benchmarks/select.py [--repeats 3] [--seed 5151] [--checkpoint CK] [--clutter 2 6]
+``python benchmarks/auto_object.py [--repeats 4] [--seed 5151] [--checkpoint CK] [--clutter 2 6]
 [--look real]`` renders every synthetic task–tool pair ``--repeats`` times as a scene among
 ``--clutter`` other objects (boxes, cans, fruit, other tools; :func:`render_scene`), finds
 the object candidates, and scores each candidate's crop for the scene's task by every rule
@@ -29,7 +29,7 @@ from gaafdex_core.taxonomy import TASKS
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=4)
     ap.add_argument("--seed", type=int, default=5151)
     ap.add_argument("--checkpoint", default=None)
     ap.add_argument("--clutter", type=int, nargs=2, default=[2, 6])

@@ -42,8 +42,7 @@ def negative_crops(seed: int, *, clutter: tuple[int, int] = (2, 6), look: str = 
         rng = np.random.default_rng([seed, k])
         capture, ego = render_scene_sample(tool, (task,), rng, f"negatives_{k}",
                                            clutter=clutter, look=look)
-        tools = ego.tool_mask | (ego.clutter_tool_mask if ego.clutter_tool_mask is not None
-                                 else False)
+        tools = ego.tool_mask | ego.clutter_tool_mask
         for obj in find_objects(capture).objects:
             on_tool = float(tools[obj.mask].mean())
             if on_tool > max_tool_fraction:

@@ -447,7 +447,7 @@ class EgoSample:
     T_world_tool: np.ndarray
     T_world_camera: np.ndarray
     intrinsics: CameraIntrinsics
-    clutter_tool_mask: np.ndarray | None = None  # H×W bool: the other tools among the clutter
+    clutter_tool_mask: np.ndarray  # H×W bool: the other tools among the clutter
 
 
 def gt_heatmap(region_mask: np.ndarray, tool_mask: np.ndarray) -> np.ndarray:
