@@ -3,7 +3,7 @@ rule for scoring a candidate, on synthetic cluttered RGB-D scenes.
 
 ``python benchmarks/auto_object.py [--repeats 4] [--seed 5151] [--checkpoint CK] [--clutter 2 6]
 [--look real]`` renders every synthetic task–tool pair ``--repeats`` times as a scene among
-``--clutter`` other objects (boxes, cans, fruit, other tools; :func:`render_scene`), finds
+``--clutter`` other objects (boxes, cans, fruit, other tools; ``crops.scenes``), finds
 the object candidates, and scores each candidate's crop for the scene's task by every rule
 of :data:`~gaafdex_core.model.inference.SCORE_RULES`. A choice is right when it is the candidate
 holding most of the GT heat (the tool, as an operator would choose it). Per rule: the
@@ -18,11 +18,10 @@ import time
 
 import numpy as np
 import torch
+from crops import scenes  # benchmarks/crops.py: the same synthetic scenes and their tool
 
 from gaafdex_core.data.synth.dataset import SYNTH_PAIRS
-from gaafdex_core.data.synth.render_samples import render_scene
 from gaafdex_core.model.inference import SCORE_RULES, task_scores
-from gaafdex_core.objects import Target, find_objects
 from gaafdex_core.predict import Predictor
 from gaafdex_core.taxonomy import TASKS
 
@@ -40,31 +39,23 @@ def main() -> None:
     crowded: dict[str, list[bool]] = {r: [] for r in SCORE_RULES}
     skipped, single, n_cands = 0, 0, []
     t0 = time.perf_counter()
-    for i, (task, tool) in enumerate(SYNTH_PAIRS):
-        for k in range(args.repeats):
-            rng = np.random.default_rng([args.seed, i, k])
-            capture, heat = render_scene(tool, (task,), rng, f"{tool}_{task}_{k}",
-                                         clutter=(args.clutter[0], args.clutter[1]),
-                                         look=args.look)
-            found = find_objects(capture).objects
-            mass = [float(heat[task][o.mask].sum()) for o in found]
-            if not mass or max(mass) <= 0:
-                skipped += 1
-                continue
-            n_cands.append(len(found))
-            if len(found) == 1:
-                single += 1
-            tool_id = int(np.argmax(mass))
-            targets = [Target.of(o) for o in found]
-            shared = pred.features(pred.target_images(capture, targets))
-            t = torch.full((len(targets),), TASKS.index(task))
-            with torch.no_grad():
-                out = pred.heads.ego_task(shared, t)
-            for rule in SCORE_RULES:
-                ok = int(np.argmax(task_scores(out, t, rule).numpy())) == tool_id
-                right[rule].append(ok)
-                if len(found) > 2:
-                    crowded[rule].append(ok)
+    for task, _, capture, _, targets, tool_id in scenes(
+            args.repeats, args.seed, clutter=(args.clutter[0], args.clutter[1]), look=args.look):
+        if tool_id is None:
+            skipped += 1
+            continue
+        n_cands.append(len(targets))
+        if len(targets) == 1:
+            single += 1
+        shared = pred.features(pred.target_images(capture, targets))
+        t = torch.full((len(targets),), TASKS.index(task))
+        with torch.no_grad():
+            out = pred.heads.ego_task(shared, t)
+        for rule in SCORE_RULES:
+            ok = int(np.argmax(task_scores(out, t, rule).numpy())) == tool_id
+            right[rule].append(ok)
+            if len(targets) > 2:
+                crowded[rule].append(ok)
     n = len(right[SCORE_RULES[0]])
     print(f"{n} synthetic scenes ({len(SYNTH_PAIRS)} pairs × {args.repeats}, seed {args.seed}, "
           f"clutter {args.clutter[0]}–{args.clutter[1]}, look {args.look}; {skipped} without a "

@@ -30,20 +30,22 @@ from gaafdex_core.predict import Predictor
 from gaafdex_core.taxonomy import gesture_for
 
 
-def scenes(repeats: int, seed: int) -> Iterator[tuple[str, str, RGBDCapture, np.ndarray,
-                                                   Target | None]]:
-    """Every synthetic task–tool pair rendered ``repeats`` times as a scene: the task, the
-    tool, the capture, the task's GT heatmap and the candidate holding most of the GT heat
-    (None when no candidate holds any)."""
+def scenes(repeats: int, seed: int, *, clutter: tuple[int, int] = (0, 0), look: str = "plain"
+           ) -> Iterator[tuple[str, str, RGBDCapture, np.ndarray, list[Target], int | None]]:
+    """Every synthetic task–tool pair rendered ``repeats`` times as a scene (``clutter`` and
+    ``look`` as in :func:`render_scene`): the task, the tool, the capture, the task's GT
+    heatmap, the object candidates and the index of the one holding most of the GT heat (the
+    tool; None when no candidate holds any)."""
     for i, (task, tool) in enumerate(SYNTH_PAIRS):
         for k in range(repeats):
             rng = np.random.default_rng([seed, i, k])
-            capture, heat = render_scene(tool, (task,), rng, f"{tool}_{task}_{k}")
+            capture, heat = render_scene(tool, (task,), rng, f"{tool}_{task}_{k}",
+                                         clutter=clutter, look=look)
             gt = heat[task]
             found = find_objects(capture).objects
             mass = [float(gt[o.mask].sum()) for o in found]
-            obj = Target.of(found[int(np.argmax(mass))]) if mass and max(mass) > 0 else None
-            yield task, tool, capture, gt, obj
+            best = int(np.argmax(mass)) if mass and max(mass) > 0 else None
+            yield task, tool, capture, gt, [Target.of(o) for o in found], best
 
 
 def score(m: dict, gt: np.ndarray, task: str, tool: str
@@ -81,10 +83,11 @@ def main() -> None:
                  for a in args.aspects]
     rows: dict[str, list[tuple[float, float, float, bool, bool]]] = {v[0]: [] for v in variants}
     skipped = 0
-    for task, tool, capture, gt, obj in scenes(args.repeats, args.seed):
-        if obj is None:
+    for task, tool, capture, gt, targets, best in scenes(args.repeats, args.seed):
+        if best is None:
             skipped += 1
             continue
+        obj = targets[best]
         for name, crop in variants:
             if crop is not None:
                 pred.crop_margin, pred.crop_aspect = crop
