@@ -23,10 +23,14 @@ and the square crops around them that the model sees.
    one hand-held tool: objects that touch) cut into components and neighbouring parts
    joined again, the most compact join first, while the join fits ``max_object_m``
    (:func:`_rejoin`: a cut through one object is undone). Parts under ``min_pixels``
-   are noise; a part lying mostly (``contained_fraction``) inside a larger one's box is
-   merged into it, and so are two parts whose tops are one circle at one height (an open
-   container's wall and its inside, :func:`_merge_rims`); candidates wider than
-   ``max_candidate_m`` (a wall, a shelf) are dropped.
+   are noise, and so are parts whose pixels are mostly isolated (under ``min_solidity`` of
+   them with at least 5 of their 8 neighbours in the part or without depth,
+   :func:`solidity`: a wall at the table's back edge has its feet on the footprint's
+   border, and its depth noise scatters a random part of its pixels onto the table, which
+   DBSCAN can gather into one cluster); a part lying mostly (``contained_fraction``)
+   inside a larger one's box is merged into it, and so are two parts whose tops are one
+   circle at one height (an open container's wall and its inside, :func:`_merge_rims`);
+   candidates wider than ``max_candidate_m`` (a wall, a shelf) are dropped.
    Each candidate's mask is closed over the depth holes inside it (a sensor's holes on
    shiny or dark surfaces).
 
@@ -71,6 +75,7 @@ class ObjectParams:
     eps_m: float = 0.012
     min_points: int = 8
     min_pixels: int = 200
+    min_solidity: float = 0.8
     edge_rel: float = 0.01
     crease_deg: float = 25.0
     normal_scale_px: int = 3
@@ -84,7 +89,7 @@ class ObjectParams:
         if self.method not in METHODS:
             raise InputError(None, "method", f"one of {', '.join(METHODS)}", self.method)
         for name in ("voxel_m", "plane_distance_rel", "plane_distance_min_m", "max_height_m",
-                     "eps_m", "edge_rel", "crease_deg"):
+                     "eps_m", "edge_rel", "crease_deg", "min_solidity"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and np.isfinite(value) and value > 0):
                 raise InputError(None, name, "a positive number", value)
@@ -359,6 +364,19 @@ def _component_labels(capture: RGBDCapture, object_px: np.ndarray, params: Objec
     return lab
 
 
+def solidity(mask: np.ndarray, valid_depth: np.ndarray) -> float:
+    """The fraction of a mask's pixels with at least 5 of their 8 neighbours in the mask or
+    without depth: about 1 for a surface seen whole (the sensor's holes in it and all), about
+    0.6 for scattered speckle in front of another surface."""
+    m = mask.astype(np.uint8)
+    if not m.any():
+        return 0.0
+    near = (mask | ~valid_depth).astype(np.uint8)
+    neighbours = cv2.filter2D(near, -1, np.ones((3, 3), np.float32),
+                              borderType=cv2.BORDER_CONSTANT) - near
+    return float(((neighbours >= 5) & mask).sum() / m.sum())
+
+
 def _close_mask(mask: np.ndarray, capture: RGBDCapture) -> np.ndarray:
     """``mask`` with the depth holes it encloses filled (and small gaps closed): only
     pixels without depth are added, never another surface's."""
@@ -427,7 +445,8 @@ def find_objects(capture: RGBDCapture, params: ObjectParams = ObjectParams()) ->
                 continue
             split += _rejoin(_component_labels(capture, m, params), size_of, params)
         parts = split
-    parts = [m for m in parts if int(m.sum()) >= params.min_pixels]
+    parts = [m for m in parts if int(m.sum()) >= params.min_pixels
+             and solidity(m, capture.valid_depth) >= params.min_solidity]
     parts = _merge_contained(parts, pts, lookup, plane, capture, params)
     if plane is not None:
         parts = _merge_rims(parts, pts, lookup, plane, capture, params)

@@ -69,6 +69,29 @@ def test_holes_in_depth_do_not_break_objects() -> None:
     assert (best.mask & ~masks["box"]).sum() < 0.1 * masks["box"].sum()
 
 
+def test_speckle_of_flying_pixels_is_not_an_object() -> None:
+    """A third of the pixels of a patch of wall pulled forward to the can's depth (a
+    sensor's flying pixels): DBSCAN gathers them into one cluster above the table, which
+    only the solidity rule drops; a surface with holes in its depth is kept."""
+    cap, masks = tabletop()
+    vs, us = np.nonzero(masks["can"])
+    region = np.zeros_like(masks["can"])
+    region[vs.min() - 60:vs.min() - 15, us.min():us.max()] = True
+    speckle = region & (np.random.default_rng(0).random(region.shape) < 0.35)
+    depth = cap.depth_m.copy()
+    depth[speckle] = np.nanmedian(cap.depth_m[masks["can"]])
+    noisy = RGBDCapture(cap.color, depth, cap.intrinsics, cap.T_world_camera,
+                        capture_id="speckle")
+    kept = find_objects(noisy, ObjectParams(min_solidity=0.01)).objects
+    assert len(kept) == 4 and any((o.mask & speckle).sum() > 0.9 * speckle.sum() for o in kept)
+    scene = find_objects(noisy)
+    assert len(scene.objects) == 3 and all(not (o.mask & speckle).any() for o in scene.objects)
+    for name, m in masks.items():
+        assert _best(scene, m)[0] > 0.8, name
+    holed, _ = tabletop(nan_fraction=0.3)
+    assert len(find_objects(holed).objects) == 3
+
+
 def test_without_a_pose_the_largest_plane_is_the_support() -> None:
     cap, _ = tabletop(with_pose=False)
     scene = find_objects(cap)

@@ -157,27 +157,43 @@ def choose(page, label, option):
     page.get_by_role("option", name=option, exact=True).click()
 
 
-def object_point(view, obj) -> np.ndarray:
-    """A displayed cloud point of an object candidate, near the middle of its pixels
-    (world frame)."""
+def object_points(view, obj) -> np.ndarray:
+    """The displayed cloud points of an object candidate (world frame)."""
     px = view.cloud.pixels
-    inside = obj.mask[px[:, 1], px[:, 0]]
-    pts = view.cloud.points[inside]
-    return pts[np.argmin(np.linalg.norm(pts - np.median(pts, axis=0), axis=1))]
+    return view.cloud.points[obj.mask[px[:, 1], px[:, 0]]]
 
 
-def on_screen(page, view, p_world) -> tuple[float, float]:
-    """Where a world point is drawn on the page: the tab's camera (viser's: OpenCV axes,
-    vertical field of view) projected onto the canvas."""
+def steady_camera(view, hold: float = 1.5) -> None:
+    """Wait until the page has reported the same camera pose for ``hold`` seconds (a pose
+    the server set is echoed by the page after its next frame, which with software WebGL on
+    a loaded CPU can take seconds)."""
+    def pose():
+        cam = view.client.camera
+        return np.concatenate([np.asarray(cam.position), np.asarray(cam.wxyz)])
+
+    last, since = pose(), time.monotonic()
+
+    def still():
+        nonlocal last, since
+        now = pose()
+        if not np.allclose(now, last, atol=1e-6):
+            last, since = now, time.monotonic()
+        return time.monotonic() - since >= hold
+    wait_until(still, what="the camera at rest")
+
+
+def on_screen(page, view, p_world) -> np.ndarray:
+    """Where world points (3,) or (N, 3) are drawn on the page, (2,) or (N, 2): the tab's
+    camera (viser's: OpenCV axes, vertical field of view) projected onto the canvas."""
     import viser.transforms as vtf
 
     cam = view.client.camera
     R = vtf.SO3(np.asarray(cam.wxyz)).as_matrix()
-    p = R.T @ (np.asarray(p_world, np.float64) - np.asarray(cam.position))
+    p = (np.asarray(p_world, np.float64) - np.asarray(cam.position)) @ R
     box = page.locator("canvas").first.bounding_box()
     f = box["height"] / 2 / np.tan(cam.fov / 2)
-    return (box["x"] + box["width"] / 2 + f * p[0] / p[2],
-            box["y"] + box["height"] / 2 + f * p[1] / p[2])
+    centre = np.array([box["x"] + box["width"] / 2, box["y"] + box["height"] / 2])
+    return centre + f * p[..., :2] / p[..., 2:3]
 
 
 def scene_id(page_or_label) -> str:
@@ -334,8 +350,21 @@ def test_an_object_chosen_by_dropdown_and_by_click_moves_the_grasp(browser, cont
     # a click on the cloud in "click selects" mode, on candidate 0 where the view shows it
     page.get_by_text("Click selects object", exact=True).click()
     view = next(iter(review.views.values()))
-    u, v = on_screen(page, view, object_point(view, objects[0]))
-    page.mouse.click(u, v)
+    wait_until(lambda: view.panel.click_selects.value, what="the server in click-selects mode")
+    steady_camera(view)
+    # a pixel of candidate 0 inside the canvas, near its middle but clear of the wrist's
+    # gizmo (a click on a gizmo handle drags it instead of reaching the scene)
+    box = page.locator("canvas").first.bounding_box()
+    screen = on_screen(page, view, object_points(view, objects[0]))
+    inside = ((screen[:, 0] > box["x"] + 10) & (screen[:, 0] < box["x"] + box["width"] - 10) &
+              (screen[:, 1] > box["y"] + 10) & (screen[:, 1] < box["y"] + box["height"] - 10))
+    assert inside.any(), "candidate 0 is not in the view"
+    wrist = on_screen(page, view, view.wrist.position)
+    screen = screen[inside]
+    clear = screen[np.linalg.norm(screen - wrist, axis=1) > 80]
+    assert len(clear), "candidate 0 is behind the wrist's gizmo"
+    u, v = clear[np.argmin(np.linalg.norm(clear - np.median(screen, axis=0), axis=1))]
+    page.mouse.click(float(u), float(v))
     rec = wait_until(lambda: (r := saved(review, scene, task))["object"]["id"] == 0 and r,
                      what="the clicked object chosen")
     u, v = rec["grasp"]["contact_pixel"]
