@@ -39,8 +39,9 @@ def main() -> None:
     crowded: dict[str, list[bool]] = {r: [] for r in SCORE_RULES}
     skipped, single, n_cands = 0, 0, []
     t0 = time.perf_counter()
-    for task, _, capture, _, targets, tool_id in scenes(
-            args.repeats, args.seed, clutter=(args.clutter[0], args.clutter[1]), look=args.look):
+    for sc in scenes(args.repeats, args.seed, clutter=(args.clutter[0], args.clutter[1]),
+                     look=args.look):
+        task, capture, targets, tool_id = sc.task, sc.capture, sc.targets, sc.best
         if tool_id is None:
             skipped += 1
             continue

@@ -4,48 +4,69 @@ known).
 
 ``python benchmarks/crops.py [--repeats 4] [--seed 4242] [--checkpoint CK] [--margins …]
 [--aspects …]`` renders every
-synthetic task–tool pair ``--repeats`` times as a scene (:func:`render_scene`, the sample
-scenes' renderer), finds the object candidates, takes the one holding most of the GT heat
+synthetic task–tool pair ``--repeats`` times as a scene (:func:`render_scene_sample`, the
+sample scenes' renderer), finds the object candidates, takes the one holding most of the GT heat
 (the tool, as an operator would choose it) and predicts on its crop at each margin of
 ``--margins`` (of the box's larger side, on each side) and aspect of ``--aspects`` (width :
 height; 1.0 square, 1.333 the training images' 640 × 480), and on the whole image. Per crop:
 the fine map's KLD / SIM / NSS against the GT (``--protocol gt-size``), how often the contact
 pixel (the map's peak) lies where the GT heat is at least half its maximum, and the gesture
-accuracy. Prints a Markdown table. Synthetic data only: the real captures are not used.
+accuracy. Prints a Markdown table, and the first crop's row per pair (a scanned tool's
+scenes apart). ``--clutter MIN MAX``, ``--look real``, ``--scans YAML…`` and ``--pairs
+TASK:TOOL…`` render cluttered, real-look scenes, scanned tools (their share of the samples
+is the YAML's ``fraction``) and only some pairs. Synthetic data only: the real captures
+are not used.
 """
 
 from __future__ import annotations
 
 import argparse
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
+from typing import NamedTuple
 
 import numpy as np
 
 from gaafdex_core.capture import RGBDCapture
 from gaafdex_core.data.synth.dataset import SYNTH_PAIRS
-from gaafdex_core.data.synth.render_samples import render_scene
+from gaafdex_core.data.synth.render_samples import render_scene_sample
 from gaafdex_core.metrics import kld, nss, sim
 from gaafdex_core.objects import Target, find_objects
 from gaafdex_core.predict import Predictor
 from gaafdex_core.taxonomy import gesture_for
 
 
-def scenes(repeats: int, seed: int, *, clutter: tuple[int, int] = (0, 0), look: str = "plain"
-           ) -> Iterator[tuple[str, str, RGBDCapture, np.ndarray, list[Target], int | None]]:
-    """Every synthetic task–tool pair rendered ``repeats`` times as a scene (``clutter`` and
-    ``look`` as in :func:`render_scene`): the task, the tool, the capture, the task's GT
-    heatmap, the object candidates and the index of the one holding most of the GT heat (the
-    tool; None when no candidate holds any)."""
+class Scene(NamedTuple):
+    """One benchmark scene: the task, the tool, the capture, the task's GT heatmap, the
+    object candidates, the index of the one holding most of the GT heat (the tool; None when
+    no candidate holds any) and whether the tool is a scan."""
+
+    task: str
+    tool: str
+    capture: RGBDCapture
+    gt: np.ndarray
+    targets: list[Target]
+    best: int | None
+    scanned: bool
+
+
+def scenes(repeats: int, seed: int, *, clutter: tuple[int, int] = (0, 0), look: str = "plain",
+           scans: tuple[str, ...] = (), pairs: Sequence[tuple[str, str]] = SYNTH_PAIRS
+           ) -> Iterator[Scene]:
+    """Every task–tool pair of ``pairs`` rendered ``repeats`` times as a scene
+    (``clutter``, ``look`` and ``scans`` as in :func:`render_scene`)."""
     for i, (task, tool) in enumerate(SYNTH_PAIRS):
+        if (task, tool) not in pairs:
+            continue
         for k in range(repeats):
             rng = np.random.default_rng([seed, i, k])
-            capture, heat = render_scene(tool, (task,), rng, f"{tool}_{task}_{k}",
-                                         clutter=clutter, look=look)
-            gt = heat[task]
+            capture, ego = render_scene_sample(tool, (task,), rng, f"{tool}_{task}_{k}",
+                                               clutter=clutter, look=look, scans=scans or None)
+            gt = ego.heatmaps[task]
             found = find_objects(capture).objects
             mass = [float(gt[o.mask].sum()) for o in found]
             best = int(np.argmax(mass)) if mass and max(mass) > 0 else None
-            yield task, tool, capture, gt, [Target.of(o) for o in found], best
+            yield Scene(task, tool, capture, gt, [Target.of(o) for o in found], best,
+                        bool(ego.tool.meta.get("scanned")))
 
 
 def score(m: dict, gt: np.ndarray, task: str, tool: str
@@ -76,27 +97,43 @@ def main() -> None:
     ap.add_argument("--checkpoint", default=None)
     ap.add_argument("--margins", type=float, nargs="+", default=[0.15, 0.5])
     ap.add_argument("--aspects", type=float, nargs="+", default=[1.0, 4 / 3])
+    ap.add_argument("--clutter", type=int, nargs=2, default=[0, 0])
+    ap.add_argument("--look", default="plain")
+    ap.add_argument("--scans", nargs="+", default=[], help="scanned tools' YAML files")
+    ap.add_argument("--pairs", nargs="+", default=None, metavar="TASK:TOOL",
+                    help="only these task-tool pairs (default: all)")
     args = ap.parse_args()
+    pairs = SYNTH_PAIRS if args.pairs is None else [tuple(p.split(":", 1)) for p in args.pairs]
     pred = Predictor(args.checkpoint)  # one backbone; each variant sets the crop it uses
     variants: list[tuple[str, tuple[float, float] | None]] = [("whole image", None)]
     variants += [(f"margin {m:.2f}, aspect {a:.3f}", (m, a)) for m in args.margins
                  for a in args.aspects]
     rows: dict[str, list[tuple[float, float, float, bool, bool]]] = {v[0]: [] for v in variants}
+    by_pair: dict[str, list[tuple[float, float, float, bool, bool]]] = {}
     skipped = 0
-    for task, tool, capture, gt, targets, best in scenes(args.repeats, args.seed):
-        if best is None:
+    for sc in scenes(args.repeats, args.seed, clutter=(args.clutter[0], args.clutter[1]),
+                     look=args.look, scans=tuple(args.scans), pairs=pairs):
+        if sc.best is None:
             skipped += 1
             continue
-        obj = targets[best]
         for name, crop in variants:
             if crop is not None:
                 pred.crop_margin, pred.crop_aspect = crop
-            m = pred.target_maps(capture, task, [Target() if crop is None else obj])[0]
-            rows[name].append(score(m, gt, task, tool))
+            target = Target() if crop is None else sc.targets[sc.best]
+            row = score(pred.target_maps(sc.capture, sc.task, [target])[0], sc.gt, sc.task,
+                        sc.tool)
+            rows[name].append(row)
+            if name == variants[1][0]:  # the first crop, per pair (and scan or not)
+                key = f"{sc.task} {sc.tool}" + (" (scan)" if sc.scanned else "")
+                by_pair.setdefault(key, []).append(row)
     n = len(rows["whole image"])
-    print(f"{n} synthetic scenes ({len(SYNTH_PAIRS)} pairs × {args.repeats}, seed {args.seed}; "
-          f"{skipped} without a candidate on the tool)\n")
+    print(f"{n} synthetic scenes ({len(pairs)} pairs × {args.repeats}, seed {args.seed}, "
+          f"clutter {args.clutter[0]}–{args.clutter[1]}, look {args.look}; {skipped} without "
+          f"a candidate on the tool)\n")
     print_table(rows, "what the model sees")
+    print(f"\nper pair, on the {variants[1][0]} crop:\n")
+    print_table({f"{k} ({len(v)} scenes)": v for k, v in sorted(by_pair.items())},
+                "task, tool")
 
 
 if __name__ == "__main__":

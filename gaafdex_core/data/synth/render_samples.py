@@ -499,23 +499,24 @@ def render_ego(tool_name: str, rng: np.random.Generator, *, task: str | None = N
 
 
 def render_scene(tool_name: str, tasks: tuple[str, ...], rng: np.random.Generator,
-                 capture_id: str, *, clutter: tuple[int, int] = (0, 0), look: str = "plain"
-                 ) -> tuple[RGBDCapture, dict[str, np.ndarray]]:
+                 capture_id: str, *, clutter: tuple[int, int] = (0, 0), look: str = "plain",
+                 scans: Scans = None) -> tuple[RGBDCapture, dict[str, np.ndarray]]:
     """An RGB-D capture of the tool among distractors (D435-like depth noise and holes), with
-    the GT heatmap of each task; ``clutter`` and ``look`` as in :func:`render_ego` (the
-    defaults draw the sample scenes).
+    the GT heatmap of each task; ``clutter``, ``look`` and ``scans`` as in
+    :func:`render_ego` (the defaults draw the sample scenes).
     """
     capture, ego = render_scene_sample(tool_name, tasks, rng, capture_id, clutter=clutter,
-                                       look=look)
+                                       look=look, scans=scans)
     return capture, {t: ego.heatmaps[t] for t in tasks}
 
 
 def render_scene_sample(tool_name: str, tasks: tuple[str, ...], rng: np.random.Generator,
                         capture_id: str, *, clutter: tuple[int, int] = (0, 0),
-                        look: str = "plain") -> tuple[RGBDCapture, EgoSample]:
+                        look: str = "plain", scans: Scans = None
+                        ) -> tuple[RGBDCapture, EgoSample]:
     """:func:`render_scene`'s capture and the rendering it came from (the tool's mask)."""
     ego = render_ego(tool_name, rng, task=tasks[0], distractors=int(rng.integers(1, 4)),
-                     fill=(0.28, 0.45), clutter=clutter, look=look)
+                     fill=(0.28, 0.45), clutter=clutter, look=look, scans=scans)
     depth = realsense_depth(ego.depth_m, rng)
     capture = RGBDCapture(ego.image, depth, ego.intrinsics, ego.T_world_camera,
                           tool=tool_name, tasks=tasks, capture_id=capture_id)

@@ -9,7 +9,12 @@ import numpy as np
 import pytest
 
 from gaafdex_core.data.synth.dataset import generate_dataset
-from gaafdex_core.data.synth.render_samples import MAX_PENETRATION_M, render_ego, render_exo
+from gaafdex_core.data.synth.render_samples import (
+    MAX_PENETRATION_M,
+    render_ego,
+    render_exo,
+    render_scene_sample,
+)
 from gaafdex_core.data.synth.scanned import load_scan
 from gaafdex_core.data.synth.tools import make_tool
 from gaafdex_core.errors import InputError
@@ -61,6 +66,20 @@ def test_egocentric_images_of_the_scan_with_gt_on_the_trigger(scans) -> None:
     p = transform_point(ego.T_world_camera, backproject_pixels(
         ego.depth_m, np.array([u]), np.array([v]), ego.intrinsics)[0])
     assert np.linalg.norm(p - anchor) <= ego.tool.regions["press"].radius + 0.005
+
+
+def test_rgbd_scenes_of_the_scan_among_clutter(scans) -> None:
+    """The scene renderer (benchmarks/crops.py --scans) draws the scan; its GT stays on it."""
+    def scene(rng):
+        capture, ego = render_scene_sample("drill", ("press",), rng, "scan", clutter=(2, 3),
+                                           scans=scans)
+        assert capture.depth_m.shape == ego.depth_m.shape and capture.tool == "drill"
+        return ego
+
+    ego = _scanned(scene)
+    heat = ego.heatmaps["press"]
+    assert heat.max() == pytest.approx(1.0) and heat[ego.tool_mask].sum() / heat.sum() >= 0.99
+    assert ego.clutter_tool_mask.shape == ego.tool_mask.shape
 
 
 def test_exocentric_hand_on_the_scan_without_passing_through(scans) -> None:
