@@ -104,6 +104,10 @@ def main() -> None:
                     help="only these task-tool pairs (default: all)")
     args = ap.parse_args()
     pairs = SYNTH_PAIRS if args.pairs is None else [tuple(p.split(":", 1)) for p in args.pairs]
+    unknown = [":".join(p) for p in pairs if p not in SYNTH_PAIRS]
+    if unknown:
+        ap.error(f"--pairs: not a synthetic task:tool pair: {', '.join(unknown)} (one of "
+                 f"{', '.join(f'{t}:{o}' for t, o in SYNTH_PAIRS)})")
     pred = Predictor(args.checkpoint)  # one backbone; each variant sets the crop it uses
     variants: list[tuple[str, tuple[float, float] | None]] = [("whole image", None)]
     variants += [(f"margin {m:.2f}, aspect {a:.3f}", (m, a)) for m in args.margins

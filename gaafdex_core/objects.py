@@ -368,13 +368,12 @@ def solidity(mask: np.ndarray, valid_depth: np.ndarray) -> float:
     """The fraction of a mask's pixels with at least 5 of their 8 neighbours in the mask or
     without depth: about 1 for a surface seen whole (the sensor's holes in it and all), about
     0.6 for scattered speckle in front of another surface."""
-    m = mask.astype(np.uint8)
-    if not m.any():
+    if not mask.any():
         return 0.0
     near = (mask | ~valid_depth).astype(np.uint8)
     neighbours = cv2.filter2D(near, -1, np.ones((3, 3), np.float32),
                               borderType=cv2.BORDER_CONSTANT) - near
-    return float(((neighbours >= 5) & mask).sum() / m.sum())
+    return float(((neighbours >= 5) & mask).sum() / mask.sum())
 
 
 def _close_mask(mask: np.ndarray, capture: RGBDCapture) -> np.ndarray:
