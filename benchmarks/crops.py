@@ -60,7 +60,7 @@ def scenes(repeats: int, seed: int, *, clutter: tuple[int, int] = (0, 0), look: 
         for k in range(repeats):
             rng = np.random.default_rng([seed, i, k])
             capture, ego = render_scene_sample(tool, (task,), rng, f"{tool}_{task}_{k}",
-                                               clutter=clutter, look=look, scans=scans or None)
+                                               clutter=clutter, look=look, scans=scans)
             gt = ego.heatmaps[task]
             found = find_objects(capture).objects
             mass = [float(gt[o.mask].sum()) for o in found]
