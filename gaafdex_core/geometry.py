@@ -175,3 +175,13 @@ def pick_along_ray(points: np.ndarray, origin: np.ndarray, direction: np.ndarray
             front = near[t[near] <= t[near].min() + layer_m]
             return int(front[np.argmin(perp[front])])
     return None
+
+
+def take_rows(array: np.ndarray, index: np.ndarray, lead: int = 2) -> np.ndarray:
+    """``array``'s entries at ``index`` over its first ``lead`` axes flattened (a bool mask
+    of those axes' shape, which sets ``lead``, or flat indices): ``array[mask]``'s values,
+    gathered with ``np.take``, several times faster than NumPy's boolean indexing of an
+    H×W×C image."""
+    if index.dtype == bool:
+        lead, index = index.ndim, np.flatnonzero(index)
+    return np.take(array.reshape(-1, *array.shape[lead:]), index, axis=0)

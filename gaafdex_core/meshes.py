@@ -34,9 +34,11 @@ class Texture:
             T = self.T_part_frame
             A = np.stack([T[0, :3] + T[2, :3], T[1, :3]]) / self.scale
             b = np.array([T[0, 3] + T[2, 3], T[1, 3]]) / self.scale
-            xy = np.floor(p_frame @ A.T + b).astype(np.int64)
+            xy = p_frame @ A.T
+            xy += b
+            xy = np.floor(xy, out=xy).astype(np.int64)
             h, w = self.photo.shape
-            return 1.0 - self.photo[xy[:, 1] % h, xy[:, 0] % w]
+            return 1.0 - np.take(self.photo, (xy[:, 1] % h) * w + xy[:, 0] % w)
         p = transform_points(self.T_part_frame, p_frame) / self.scale
         if self.kind == "stripes":
             return 0.5 + 0.5 * np.sin(2 * np.pi * p[:, 0])

@@ -17,7 +17,7 @@ import numpy as np
 
 from gaafdex_core.capture import CameraIntrinsics, RGBDCapture
 from gaafdex_core.errors import InputError
-from gaafdex_core.geometry import project_points
+from gaafdex_core.geometry import project_points, take_rows
 from gaafdex_core.hand.model import InspireHand
 from gaafdex_core.hand.surface import hand_parts
 from gaafdex_core.meshes import MeshPart
@@ -60,14 +60,13 @@ def blend_heat(rgb: np.ndarray, heat: np.ndarray, mode: ColorMode, opacity: floa
 @dataclass
 class Render:
     """What one render returns: ``color`` H×W×3 uint8, ``depth_m`` H×W float32 (NaN = miss),
-    ``part`` H×W int32 (index into the parts, −1 = background), ``normal`` H×W×3 (camera),
-    ``points_world`` H×W×3 hit points (NaN = miss).
+    ``part`` H×W int32 (index into the parts, −1 = background), ``points_world`` H×W×3 hit
+    points (NaN = miss).
     """
 
     color: np.ndarray
     depth_m: np.ndarray
     part: np.ndarray
-    normal: np.ndarray
     points_world: np.ndarray
 
 
@@ -95,10 +94,13 @@ def _unit_rays(intrinsics: CameraIntrinsics, window: tuple[int, int, int, int] |
     """h×w×3 unit ray directions in the camera frame through the pixel centres of
     ``window`` (u0, v0, u1, v1, end exclusive; default the whole image)."""
     u0, v0, u1, v1 = window or (0, 0, intrinsics.width, intrinsics.height)
-    u, v = np.meshgrid(np.arange(u0, u1, dtype=np.float64), np.arange(v0, v1, dtype=np.float64))
-    d = np.stack([(u - intrinsics.cx) / intrinsics.fx, (v - intrinsics.cy) / intrinsics.fy,
-                  np.ones_like(u)], axis=-1)
-    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    x = ((np.arange(u0, u1, dtype=np.float64) - intrinsics.cx) / intrinsics.fx)[None, :]
+    y = ((np.arange(v0, v1, dtype=np.float64) - intrinsics.cy) / intrinsics.fy)[:, None]
+    norm = np.sqrt(x * x + y * y + 1.0)  # as np.linalg.norm sums them: x², + y², + 1
+    d = np.empty((*norm.shape, 3))
+    np.divide(x, norm, out=d[..., 0])
+    np.divide(y, norm, out=d[..., 1])
+    np.divide(1.0, norm, out=d[..., 2])
     return d
 
 
@@ -115,9 +117,10 @@ def camera_rays(intrinsics: CameraIntrinsics, T_world_camera: np.ndarray,
     """H×W×6 float32 rays (origin, unit direction) in the world frame, one per pixel centre
     (of ``window`` only, when given)."""
     d = _unit_rays_camera(intrinsics) if window is None else _unit_rays(intrinsics, window)
-    d_world = d @ T_world_camera[:3, :3].T
-    origin = np.broadcast_to(T_world_camera[:3, 3], d_world.shape)
-    return np.concatenate([origin, d_world], axis=-1).astype(np.float32)
+    rays = np.empty((*d.shape[:-1], 6), np.float32)
+    rays[..., :3] = T_world_camera[:3, 3]
+    rays[..., 3:] = d @ T_world_camera[:3, :3].T
+    return rays
 
 
 def _tensor(array: np.ndarray, dtype: type) -> Any:
@@ -204,8 +207,6 @@ def render(parts: Sequence[MeshPart], intrinsics: CameraIntrinsics, T_world_came
     hit = np.isfinite(t_hit)
     part = np.where(hit, geom, -1).astype(np.int32)
     normal_world = hits["primitive_normals"].numpy()
-    R_cw = T_world_camera[:3, :3].T
-    normal_cam = normal_world @ R_cw.T
     # depth along the optical axis, not along the ray
     z_dir = rays[..., 3:] @ T_world_camera[:3, 2]
     depth = np.where(hit, t_hit * z_dir, np.nan).astype(np.float32)
@@ -223,30 +224,40 @@ def render(parts: Sequence[MeshPart], intrinsics: CameraIntrinsics, T_world_came
         lambert = np.abs(normal_world @ light)
         shade = np.clip(ambient + (1.0 - ambient) * lambert, 0.0, 1.0)[..., None]
     else:
-        shade, highlight = _lit(parts, geom, hit, t_hit, normal_world, rays, lights,
+        shade, highlight = _lit(parts, geom, hit, points, normal_world, rays, lights,
                                 ambient, shadows)
-    rgb = albedo[np.where(hit, geom, len(parts))] * shade * 255.0
-    pattern = np.ones(hit.shape)  # the procedural textures' factors, one multiply at the end
+    # float64 colours, computed in place (each step the value the plain expression gives)
+    rgb = albedo[np.where(hit, geom, len(parts))]
+    rgb *= shade
+    rgb *= 255.0
+    pattern: np.ndarray | None = None  # the procedural textures' factors, one multiply
     for i, p in enumerate(parts):
         if p.image is None and (p.texture is None or p.texture.kind == "plain"):
             continue
-        sel = part == i
-        if not sel.any():
+        sel = np.flatnonzero(part == i)
+        if not sel.size:
             continue
         if p.image is not None:  # a scanned mesh's image texture
-            rgb[sel] *= p.texels(hits["primitive_ids"].numpy()[sel].astype(np.int64),
-                                 hits["primitive_uvs"].numpy()[sel].astype(np.float64))
+            flat_rgb = rgb.reshape(-1, 3)
+            flat_rgb[sel] *= p.texels(
+                take_rows(hits["primitive_ids"].numpy(), sel).astype(np.int64),
+                take_rows(hits["primitive_uvs"].numpy(), sel).astype(np.float64))
         if p.texture is not None and p.texture.kind != "plain":
-            pattern[sel] = 1.0 - p.texture.strength * p.texture.pattern(points[sel])
-    rgb = rgb * pattern[..., None] + highlight * 255.0
-    color = np.where(hit[..., None], rgb, np.asarray(background, dtype=np.float64))
-    return Render(np.clip(np.round(color), 0, 255).astype(np.uint8), depth, part,
-                  np.where(hit[..., None], normal_cam, 0.0).astype(np.float32),
-                  points.astype(np.float32))
+            if pattern is None:
+                pattern = np.ones(hit.shape)
+            pattern.reshape(-1)[sel] = 1.0 - p.texture.strength * p.texture.pattern(
+                take_rows(points, sel))
+    if pattern is not None:
+        rgb *= pattern[..., None]
+    rgb += highlight * 255.0
+    rgb[~hit] = np.asarray(background, dtype=np.float64)
+    np.round(rgb, out=rgb)
+    np.clip(rgb, 0, 255, out=rgb)
+    return Render(rgb.astype(np.uint8), depth, part, points)
 
 
 def _lit(parts: Sequence[MeshPart], geom: np.ndarray, hit: np.ndarray,
-         t_hit: np.ndarray, normal: np.ndarray, rays: np.ndarray,
+         points: np.ndarray, normal: np.ndarray, rays: np.ndarray,
          lights: Sequence[tuple[np.ndarray, float]], ambient: float, shadows: bool
          ) -> tuple[np.ndarray, np.ndarray]:
     """Shade (H×W×1) and specular highlight (H×W×1) under several lights (see render); with
@@ -255,8 +266,8 @@ def _lit(parts: Sequence[MeshPart], geom: np.ndarray, hit: np.ndarray,
     the shading is quantised to 8-bit colour anyway."""
     flat_rays = rays.reshape(-1, 6)
     view = -flat_rays[:, 3:]  # unit already (camera_rays)
-    n = normal.reshape(-1, 3)
-    n = n * np.where(np.einsum("ij,ij->i", n, view) < 0, -1.0, 1.0).astype(np.float32)[:, None]
+    n = normal.reshape(-1, 3).copy()
+    n[np.einsum("ij,ij->i", n, view) < 0] *= -1.0  # both faces lit: the one the ray meets
     g = np.where(hit, geom, len(parts)).reshape(-1)
     spec = np.array([p.specular for p in parts] + [(0.0, 1.0)], dtype=np.float32)
     ks, shininess = spec[g, 0], spec[g, 1]
@@ -272,8 +283,7 @@ def _lit(parts: Sequence[MeshPart], geom: np.ndarray, hit: np.ndarray,
         lam = np.clip(n @ to_light, 0.0, None)
         if shadows and k == 0 and any(casts):
             facing = np.flatnonzero((lam > 0) & receives)
-            r = flat_rays[facing]
-            origin = r[:, :3] + r[:, 3:] * t_hit.reshape(-1)[facing, None] + 1e-3 * n[facing]
+            origin = take_rows(points, facing) + 1e-3 * take_rows(n, facing, lead=1)
             lam[facing[_shadowed(parts, casts, origin, to_light)]] = 0.0
         shade += np.float32(intensity) * lam
         if shiny.size:

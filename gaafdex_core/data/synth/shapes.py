@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gaafdex_core.geometry import transform_point, transform_points
+from gaafdex_core.geometry import take_rows, transform_point, transform_points
 from gaafdex_core.meshes import MeshPart, Texture, primitive_mesh
 
 
@@ -142,10 +142,11 @@ class Tool:
         depth = np.zeros(len(points_tool))
         for part in self.parts:
             centre, radius = part.bounding_sphere()
-            d2 = np.einsum("ij,ij->i", points_tool - centre, points_tool - centre)
-            near = np.flatnonzero(d2 < radius * radius)
+            diff = points_tool - centre
+            near = np.flatnonzero(np.einsum("ij,ij->i", diff, diff) < radius * radius)
             if near.size:
-                depth[near] = np.maximum(depth[near], -part.sdf(points_tool[near]))
+                depth[near] = np.maximum(depth[near],
+                                         -part.sdf(np.take(points_tool, near, axis=0)))
         return depth
 
     def meshes(self, T_world_tool: np.ndarray) -> list[MeshPart]:
@@ -162,8 +163,11 @@ class Tool:
         region = self.regions[task]
         on_part = part_ids == first_part + self.part_index(region.part)
         anchor_world = transform_point(T_world_tool, region.anchor)
-        dist = np.linalg.norm(np.nan_to_num(points_world, nan=1e3) - anchor_world, axis=-1)
-        return on_part & (dist <= region.radius)
+        dist = np.linalg.norm(np.nan_to_num(take_rows(points_world, on_part), nan=1e3)
+                              - anchor_world,
+                              axis=-1)
+        on_part[on_part] = dist <= region.radius
+        return on_part
 
     def bounding_radius(self) -> tuple[np.ndarray, float]:
         """Centre (tool frame) and radius of a sphere holding every part's vertices."""

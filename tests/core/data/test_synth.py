@@ -215,6 +215,35 @@ def test_render_hits_is_the_render_s_geometry_cast_through_the_footprint_only():
                         intr, T)[0] == -1).all()
 
 
+def test_rays_and_gathers_are_the_plain_numpy_expressions_bit_for_bit():
+    """The renderer's fast paths give the very values of the expressions they replace, so
+    generated images stay the same bytes."""
+    from gaafdex_core.capture import CameraIntrinsics
+    from gaafdex_core.geometry import take_rows
+    from gaafdex_core.render import _unit_rays, camera_rays, look_at
+
+    intr = CameraIntrinsics(64, 48, 61.3, 60.7, 31.9, 23.6)
+    for window in (None, (5, 7, 40, 33)):
+        u0, v0, u1, v1 = window or (0, 0, 64, 48)
+        u, v = np.meshgrid(np.arange(u0, u1, dtype=np.float64),
+                           np.arange(v0, v1, dtype=np.float64))
+        d = np.stack([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, np.ones_like(u)], -1)
+        d /= np.linalg.norm(d, axis=-1, keepdims=True)
+        assert np.array_equal(_unit_rays(intr, window), d)
+        T = look_at((0.31, -0.42, 0.57), (0.01, 0.02, 0.0))
+        plain = np.concatenate([np.broadcast_to(T[:3, 3], d.shape), d @ T[:3, :3].T],
+                               -1).astype(np.float32)
+        assert np.array_equal(camera_rays(intr, T, window), plain)
+    rng = np.random.default_rng(0)
+    image = rng.normal(size=(48, 64, 3)).astype(np.float32)
+    mask = rng.random((48, 64)) < 0.3
+    assert np.array_equal(take_rows(image, mask), image[mask])
+    assert np.array_equal(take_rows(image, np.flatnonzero(mask)), image[mask])
+    rows = image.reshape(-1, 3)
+    assert np.array_equal(take_rows(rows, np.flatnonzero(mask), lead=1), rows[mask.ravel()])
+    assert take_rows(image, np.zeros((48, 64), bool)).shape == (0, 3)
+
+
 def test_clutter_option_of_the_dataset_command(tmp_path):
     assert main(["synth", "dataset", "--out", str(tmp_path / "d"), "--per-pair", "1",
                  "--pairs", "press/drill", "--workers", "1", "--quiet", "--clutter", "2",
