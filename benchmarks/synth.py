@@ -5,7 +5,8 @@ single-process runs); ``--dataset N`` also generates an N-per-pair dataset (17 p
 exocentric + N egocentric + N/2 test images each; N = 47 gives ~2,000 images) with the
 default worker count and prints its wall time. Target: ~2,000 images within 10 minutes on the
 2-core dev machine; with clutter (``--clutter 2 6``) and the real look (``--look real``),
-issue 12, ≥ 3 images/s per core.
+issue 12, ≥ 3 images/s per core: measure that on one core with ``taskset -c 0 python
+benchmarks/synth.py --samples 1 --dataset 4 --clutter 2 6 --look real --workers 1``.
 """
 
 from __future__ import annotations
