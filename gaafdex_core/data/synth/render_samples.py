@@ -386,6 +386,14 @@ class ExoSample:
     T_world_tool: np.ndarray
     T_world_camera: np.ndarray
     intrinsics: CameraIntrinsics
+    hand_mask: np.ndarray  # H×W bool: the pixels where the hand is seen
+
+    @property
+    def hidden_region(self) -> float:
+        """The share of the functional region's projection that the hand hides (what the
+        exocentric image cannot show of the part; 0 when the region is out of view)."""
+        area = int(self.region_mask.sum())
+        return float((self.region_mask & self.hand_mask).sum() / area) if area else 0.0
 
     @property
     def functional_landmark(self) -> int:
@@ -428,7 +436,9 @@ def render_exo(tool_name: str, task: str, rng: np.random.Generator,
                             tuple(float(np.clip(c * tint, 0, 1)) for c in m.rgb))
                    for m in hand_parts(hand, placement.joints, placement.T_world_hand)]
     r = _tool_render(tool, T_wt, intr, T_wc, light, extra + hand_meshes, look_rng)
-    return ExoSample(r.color, lm_px, lm_world, placement, mask, tool, T_wt, T_wc, intr)
+    first_hand = len(tool.parts) + len(extra)  # the hand's meshes are rendered last
+    return ExoSample(r.color, lm_px, lm_world, placement, mask, tool, T_wt, T_wc, intr,
+                     r.part >= first_hand)
 
 
 @dataclass

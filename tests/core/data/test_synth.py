@@ -85,6 +85,20 @@ def test_functional_fingertip_on_the_functional_region(exo_samples):
     assert inside / len(exo_samples) >= 0.95
 
 
+def test_hand_mask_is_where_the_hand_is_seen(exo_samples):
+    from gaafdex_core.render import render_hits
+
+    hand = load_hand()
+    for s in exo_samples[::5]:
+        alone, _ = render_hits(hand_parts(hand, s.placement.joints, s.placement.T_world_hand),
+                               s.intrinsics, s.T_world_camera)
+        assert s.hand_mask.any()
+        assert not (s.hand_mask & (alone < 0)).any()  # only where a hand ray lands
+        assert s.hand_mask.sum() >= 0.5 * (alone >= 0).sum()  # the tool hides the rest
+        assert 0.0 <= s.hidden_region <= 1.0
+        assert s.hidden_region == (s.region_mask & s.hand_mask).sum() / s.region_mask.sum()
+
+
 def test_hand_does_not_pass_through_the_tool(exo_samples):
     hand = load_hand()
     worst = 0.0
