@@ -36,12 +36,15 @@ def test_six_tasks_cost_one_backbone_pass_per_image(real_predictor):
 
 def test_batch_writes_every_item_equal_to_single_predictions(folder, tmp_path,
                                                             backbone_weights):
-    batch = Predictor(batch_size=8)
+    # fp32: on a CPU with native bf16 (AMX) the autocast path's rounding depends on the
+    # batch's composition, which is not what this test is about
+    batch = Predictor(batch_size=8, autocast=False)
     out = tmp_path / "props"
     summary = predict_folder(batch, capture_folders([folder]), TASKS, out, batch_size=3,
                              workers=2, progress=False)
     assert summary.written == len(SCENES) * len(TASKS) and not summary.failed
-    single = Predictor(feature_cache=0, batch_size=1)  # every call runs the backbone itself
+    # every call runs the backbone itself
+    single = Predictor(feature_cache=0, batch_size=1, autocast=False)
     for name in SCENES:
         cap = import_capture(folder / name)
         for task in ("hold", "click"):
