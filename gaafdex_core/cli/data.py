@@ -101,7 +101,7 @@ def cmd_synth_dataset(args: argparse.Namespace) -> int:
                                 pairs=parse_pairs(args.pairs), splits=args.splits,
                                 workers=args.workers, progress=not args.quiet,
                                 clutter=tuple(args.clutter), scans=args.scans or (),
-                                look=args.look)
+                                look=args.look, exo_max_hidden=args.exo_max_hidden)
     print(f"wrote {manifest['images']} images for {len(manifest['pairs'])} task–tool pairs "
           f"to {args.out}")
     return 0
@@ -235,6 +235,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     ds.add_argument("--look", default="plain", choices=("plain", "real"),
                     help="real: photographed surfaces, plastic/rubber/metal, several lights "
                     "with shadows, camera blur, noise and JPEG (default plain: as before)")
+    ds.add_argument("--exo-max-hidden", type=float, metavar="SHARE",
+                    help="ours: draw exocentric views until the hand covers at most this "
+                    "share of the functional region (default: the views as before)")
     ds.add_argument("--quiet", action="store_true", help="no progress bar")
     ds.set_defaults(func=cmd_synth_dataset)
     ng = syn_sub.add_parser("negatives", help="crops of the object candidates that are not "

@@ -125,16 +125,19 @@ def landmarks_record(sample: Any) -> dict[str, Any]:
 
 
 def write_item(root: Path, seed: int, item: Item, clutter: tuple[int, int] = (0, 0),
-               scans: tuple[str, ...] = (), look: str = "plain") -> Item:
+               scans: tuple[str, ...] = (), look: str = "plain",
+               exo_max_hidden: float | None = None) -> Item:
     """Render one item and write its files under ``root`` (``clutter``: the egocentric and
     test images' distractors, :func:`~gaafdex_core.data.synth.render_samples.render_ego`;
     ``scans``: scanned tools' YAML files, :func:`~gaafdex_core.data.synth.tools.make_tool`;
-    ``look``: :mod:`gaafdex_core.data.synth.look`)."""
+    ``look``: :mod:`gaafdex_core.data.synth.look`; ``exo_max_hidden``: the exocentric
+    views' ``max_hidden``, :func:`~gaafdex_core.data.synth.render_samples.render_exo`)."""
     from gaafdex_core.data.synth.render_samples import render_ego, render_exo
 
     rng = item.rng(seed)
     if item.split == "exocentric":
-        sample = render_exo(item.tool, item.task, rng, scans=scans, look=look)
+        sample = render_exo(item.tool, item.task, rng, scans=scans, look=look,
+                            max_hidden=exo_max_hidden)
         folder = root / EXO_DIR / item.task / item.tool
         write_image(folder / f"{item.stem}.jpg", sample.image, quality=JPEG_QUALITY)
         write_json(folder / f"{item.stem}.landmarks.json", landmarks_record(sample))
@@ -152,8 +155,8 @@ def write_item(root: Path, seed: int, item: Item, clutter: tuple[int, int] = (0,
     return item
 
 
-def _write_item_args(args: tuple[Path, int, Item, tuple[int, int], tuple[str, ...], str]
-                     ) -> Item:
+def _write_item_args(args: tuple[Path, int, Item, tuple[int, int], tuple[str, ...], str,
+                                 float | None]) -> Item:
     return write_item(*args)
 
 
@@ -166,10 +169,12 @@ def generate_dataset(out: Path, *, per_pair: int, seed: int,
                      pairs: Sequence[tuple[str, str]] = SYNTH_PAIRS,
                      splits: Sequence[str] = SPLITS, workers: int | None = None,
                      progress: bool = True, clutter: tuple[int, int] = (0, 0),
-                     scans: Sequence[str | Path] = (), look: str = "plain") -> dict[str, Any]:
+                     scans: Sequence[str | Path] = (), look: str = "plain",
+                     exo_max_hidden: float | None = None) -> dict[str, Any]:
     """Write a synthetic FAH-layout dataset; returns (and writes) its manifest. ``clutter``
     (lo, hi): other objects around the tool in the egocentric and test images ((0, 0):
-    none, the images as generated before clutter existed)."""
+    none, the images as generated before clutter existed); ``exo_max_hidden``: see
+    :func:`write_item` (None: the exocentric views as before)."""
     if per_pair < 1:
         raise InputError(None, "--per-pair", "a positive number of images per pair", per_pair)
     lo, hi = clutter
@@ -179,6 +184,8 @@ def generate_dataset(out: Path, *, per_pair: int, seed: int,
     from gaafdex_core.data.synth.scanned import load_scan
 
     check_look(look)
+    if exo_max_hidden is not None and not 0.0 <= exo_max_hidden <= 1.0:
+        raise InputError(None, "--exo-max-hidden", "a share in [0, 1]", exo_max_hidden)
     scan_files = tuple(str(Path(p).resolve()) for p in scans)
     for path in scan_files:  # read (and checked) once here, before any image
         load_scan(path)
@@ -196,7 +203,7 @@ def generate_dataset(out: Path, *, per_pair: int, seed: int,
         bar = tqdm(total=len(items), unit="img", desc="synth dataset")
     if workers <= 1:
         for item in items:
-            write_item(out, seed, item, clutter, scan_files, look)
+            write_item(out, seed, item, clutter, scan_files, look, exo_max_hidden)
             if bar is not None:
                 bar.update()
     else:
@@ -204,7 +211,8 @@ def generate_dataset(out: Path, *, per_pair: int, seed: int,
 
         ctx = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-            jobs = [(out, seed, it, clutter, scan_files, look) for it in items]
+            jobs = [(out, seed, it, clutter, scan_files, look, exo_max_hidden)
+                    for it in items]
             for _ in pool.map(_write_item_args, jobs, chunksize=4):
                 if bar is not None:
                     bar.update()
@@ -213,7 +221,7 @@ def generate_dataset(out: Path, *, per_pair: int, seed: int,
     counts = {split: sum(1 for it in items if it.split == split) for split in SPLITS}
     manifest = {"generator_version": GENERATOR_VERSION, "seed": seed, "per_pair": per_pair,
                 "pairs": [list(p) for p in pairs], "counts": counts, "clutter": [lo, hi],
-                "scans": list(scan_files), "look": look,
+                "scans": list(scan_files), "look": look, "exo_max_hidden": exo_max_hidden,
                 "images": len(items)}
     write_json(out / "synth.json", manifest)
     return manifest

@@ -403,12 +403,16 @@ class ExoSample:
 
 def render_exo(tool_name: str, task: str, rng: np.random.Generator,
                hand: InspireHand | None = None, *, view_tries: int = 8,
-               scans: Scans = None, look: str = "plain") -> ExoSample:
+               scans: Scans = None, look: str = "plain",
+               max_hidden: float | None = None) -> ExoSample:
     """The tool with our Inspire hand in the task's gesture on its functional region.
 
     Like a photo of a person using a tool, the view shows the fingertip on the functional
     part: up to ``view_tries`` cameras are drawn until the functional fingertip landmark
-    projects inside the functional region.
+    projects inside the functional region. With ``max_hidden`` (ours, default off: the
+    views as before), drawing goes on until the hand's footprint also covers at most that
+    share of the region's projection; the least covered of the fingertip's views is kept
+    when none does.
     """
     hand = hand or load_hand()
     look_rng = _look_rng(look, rng)
@@ -420,6 +424,9 @@ def render_exo(tool_name: str, task: str, rng: np.random.Generator,
     target = (transform_point(T_wt, centre) + placement.contact_world) / 2
     lm_world = hand_landmarks(hand, placement.joints, placement.T_world_hand)
     tip = FINGER_LANDMARKS[placement.finger][3]
+    shape = (None if max_hidden is None else
+             hand_parts(hand, placement.joints, placement.T_world_hand))
+    best: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = None
     for _ in range(view_tries):
         T_wc = sample_camera(rng, intr, target, radius * 1.5, facing=placement.normal_world,
                              max_angle_deg=50)
@@ -428,7 +435,16 @@ def render_exo(tool_name: str, task: str, rng: np.random.Generator,
         mask = region_projection(tool, task, T_wt, intr, T_wc)
         u, v = np.round(lm_px[tip]).astype(int)
         if 0 <= u < intr.width and 0 <= v < intr.height and mask[v, u]:
-            break
+            if shape is None or max_hidden is None:
+                break
+            covered = (render_hits(shape, intr, T_wc)[0] >= 0) & mask
+            hidden = float(covered.sum() / mask.sum())
+            if best is None or hidden < best[0]:
+                best = (hidden, T_wc, lm_px, mask)
+            if hidden <= max_hidden:
+                break
+    if best is not None:
+        _, T_wc, lm_px, mask = best
     light = random_light(rng)
     extra = [table_mesh(rng), *room_meshes(rng)]
     tint = rng.uniform(0.85, 1.05)

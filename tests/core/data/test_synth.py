@@ -99,6 +99,28 @@ def test_hand_mask_is_where_the_hand_is_seen(exo_samples):
         assert s.hidden_region == (s.region_mask & s.hand_mask).sum() / s.region_mask.sum()
 
 
+def test_exo_max_hidden_keeps_the_least_covered_fingertip_view():
+    from gaafdex_core.render import render_hits
+
+    hand = load_hand()
+
+    def covered(s):
+        shape = hand_parts(hand, s.placement.joints, s.placement.T_world_hand)
+        foot = render_hits(shape, s.intrinsics, s.T_world_camera)[0] >= 0
+        return (foot & s.region_mask).sum() / s.region_mask.sum()
+
+    fewer = 0
+    for k in range(6):
+        plain = render_exo("drill", "press", np.random.default_rng([11, k]), hand)
+        low = render_exo("drill", "press", np.random.default_rng([11, k]), hand,
+                         max_hidden=0.0, view_tries=12)
+        u, v = np.round(low.landmarks_px[low.functional_landmark]).astype(int)
+        assert low.region_mask[v, u]  # still the fingertip on the part
+        assert covered(low) <= covered(plain) + 1e-9
+        fewer += covered(low) < covered(plain)
+    assert fewer >= 2
+
+
 def test_hand_does_not_pass_through_the_tool(exo_samples):
     hand = load_hand()
     worst = 0.0
@@ -265,6 +287,13 @@ def test_clutter_option_of_the_dataset_command(tmp_path):
     assert json.loads((tmp_path / "d" / "synth.json").read_text())["clutter"] == [2, 6]
     with pytest.raises(InputError, match="--clutter"):
         generate_dataset(tmp_path / "e", per_pair=1, seed=0, clutter=(5, 2), progress=False)
+    assert main(["synth", "dataset", "--out", str(tmp_path / "h"), "--per-pair", "1",
+                 "--pairs", "press/drill", "--workers", "1", "--quiet", "--splits",
+                 "exocentric", "--exo-max-hidden", "0.3"]) == 0
+    assert json.loads((tmp_path / "h" / "synth.json").read_text())["exo_max_hidden"] == 0.3
+    with pytest.raises(InputError, match="--exo-max-hidden"):
+        generate_dataset(tmp_path / "f", per_pair=1, seed=0, exo_max_hidden=1.5,
+                         progress=False)
 
 
 def test_realsense_depth_has_edge_holes_and_depth_dependent_noise():
