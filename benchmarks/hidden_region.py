@@ -2,7 +2,7 @@
 task–tool pair (a scanned tool's apart).
 
 ``python benchmarks/hidden_region.py [--samples 12] [--seed 3030] [--look plain]
-[--scans TOOL.yaml …] [--pairs TASK:TOOL …] [--max-hidden SHARE]`` renders ``--samples``
+[--scans TOOL.yaml …] [--pairs TASK/TOOL …] [--max-hidden SHARE]`` renders ``--samples``
 exocentric images of every synthetic pair (with ``--scans``, until that many of a scanned
 tool's are among them too) and prints, per pair, the median and mean share of the region's
 projection covered by the hand
@@ -21,9 +21,11 @@ import time
 
 import numpy as np
 
+from gaafdex_core.data.synth.dataset import parse_pairs
 from gaafdex_core.data.synth.render_samples import render_exo
 from gaafdex_core.data.synth.scanned import load_scan
 from gaafdex_core.data.synth.tools import SYNTH_PAIRS
+from gaafdex_core.errors import InputError
 from gaafdex_core.hand import load_hand
 
 
@@ -33,14 +35,14 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=3030)
     ap.add_argument("--look", default="plain", help="plain | real")
     ap.add_argument("--scans", nargs="+", default=[], help="scanned tools' YAML files")
-    ap.add_argument("--pairs", nargs="+", default=None, metavar="TASK:TOOL",
-                    help="only these task-tool pairs (default: all)")
+    ap.add_argument("--pairs", nargs="+", default=None, metavar="TASK/TOOL",
+                    help="only these pairs, as gaafdex synth dataset --pairs (default: all)")
     ap.add_argument("--max-hidden", type=float, default=None, metavar="SHARE")
     args = ap.parse_args()
-    pairs = SYNTH_PAIRS if args.pairs is None else [tuple(p.split(":", 1)) for p in args.pairs]
-    unknown = [":".join(p) for p in pairs if p not in SYNTH_PAIRS]
-    if unknown:
-        ap.error(f"--pairs: not a synthetic task:tool pair: {', '.join(unknown)}")
+    try:
+        pairs = parse_pairs(args.pairs)
+    except InputError as err:
+        ap.error(str(err))
     hand = load_hand()
     scans = tuple(args.scans)
     scanned_tools = {load_scan(y).tool for y in scans}

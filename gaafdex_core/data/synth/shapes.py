@@ -163,9 +163,8 @@ class Tool:
         region = self.regions[task]
         on_part = part_ids == first_part + self.part_index(region.part)
         anchor_world = transform_point(T_world_tool, region.anchor)
-        dist = np.linalg.norm(np.nan_to_num(take_rows(points_world, on_part), nan=1e3)
-                              - anchor_world,
-                              axis=-1)
+        points = np.nan_to_num(take_rows(points_world, on_part), nan=1e3)
+        dist = np.linalg.norm(points - anchor_world, axis=-1)
         on_part[on_part] = dist <= region.radius
         return on_part
 
