@@ -424,8 +424,7 @@ def render_exo(tool_name: str, task: str, rng: np.random.Generator,
     target = (transform_point(T_wt, centre) + placement.contact_world) / 2
     lm_world = hand_landmarks(hand, placement.joints, placement.T_world_hand)
     tip = FINGER_LANDMARKS[placement.finger][3]
-    shape = (None if max_hidden is None else
-             hand_parts(hand, placement.joints, placement.T_world_hand))
+    posed = hand_parts(hand, placement.joints, placement.T_world_hand)
     best: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = None
     for _ in range(view_tries):
         T_wc = sample_camera(rng, intr, target, radius * 1.5, facing=placement.normal_world,
@@ -435,9 +434,9 @@ def render_exo(tool_name: str, task: str, rng: np.random.Generator,
         mask = region_projection(tool, task, T_wt, intr, T_wc)
         u, v = np.round(lm_px[tip]).astype(int)
         if 0 <= u < intr.width and 0 <= v < intr.height and mask[v, u]:
-            if shape is None or max_hidden is None:
+            if max_hidden is None:
                 break
-            covered = (render_hits(shape, intr, T_wc)[0] >= 0) & mask
+            covered = (render_hits(posed, intr, T_wc)[0] >= 0) & mask
             hidden = float(covered.sum() / mask.sum())
             if best is None or hidden < best[0]:
                 best = (hidden, T_wc, lm_px, mask)
@@ -450,7 +449,7 @@ def render_exo(tool_name: str, task: str, rng: np.random.Generator,
     tint = rng.uniform(0.85, 1.05)
     hand_meshes = [MeshPart(m.name, m.vertices, m.triangles,
                             tuple(float(np.clip(c * tint, 0, 1)) for c in m.rgb))
-                   for m in hand_parts(hand, placement.joints, placement.T_world_hand)]
+                   for m in posed]
     r = _tool_render(tool, T_wt, intr, T_wc, light, extra + hand_meshes, look_rng)
     first_hand = len(tool.parts) + len(extra)  # the hand's meshes are rendered last
     return ExoSample(r.color, lm_px, lm_world, placement, mask, tool, T_wt, T_wc, intr,
