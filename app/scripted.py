@@ -8,11 +8,21 @@ sets the right gesture and/or clicks the GT heatmap's peak (a pixel with valid d
 moves the contact there and replaces the heatmap with one centred on it, and accepts. Right
 proposals are left unreviewed: the point is to collect what the model got wrong. The scenes'
 own tools do not fix the gesture here (as for a capture that names no tool), so the model's
-gestures are what is reviewed; the model sees the whole image (one tool per scene).
+gestures are what is reviewed. The model sees the whole image (one tool per scene), or, with
+``choose_tool``, the operator first chooses the object candidate holding most of the GT heat
+(the tool, among clutter), as one would in the Object dropdown, and the record is made on
+that candidate (exported as its crop).
+
+    python -m gaafdex_app.scripted --scenes SCENES --out REVIEW [--checkpoint CK] [--choose-tool]
+
+reviews a folder of synthetic scenes (``gaafdex synth scenes``) with a checkpoint's proposals
+and exports the records, for ``gaafdex train --corrections REVIEW``.
 """
 
 from __future__ import annotations
 
+import argparse
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,7 +32,7 @@ from gaafdex_app.predictions import WHOLE, PredictionCache
 from gaafdex_app.scenes import scan_scenes
 from gaafdex_app.session import ReviewSession
 from gaafdex_core.io import read_heatmap
-from gaafdex_core.records import ReviewStore
+from gaafdex_core.records import ReviewStore, export
 from gaafdex_core.taxonomy import gesture_for
 
 ON_PART = 0.3
@@ -44,7 +54,8 @@ def read_scene_gt(folder: Path, task: str) -> np.ndarray:
 
 
 def scripted_review(scenes: str | Path, out: str | Path, predictions: PredictionCache, *,
-                    on_part: float = ON_PART, operator: str = "scripted") -> ScriptedResult:
+                    on_part: float = ON_PART, operator: str = "scripted",
+                    choose_tool: bool = False) -> ScriptedResult:
     """Review every scene × task of ``scenes`` into the store at ``out`` (see module doc)."""
     entries = scan_scenes(Path(scenes))
     session = ReviewSession(entries, ReviewStore(out), predictions, operator=operator,
@@ -56,6 +67,14 @@ def scripted_review(scenes: str | Path, out: str | Path, predictions: Prediction
         cap, state = session.capture, session.state
         assert cap is not None and state is not None
         gt = read_scene_gt(session.scene.folder, task)
+        if choose_tool:
+            found = session.objects().objects
+            mass = [float(gt[o.mask].sum()) for o in found]
+            if not mass or max(mass) <= 0:
+                continue  # no candidate on the tool: nothing an operator could choose
+            session.choose(str(found[int(np.argmax(mass))].id))
+            state = session.state
+            assert state is not None
         want = gesture_for(task, cap.tool) if cap.tool else None
         u, v = state.grasp.contact_pixel
         gesture_wrong = want is not None and state.grasp.gesture_id != want
@@ -74,3 +93,29 @@ def scripted_review(scenes: str | Path, out: str | Path, predictions: Prediction
         rec = session.accept()
         result.corrected.append(rec.record_id)
     return result
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """The command line of the module doc."""
+    from gaafdex_core.predict import Predictor
+
+    ap = argparse.ArgumentParser(prog="python -m gaafdex_app.scripted",
+                                 description=__doc__.splitlines()[0])
+    ap.add_argument("--scenes", required=True, help="synthetic scenes (gaafdex synth scenes)")
+    ap.add_argument("--out", required=True, help="the review folder (records and export)")
+    ap.add_argument("--checkpoint", help="whose proposals (default: the demo checkpoint)")
+    ap.add_argument("--choose-tool", action="store_true",
+                    help="choose the tool's object candidate first (scenes with clutter)")
+    ap.add_argument("--on-part", type=float, default=ON_PART,
+                    help=f"GT heat below which a contact is wrong (default {ON_PART})")
+    args = ap.parse_args(argv)
+    op = scripted_review(args.scenes, args.out, PredictionCache(Predictor(args.checkpoint)),
+                         on_part=args.on_part, choose_tool=args.choose_tool)
+    paths = export(ReviewStore(args.out))
+    print(f"{op.seen} scene × task pairs seen, {len(op.corrected)} corrected (gesture "
+          f"{op.gesture_fixed}, contact {op.contact_fixed}); export: {paths['root']}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -128,9 +128,12 @@ def cmd_synth_preview(args: argparse.Namespace) -> int:
 
 
 def cmd_synth_scenes(args: argparse.Namespace) -> int:
-    from gaafdex_core.data.synth.dataset import generate_scenes
+    from gaafdex_core.data.synth.dataset import SCENES, generate_scenes, tool_scenes
 
-    folders = generate_scenes(Path(args.out), seed=args.seed)
+    folders = generate_scenes(Path(args.out), seed=args.seed,
+                              scenes=tool_scenes(args.tools) if args.tools else SCENES,
+                              repeats=args.repeats, clutter=tuple(args.clutter),
+                              look=args.look, scans=tuple(args.scans or ()))
     print(f"wrote {len(folders)} captures to {args.out}")
     return 0
 
@@ -254,9 +257,19 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     pv.add_argument("dataset")
     pv.add_argument("--out", required=True, metavar="FILE.png|FILE.jpg")
     pv.set_defaults(func=cmd_synth_preview)
-    sc = syn_sub.add_parser("scenes", help="write the RGB-D sample scenes")
+    sc = syn_sub.add_parser("scenes", help="write RGB-D scenes with GT heatmaps (default: "
+                            "the sample scenes)")
     sc.add_argument("--out", required=True)
     sc.add_argument("--seed", type=int, default=0)
+    sc.add_argument("--tools", nargs="*", metavar="TOOL", help="a scene of each of these tools "
+                    "with all its tasks (default: the sample scenes' tools and tasks)")
+    sc.add_argument("--repeats", type=positive_int, default=1,
+                    help="renders of each scene (default 1)")
+    sc.add_argument("--clutter", type=int, nargs=2, default=[0, 0], metavar=("LO", "HI"),
+                    help="LO to HI other objects around the tool (default 0 0)")
+    sc.add_argument("--look", default="plain", choices=("plain", "real"))
+    sc.add_argument("--scans", nargs="*", metavar="TOOL.yaml", help="scanned tools, as for "
+                    "`synth dataset`")
     sc.set_defaults(func=cmd_synth_scenes)
 
     lm = sub.add_parser("landmarks", help="MediaPipe hand landmarks beside every exocentric "

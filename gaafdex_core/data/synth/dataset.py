@@ -29,7 +29,7 @@ import numpy as np
 
 from gaafdex_core.capture import save_capture
 from gaafdex_core.data.fah import EGO_DIR, EXO_DIR, GT_DIR, TEST_DIR
-from gaafdex_core.data.synth.tools import SYNTH_PAIRS
+from gaafdex_core.data.synth.tools import SYNTH_PAIRS, Scans
 from gaafdex_core.errors import InputError
 from gaafdex_core.geometry import project_points, transform_point
 from gaafdex_core.io import read_color, read_heatmap, write_heatmap, write_image, write_json
@@ -165,6 +165,23 @@ def default_workers() -> int:
     return min(2, os.cpu_count() or 1)
 
 
+def check_render_options(clutter: tuple[int, int], look: str,
+                         scans: Sequence[str | Path] | None) -> tuple[str, ...]:
+    """``clutter``, ``look`` and ``scans`` checked before any image is rendered (an
+    :class:`InputError` naming the option); the scans' YAML files as resolved paths."""
+    lo, hi = clutter
+    if not (isinstance(lo, int) and isinstance(hi, int) and 0 <= lo <= hi <= 12):
+        raise InputError(None, "--clutter", "LO HI with 0 ≤ LO ≤ HI ≤ 12", list(clutter))
+    from gaafdex_core.data.synth.look import check_look
+    from gaafdex_core.data.synth.scanned import load_scan
+
+    check_look(look)
+    scan_files = tuple(str(Path(p).resolve()) for p in scans or ())
+    for path in scan_files:  # read (and checked) once here, before any image
+        load_scan(path)
+    return scan_files
+
+
 def generate_dataset(out: Path, *, per_pair: int, seed: int,
                      pairs: Sequence[tuple[str, str]] = SYNTH_PAIRS,
                      splits: Sequence[str] = SPLITS, workers: int | None = None,
@@ -177,18 +194,10 @@ def generate_dataset(out: Path, *, per_pair: int, seed: int,
     :func:`write_item` (None: the exocentric views as before)."""
     if per_pair < 1:
         raise InputError(None, "--per-pair", "a positive number of images per pair", per_pair)
+    scan_files = check_render_options(clutter, look, scans)
     lo, hi = clutter
-    if not (isinstance(lo, int) and isinstance(hi, int) and 0 <= lo <= hi <= 12):
-        raise InputError(None, "--clutter", "LO HI with 0 ≤ LO ≤ HI ≤ 12", list(clutter))
-    from gaafdex_core.data.synth.look import check_look
-    from gaafdex_core.data.synth.scanned import load_scan
-
-    check_look(look)
     if exo_max_hidden is not None and not 0.0 <= exo_max_hidden <= 1.0:
         raise InputError(None, "--exo-max-hidden", "a share in [0, 1]", exo_max_hidden)
-    scan_files = tuple(str(Path(p).resolve()) for p in scans)
-    for path in scan_files:  # read (and checked) once here, before any image
-        load_scan(path)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     unknown = sorted(set(splits) - set(SPLITS))
@@ -235,20 +244,37 @@ def scene_id(tool: str, tasks: Sequence[str]) -> str:
     return "_".join([tool, *tasks])
 
 
+def tool_scenes(tools: Sequence[str]) -> tuple[tuple[str, tuple[str, ...]], ...]:
+    """Scenes of these synthetic tools, each with all its synthetic tasks (SYNTH_PAIRS'
+    order), for :func:`generate_scenes`; an unknown tool is an :class:`InputError`."""
+    synth_tools = list(dict.fromkeys(tool for _, tool in SYNTH_PAIRS))
+    for tool in tools:
+        if tool not in synth_tools:
+            raise InputError(None, "--tools", f"synthetic tools ({', '.join(synth_tools)})",
+                             tool)
+    return tuple((tool, tuple(t for t, o in SYNTH_PAIRS if o == tool)) for tool in tools)
+
+
 def generate_scenes(out: Path, *, seed: int = 0,
                     scenes: Sequence[tuple[str, tuple[str, ...]]] = SCENES,
-                    repeats: int = 1) -> list[Path]:
+                    repeats: int = 1, clutter: tuple[int, int] = (0, 0),
+                    look: str = "plain", scans: Scans = None) -> list[Path]:
     """Write RGB-D capture folders (DESIGN.md §4) with a ``gt_<task>.png`` per task;
-    ``repeats`` > 1 renders each scene that many times (ids suffixed ``_00``, ``_01``, …)."""
+    ``repeats`` > 1 renders each scene that many times (ids suffixed ``_00``, ``_01``, …);
+    ``clutter``, ``look`` and ``scans`` as in :func:`render_scene` (the defaults: the
+    sample scenes)."""
     from gaafdex_core.data.synth.render_samples import render_scene
 
+    scan_files = check_render_options(clutter, look, scans)
     out = Path(out)
     folders = []
     for i, (tool, tasks) in enumerate(scenes):
         for k in range(repeats):
             key = [seed, _SPLIT_CODE["scene"], i] + ([k] if repeats > 1 else [])
             name = scene_id(tool, tasks) + (f"_{k:02d}" if repeats > 1 else "")
-            capture, heatmaps = render_scene(tool, tasks, np.random.default_rng(key), name)
+            capture, heatmaps = render_scene(tool, tasks, np.random.default_rng(key), name,
+                                             clutter=clutter, look=look,
+                                             scans=scan_files or None)
             folder = save_capture(capture, out / capture.capture_id)
             for task, heat in heatmaps.items():
                 write_heatmap(folder / f"gt_{task}.png", heat)
