@@ -22,6 +22,7 @@ and exports the records, for ``gaafdex train --corrections REVIEW``.
 from __future__ import annotations
 
 import argparse
+import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,6 +32,7 @@ import numpy as np
 from gaafdex_app.predictions import WHOLE, PredictionCache
 from gaafdex_app.scenes import scan_scenes
 from gaafdex_app.session import ReviewSession
+from gaafdex_core.errors import InputError
 from gaafdex_core.io import read_heatmap
 from gaafdex_core.records import ReviewStore, export
 from gaafdex_core.taxonomy import gesture_for
@@ -109,9 +111,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--on-part", type=float, default=ON_PART,
                     help=f"GT heat below which a contact is wrong (default {ON_PART})")
     args = ap.parse_args(argv)
-    op = scripted_review(args.scenes, args.out, PredictionCache(Predictor(args.checkpoint)),
-                         on_part=args.on_part, choose_tool=args.choose_tool)
-    paths = export(ReviewStore(args.out))
+    try:
+        if not 0.0 < args.on_part <= 1.0:
+            raise InputError(None, "--on-part", "a share of the GT heat in (0, 1]", args.on_part)
+        op = scripted_review(args.scenes, args.out, PredictionCache(Predictor(args.checkpoint)),
+                             on_part=args.on_part, choose_tool=args.choose_tool)
+        paths = export(ReviewStore(args.out))
+    except InputError as err:
+        print(f"{ap.prog}: error: {err}", file=sys.stderr)
+        return 2
     print(f"{op.seen} scene × task pairs seen, {len(op.corrected)} corrected (gesture "
           f"{op.gesture_fixed}, contact {op.contact_fixed}); export: {paths['root']}")
     return 0

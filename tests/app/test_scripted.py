@@ -7,6 +7,7 @@ import pytest
 from retrain import retrain_check  # benchmarks/retrain.py (pytest: pythonpath)
 
 from gaafdex_app.predictions import PredictionCache
+from gaafdex_app.scripted import main as scripted_main
 from gaafdex_app.scripted import read_scene_gt, scripted_review
 from gaafdex_core.capture import load_capture_folder
 from gaafdex_core.cli import main
@@ -64,7 +65,6 @@ def test_the_scripted_operator_chooses_the_tool_among_clutter_and_exports_its_cr
         assert gt[pv + v0, pu + u0] >= 0.3
 
 
-
 def test_synth_scenes_refuses_an_unknown_tool_and_bad_options(tmp_path, capsys):
     out = tmp_path / "s"
     assert main(["synth", "scenes", "--out", str(out), "--tools", "hovercraft"]) == 2
@@ -79,3 +79,23 @@ def test_synth_scenes_refuses_an_unknown_tool_and_bad_options(tmp_path, capsys):
     # a tool's scene takes all its synthetic tasks
     assert tool_scenes(["drill", "kettle"]) == (("drill", ("hold", "press")),
                                                ("kettle", ("hold", "click")))
+
+
+def test_the_scripted_command_reviews_with_the_model_and_refuses_bad_input(
+        tmp_path, backbone_weights, capsys):
+    scenes = tmp_path / "scenes"
+    assert main(["synth", "scenes", "--out", str(scenes), "--seed", "5", "--tools", "mouse",
+                 "--clutter", "2", "2", "--look", "real"]) == 0
+    review = tmp_path / "review"
+    assert scripted_main(["--scenes", str(scenes), "--out", str(review), "--choose-tool"]) == 0
+    out = capsys.readouterr().out
+    assert "1 scene × task pairs seen" in out
+    rows = pq.read_table(review / "export" / "corrections.parquet").to_pylist()
+    assert all(r["object_id"] is not None and r["task"] == "click" for r in rows)
+    (record,) = ReviewStore(review).all()  # made on the chosen object, corrected or not
+    assert record.object is not None and record.object["id"] is not None
+    assert scripted_main(["--scenes", str(tmp_path / "none"), "--out", str(review)]) == 2
+    err = capsys.readouterr().err
+    assert "--scenes" in err and "none" in err
+    assert scripted_main(["--scenes", str(scenes), "--out", str(review), "--on-part", "0"]) == 2
+    assert "--on-part" in capsys.readouterr().err
