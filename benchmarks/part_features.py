@@ -33,7 +33,7 @@ PARTS = ("press", "hold")
 def part_tokens(pred: Predictor, repeats: int, seed: int, scans: tuple[str, ...]
                 ) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
     """Per kind of drill ("procedural", "scan"): each scene's (trigger tokens, grip tokens),
-    L2-normalised backbone keys (T×C)."""
+    backbone keys (T×C) centred on the crop's mean token and L2-normalised."""
     out: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {"procedural": [], "scan": []}
     for k in range(repeats):
         rng = np.random.default_rng([seed, k])
