@@ -70,11 +70,10 @@ def scripted_review(scenes: str | Path, out: str | Path, predictions: Prediction
         assert cap is not None and state is not None
         gt = read_scene_gt(session.scene.folder, task)
         if choose_tool:
-            found = session.objects().objects
-            mass = [float(gt[o.mask].sum()) for o in found]
-            if not mass or max(mass) <= 0:
+            tool = session.objects().holding_most(gt)
+            if tool is None:
                 continue  # no candidate on the tool: nothing an operator could choose
-            session.choose(str(found[int(np.argmax(mass))].id))
+            session.choose(str(tool.id))
             state = session.state
             assert state is not None
         want = gesture_for(task, cap.tool) if cap.tool else None

@@ -62,10 +62,10 @@ def scenes(repeats: int, seed: int, *, clutter: tuple[int, int] = (0, 0), look: 
             capture, ego = render_scene_sample(tool, (task,), rng, f"{tool}_{task}_{k}",
                                                clutter=clutter, look=look, scans=scans)
             gt = ego.heatmaps[task]
-            found = find_objects(capture).objects
-            mass = [float(gt[o.mask].sum()) for o in found]
-            best = int(np.argmax(mass)) if mass and max(mass) > 0 else None
-            yield Scene(task, tool, capture, gt, [Target.of(o) for o in found], best,
+            found = find_objects(capture)
+            held = found.holding_most(gt)  # ids are the candidates' positions
+            yield Scene(task, tool, capture, gt, [Target.of(o) for o in found.objects],
+                        None if held is None else held.id,
                         bool(ego.tool.meta.get("scanned")))
 
 

@@ -43,6 +43,8 @@ def main() -> None:
         pairs = parse_pairs(args.pairs)
     except InputError as err:
         ap.error(str(err))
+    if args.max_hidden is not None and not 0.0 <= args.max_hidden <= 1.0:
+        ap.error(f"--max-hidden: a share in [0, 1], got {args.max_hidden}")
     hand = load_hand()
     scans = tuple(args.scans)
     scanned_tools = {load_scan(y).tool for y in scans}

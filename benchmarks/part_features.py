@@ -39,12 +39,10 @@ def part_tokens(pred: Predictor, repeats: int, seed: int, scans: tuple[str, ...]
         rng = np.random.default_rng([seed, k])
         capture, ego = render_scene_sample("drill", PARTS, rng, f"drill_{k}", clutter=(2, 6),
                                            look="real", scans=scans)
-        found = find_objects(capture).objects
-        total = sum(ego.heatmaps[p] for p in PARTS)
-        mass = [float(total[o.mask].sum()) for o in found]
-        if not mass or max(mass) <= 0:
+        tool = find_objects(capture).holding_most(sum(ego.heatmaps[p] for p in PARTS))
+        if tool is None:
             continue
-        crop = pred.crop(Target.of(found[int(np.argmax(mass))]))
+        crop = pred.crop(Target.of(tool))
         image = crop_image(capture.color, crop)
         keys = images_keys(pred.backbone, [image], image_size=pred.image_size,
                            autocast=False)[0].numpy()

@@ -159,6 +159,15 @@ class SceneObjects:
         ids = ", ".join(str(o.id) for o in self.objects) or "none: no object was found"
         raise InputError(source, "object", f"a candidate id ({ids})", object_id)
 
+    def holding_most(self, heat: np.ndarray) -> ObjectCandidate | None:
+        """The candidate whose mask holds most of an H×W heatmap (on a synthetic scene, with
+        its GT: the tool, as an operator would choose it), None when none holds any (the
+        first of equals)."""
+        mass = [float(heat[o.mask].sum()) for o in self.objects]
+        if not mass or max(mass) <= 0:
+            return None
+        return self.objects[int(np.argmax(mass))]
+
     def at_pixel(self, u: int, v: int) -> ObjectCandidate | None:
         """The candidate whose mask holds pixel (u, v), if any."""
         for obj in self.objects:
