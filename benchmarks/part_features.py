@@ -4,14 +4,16 @@ model heads: how far apart the two parts' tokens are, and how often a token is n
 own part's mean than the other's (leave one scene out).
 
 ``python benchmarks/part_features.py [--repeats 60] [--seed 9494] [--image-size 224]
-[--scans YAML…]`` renders the drill ``--repeats`` times among 2–6 clutter objects with the
-real look (a scan for its YAML's share), crops the tool's candidate as prediction does,
-runs the backbone at ``--image-size`` and labels each token by the press and hold GT
-heatmaps area-pooled to the token grid, each over its maximum (a part's token: at least half
-of it, and more than the other part's). Keys are centred on the crop's mean token and
-L2-normalised. Per kind of drill it prints the scenes, the part tokens, the cosine similarity
-of the two parts' mean keys, and the nearest-mean accuracy of part tokens against the other
-scenes' means, balanced over the two parts (50 %: the features do not tell them apart).
+[--key-blocks 12 …] [--scans YAML…]`` renders the drill ``--repeats`` times among 2–6
+clutter objects with the real look (a scan for its YAML's share), crops the tool's candidate
+as prediction does, runs the backbone at ``--image-size`` (the keys of each of
+``--key-blocks``: 12, the last, is the paper's; a middle one is ``gaafdex train
+--key-block``) and labels each token by the press and hold GT heatmaps area-pooled to the
+token grid, each over its maximum (a part's token: at least half of it, and more than the
+other part's). Keys are centred on the crop's mean token and L2-normalised. Per kind of
+drill and key block it prints the scenes, the part tokens, the cosine similarity of the two
+parts' mean keys, and the nearest-mean accuracy of part tokens against the other scenes'
+means, balanced over the two parts (50 %: the features do not tell them apart).
 Synthetic data only: the real captures are not used.
 """
 
@@ -30,11 +32,13 @@ from gaafdex_core.predict import Predictor
 PARTS = ("press", "hold")
 
 
-def part_tokens(pred: Predictor, repeats: int, seed: int, scans: tuple[str, ...]
-                ) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
-    """Per kind of drill ("procedural", "scan"): each scene's (trigger tokens, grip tokens),
-    backbone keys (T×C) centred on the crop's mean token and L2-normalised."""
-    out: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {"procedural": [], "scan": []}
+def part_tokens(pred: Predictor, repeats: int, seed: int, scans: tuple[str, ...],
+                blocks: tuple[int, ...] = (12,)
+                ) -> dict[tuple[str, int], list[tuple[np.ndarray, np.ndarray]]]:
+    """Per kind of drill ("procedural", "scan") and key block: each scene's (trigger tokens,
+    grip tokens), backbone keys (T×C) centred on the crop's mean token and L2-normalised."""
+    out: dict[tuple[str, int], list[tuple[np.ndarray, np.ndarray]]] = {
+        (kind, b): [] for kind in ("procedural", "scan") for b in blocks}
     for k in range(repeats):
         rng = np.random.default_rng([seed, k])
         capture, ego = render_scene_sample("drill", PARTS, rng, f"drill_{k}", clutter=(2, 6),
@@ -44,22 +48,25 @@ def part_tokens(pred: Predictor, repeats: int, seed: int, scans: tuple[str, ...]
             continue
         crop = pred.crop(Target.of(tool))
         image = crop_image(capture.color, crop)
-        keys = images_keys(pred.backbone, [image], image_size=pred.image_size,
-                           autocast=False)[0].numpy()
-        c, h, w = keys.shape
-        tokens = keys.reshape(c, -1).T
-        tokens = tokens - tokens.mean(0)  # the crop's common component out
-        tokens /= np.linalg.norm(tokens, axis=1, keepdims=True) + 1e-8
+        h = w = pred.image_size // pred.backbone.patch_size
         pooled = {}
         for p in PARTS:
             m = cv2.resize(crop_map(ego.heatmaps[p], crop), (w, h),
                            interpolation=cv2.INTER_AREA).ravel()
             pooled[p] = m / m.max() if m.max() > 0 else m
         a, b = pooled["press"], pooled["hold"]
-        sets = [tokens[(a >= 0.5) & (a > b)], tokens[(b >= 0.5) & (b > a)]]
-        if len(sets[0]) and len(sets[1]):
-            out["scan" if ego.tool.meta.get("scanned") else "procedural"].append(
-                (sets[0], sets[1]))
+        trigger, grip = (a >= 0.5) & (a > b), (b >= 0.5) & (b > a)
+        if not (trigger.any() and grip.any()):
+            continue
+        kind = "scan" if ego.tool.meta.get("scanned") else "procedural"
+        for block in blocks:
+            pred.backbone.key_block = block
+            keys = images_keys(pred.backbone, [image], image_size=pred.image_size,
+                               autocast=False)[0].numpy()
+            tokens = keys.reshape(keys.shape[0], -1).T
+            tokens = tokens - tokens.mean(0)  # the crop's common component out
+            tokens /= np.linalg.norm(tokens, axis=1, keepdims=True) + 1e-8
+            out[kind, block].append((tokens[trigger], tokens[grip]))
     return out
 
 
@@ -89,22 +96,27 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=60)
     ap.add_argument("--seed", type=int, default=9494)
     ap.add_argument("--image-size", type=int, default=224)
+    ap.add_argument("--key-blocks", type=int, nargs="+", default=[12],
+                    help="backbone blocks (1 … 12) whose keys are measured, a row each")
     ap.add_argument("--scans", nargs="+", default=["benchmarks/scans/ycb_035_power_drill.yaml"])
     args = ap.parse_args()
+    if any(not 1 <= b <= 12 for b in args.key_blocks):
+        ap.error(f"--key-blocks: blocks 1 … 12, got {args.key_blocks}")
     pred = Predictor()
     pred.image_size = args.image_size
-    found = part_tokens(pred, args.repeats, args.seed, tuple(args.scans))
+    found = part_tokens(pred, args.repeats, args.seed, tuple(args.scans),
+                        tuple(args.key_blocks))
     print(f"drill scenes: {args.repeats} (seed {args.seed}), backbone at {args.image_size} px, "
           "tool's crop as prediction takes it\n")
-    print("| drill | scenes | trigger tokens | grip tokens | cosine of the part means | "
-          "nearest-mean accuracy (leave one scene out) |")
-    print("| --- | --- | --- | --- | --- | --- |")
-    for kind, scenes in found.items():
+    print("| drill | key block | scenes | trigger tokens | grip tokens | cosine of the part "
+          "means | nearest-mean accuracy (leave one scene out) |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    for (kind, block), scenes in found.items():
         if not scenes:
-            print(f"| {kind} | 0 | — | — | — | — |")
+            print(f"| {kind} | {block} | 0 | — | — | — | — |")
             continue
         nt, ng, cos, acc = separability(scenes)
-        print(f"| {kind} | {len(scenes)} | {nt} | {ng} | {cos:.3f} | {acc:.0%} |")
+        print(f"| {kind} | {block} | {len(scenes)} | {nt} | {ng} | {cos:.3f} | {acc:.0%} |")
 
 
 if __name__ == "__main__":

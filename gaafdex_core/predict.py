@@ -28,7 +28,7 @@ from gaafdex_core.capture import RGBDCapture
 from gaafdex_core.errors import InputError
 from gaafdex_core.grasp import GraspProposal, propose_grasp
 from gaafdex_core.hand.model import InspireHand
-from gaafdex_core.model.backbone import cache_dir, load_backbone, native_bf16
+from gaafdex_core.model.backbone import backbone_id, cache_dir, load_backbone, native_bf16
 from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT, load_checkpoint
 from gaafdex_core.model.inference import image_maps, images_keys, task_maps
 from gaafdex_core.objects import (
@@ -65,8 +65,9 @@ class Predictor:
         self.device = device
         self.autocast = native_bf16(device) if autocast is None else autocast
         self.image_size = self.checkpoint.image_size
-        self.backbone = load_backbone(self.checkpoint.backbone, backbone_weights).to(device)
-        self.backbone_id = f"{self.checkpoint.backbone}:{backbone_weights or 'embedded'}"
+        self.backbone = load_backbone(self.checkpoint.backbone, backbone_weights,
+                                      key_block=self.checkpoint.key_block).to(device)
+        self.backbone_id = backbone_id(self.checkpoint.backbone, backbone_weights, self.backbone)
         self.feature_cache = cache_dir() / "features"
         self.batch_size = batch_size
         self.crop_margin = crop_margin

@@ -236,7 +236,8 @@ def train(cfg: TrainConfig, *, resume: bool = False, init: str | None = None
         hc = init_ck.heads.config
         resize = int(init_ck.meta.get("train_config", {}).get("resize", init_ck.image_size))
         cfg = replace(cfg, width=hc.width, norm=hc.norm, gesture_head=hc.gesture_head,
-                      image_size=init_ck.image_size, resize=max(resize, init_ck.image_size))
+                      key_block=init_ck.key_block, image_size=init_ck.image_size,
+                      resize=max(resize, init_ck.image_size))
     data, backbone = prepare(cfg)
     torch.manual_seed(cfg.seed)
     heads = GAAFDexHeads(HeadsConfig(dim=backbone.dim, width=cfg.width, norm=cfg.norm,
@@ -304,10 +305,12 @@ def train(cfg: TrainConfig, *, resume: bool = False, init: str | None = None
             meta = {"epoch": epoch, "best_val_loss": best, "val_loss": val, "metrics": metrics,
                     "train_config": asdict(cfg)}
             stem = save_checkpoint(out / f"epoch_{epoch:03d}", heads, backbone=cfg.backbone,
-                                   image_size=cfg.image_size, meta=meta, optimizer=opt)
+                                   image_size=cfg.image_size, meta=meta, optimizer=opt,
+                                   key_block=cfg.key_block)
             if val <= best:
                 save_checkpoint(out / "best", heads, backbone=cfg.backbone,
-                                image_size=cfg.image_size, meta=meta)
+                                image_size=cfg.image_size, meta=meta,
+                                key_block=cfg.key_block)
             write_json(out / "last.json", {"last": stem.name})
             with open(out / "log.jsonl", "a") as f:
                 f.write(json.dumps(entry) + "\n")

@@ -27,7 +27,7 @@ from gaafdex_core.data.synth.negatives import negative_images
 from gaafdex_core.errors import InputError
 from gaafdex_core.funcfinger import FuncExtractConfig, func_extract
 from gaafdex_core.io import image_size
-from gaafdex_core.model.backbone import ViT, cache_dir, load_backbone
+from gaafdex_core.model.backbone import ViT, backbone_id, cache_dir, load_backbone
 from gaafdex_core.model.config import TrainConfig
 from gaafdex_core.model.features import (
     FeatureSet,
@@ -110,8 +110,9 @@ def prepare(cfg: TrainConfig, backbone: ViT | None = None) -> tuple[TrainData, V
     """Scan the dataset and compute (or read) the backbone features of every view."""
     ds = FAHDataset.load(cfg.data)
     negatives = negative_images(cfg.negatives) if cfg.negatives else None  # checked first
-    backbone = backbone or load_backbone(cfg.backbone, cfg.backbone_weights).to(cfg.device)
-    backbone_id = f"{cfg.backbone}:{cfg.backbone_weights or 'embedded'}"
+    backbone = backbone or load_backbone(cfg.backbone, cfg.backbone_weights,
+                                         key_block=cfg.key_block).to(cfg.device)
+    features_id = backbone_id(cfg.backbone, cfg.backbone_weights, backbone)
     root = Path(cfg.cache) if cfg.cache else cache_dir() / "features"
     rank, world = rank_world()
     patch = backbone.patch_size
@@ -123,7 +124,7 @@ def prepare(cfg: TrainConfig, backbone: ViT | None = None) -> tuple[TrainData, V
         paths = [im if isinstance(im, Path) else im.path for im in images]
         if world > 1 and rank != 0:
             dist.barrier()  # process 0 computes first
-        f = cached_features(backbone, backbone_id, paths, size=size,
+        f = cached_features(backbone, features_id, paths, size=size,
                             views=views, cache_root=root, device=cfg.device,
                             progress=cfg.progress and rank == 0, desc=desc)
         if world > 1 and rank == 0:

@@ -49,7 +49,7 @@ ck = load_checkpoint(sys.argv[1])
 meta = {k: v for k, v in ck.meta.items()
         if k in ("epoch", "best_val_loss", "val_loss", "metrics", "train_config")}
 save_checkpoint(sys.argv[2], ck.heads, backbone=ck.backbone, image_size=ck.image_size,
-                meta=meta, half=True)
+                meta=meta, half=True, key_block=ck.key_block)
 print("exported", sys.argv[2])
 PY
 }

@@ -4,7 +4,8 @@ Notation: B batch, C channels (384), h×w the patch grid (input H/p × W/p), N =
 :meth:`ViT.forward` returns named outputs:
 
 - ``keys``: B×C×h×w, the keys of the last block's attention (heads concatenated), the
-  features GAAF-Dex and LOCATE use;
+  features GAAF-Dex and LOCATE use; with :attr:`ViT.key_block` set below the depth, those of
+  that block instead (ours, a named option: ``gaafdex train --key-block``);
 - ``cls_attention``: B×heads×h×w, the last block's attention of the CLS token to each patch
   (its mean over heads is the DINO saliency map);
 - ``tokens``: B×(1+N)×C after the final LayerNorm (CLS first).
@@ -76,6 +77,11 @@ class Block(nn.Module):
         keys = k.transpose(1, 2).reshape(B, T, C) if return_attention else None
         return x, keys, attn
 
+    def keys(self, x: torch.Tensor) -> torch.Tensor:
+        """The block's attention keys (B×T×C, heads concatenated) of its input x, alone."""
+        C = x.shape[-1]
+        return F.linear(self.norm1(x), self.qkv.weight[C:2 * C], self.qkv.bias[C:2 * C])
+
     def keys_and_cls_attention(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """What the model reads of the last block, and only that: its keys (B×T×C) and the
         CLS token's attention over the tokens (B×heads×T). The values, the other tokens'
@@ -84,7 +90,7 @@ class Block(nn.Module):
         d = C // self.heads
         h = self.norm1(x)
         w, b = self.qkv.weight, self.qkv.bias
-        k = F.linear(h, w[C:2 * C], b[C:2 * C]).reshape(B, T, self.heads, d)
+        k = self.keys(x).reshape(B, T, self.heads, d)
         q = F.linear(h[:, :1], w[:C], b[:C]).reshape(B, 1, self.heads, d)
         attn = torch.einsum("bqhd,bthd->bhqt", q, k) * d ** -0.5
         return k.reshape(B, T, C), attn.softmax(dim=-1)[:, :, 0]
@@ -107,6 +113,8 @@ class ViT(nn.Module):
         self.pos_embed = nn.Parameter(torch.zeros(1, 1 + pos_grid * pos_grid, dim))
         self.blocks = nn.ModuleList(Block(dim, heads, mlp_ratio, layerscale, eps)
                                     for _ in range(depth))
+        #: the block (1 … depth) whose keys ``forward`` returns; the last is the paper's
+        self.key_block = depth
         self.norm = nn.LayerNorm(dim, eps=eps)
         for p in self.parameters():
             p.requires_grad_(False)
@@ -124,15 +132,19 @@ class ViT(nn.Module):
     def forward(self, images: torch.Tensor, *, tokens: bool = False
                 ) -> dict[str, torch.Tensor]:
         """images: B×3×H×W, ImageNet-normalised, H and W multiples of the patch size →
-        the last block's keys and CLS attention; ``tokens``: also the final normalised
-        tokens (the whole last block is then computed)."""
+        the keys of block :attr:`key_block` (the last by default) and the last block's CLS
+        attention; ``tokens``: also the final normalised tokens (the whole last block is
+        then computed)."""
         B, _, H, W = images.shape
         p = self.patch_size
         assert H % p == 0 and W % p == 0, f"image sides should be multiples of {p}, got {H}×{W}"
         h, w = H // p, W // p
         x = self.patch_embed(images).flatten(2).transpose(1, 2)
         x = torch.cat([self.cls_token.expand(B, -1, -1), x], dim=1) + self._pos(h, w)
-        for block in self.blocks[:-1]:
+        inner_keys = None
+        for i, block in enumerate(self.blocks[:-1]):
+            if i + 1 == self.key_block:
+                inner_keys = cast(Block, block).keys(x)
             x = block(x)[0]
         last = cast(Block, self.blocks[-1])
         out: dict[str, torch.Tensor] = {}
@@ -143,6 +155,8 @@ class ViT(nn.Module):
             out["tokens"] = self.norm(x)
         else:
             keys, cls_attn = last.keys_and_cls_attention(x)
+        if inner_keys is not None:
+            keys = inner_keys
         out["keys"] = keys[:, 1:].transpose(1, 2).reshape(B, self.dim, h, w)
         out["cls_attention"] = cls_attn[:, :, 1:].reshape(B, self.heads, h, w)
         return out
@@ -339,9 +353,11 @@ def load_dinov2_vits14(onnx_path: str | Path | None = None) -> ViT:
     return model
 
 
-def load_backbone(name: str = "dinov2_vits14", weights: str | Path | None = None) -> ViT:
+def load_backbone(name: str = "dinov2_vits14", weights: str | Path | None = None, *,
+                  key_block: int | None = None) -> ViT:
     """A frozen, eval-mode backbone by name: ``dinov2_vits14`` (embedded) or ``dino_vits16``
-    (``weights`` = the official DINO checkpoint path)."""
+    (``weights`` = the official DINO checkpoint path), its keys read from block ``key_block``
+    (1 … depth; None: the last)."""
     if name == "dinov2_vits14":
         model = load_dinov2_vits14(weights)
     elif name == "dino_vits16":
@@ -351,5 +367,18 @@ def load_backbone(name: str = "dinov2_vits14", weights: str | Path | None = None
         model = load_dino_checkpoint(weights)
     else:
         raise InputError(None, "backbone", f"one of {', '.join(BACKBONES)}", name)
+    if key_block is not None:
+        depth = len(model.blocks)
+        if isinstance(key_block, bool) or not isinstance(key_block, int) \
+                or not 1 <= key_block <= depth:
+            raise InputError(None, "key_block", f"a block 1 … {depth}", key_block)
+        model.key_block = key_block
     return model.eval()
 
+
+def backbone_id(name: str, weights: str | Path | None, backbone: ViT) -> str:
+    """What cached features depend on: the backbone's name, its weights and the block its
+    keys come from (the last block adds nothing, so caches made before the option hold)."""
+    base = f"{name}:{weights or 'embedded'}"
+    last = backbone.key_block == len(backbone.blocks)
+    return base if last else f"{base}:keys{backbone.key_block}"

@@ -35,6 +35,7 @@ class Checkpoint:
     meta: dict[str, Any] = field(default_factory=dict)
     path: Path | None = None
     sha256: str | None = None  # of the .safetensors file: which weights exactly
+    key_block: int = 12  # the backbone block whose keys the heads read (12: the last)
 
     @property
     def name(self) -> str:
@@ -59,8 +60,9 @@ def stem_of(path: str | Path) -> Path:
 
 def save_checkpoint(stem: str | Path, heads: GAAFDexHeads, *, backbone: str, image_size: int,
                     meta: dict[str, Any], optimizer: torch.optim.Optimizer | None = None,
-                    half: bool = False) -> Path:
-    """Write ``stem``'s files (each atomically)."""
+                    half: bool = False, key_block: int = 12) -> Path:
+    """Write ``stem``'s files (each atomically); ``key_block``: the backbone block whose keys
+    the heads read (written only when it is not the last, 12)."""
     from safetensors.torch import save_file
 
     stem = stem_of(stem)
@@ -71,6 +73,8 @@ def save_checkpoint(stem: str | Path, heads: GAAFDexHeads, *, backbone: str, ima
     config = {"architecture": ARCHITECTURE, "heads": heads.config.to_json(),
               "backbone": backbone, "image_size": image_size, "tasks": list(TASKS),
               "dtype": "float16" if half else "float32", **meta}
+    if key_block != 12:
+        config["key_block"] = key_block
     if optimizer is not None:
         state, groups = _optimizer_tensors(optimizer)
         atomic_write(stem.with_suffix(".optim.safetensors"),
@@ -139,6 +143,9 @@ def load_checkpoint(path: str | Path, *, device: str = "cpu") -> Checkpoint:
     size = meta["image_size"]
     if isinstance(size, bool) or not isinstance(size, int) or not 14 <= size <= 2048:
         raise InputError(json_path, "image_size", "an input side of 14 … 2048 pixels", size)
+    key_block = meta.get("key_block", 12)
+    if isinstance(key_block, bool) or not isinstance(key_block, int) or not 1 <= key_block <= 12:
+        raise InputError(json_path, "key_block", "a backbone block 1 … 12", key_block)
     for key, (lo, hi) in (("dim", (1, 4096)), ("width", (1, 4096)), ("num_tasks", (1, 64)),
                           ("num_gestures", (1, 64))):
         value = getattr(config, key)
@@ -154,4 +161,5 @@ def load_checkpoint(path: str | Path, *, device: str = "cpu") -> Checkpoint:
     import hashlib
 
     digest = hashlib.sha256(tensor_path.read_bytes()).hexdigest()
-    return Checkpoint(heads, str(meta["backbone"]), int(meta["image_size"]), meta, stem, digest)
+    return Checkpoint(heads, str(meta["backbone"]), int(meta["image_size"]), meta, stem, digest,
+                      key_block)

@@ -45,6 +45,10 @@ class TrainConfig:
     out: str = field(metadata={"help": "the run folder (checkpoints, log)"})
     backbone: str = _setting("dinov2_vits14", " | ".join(BACKBONES), choices=BACKBONES)
     backbone_weights: str | None = _setting(None, "dino_vits16: the official checkpoint file")
+    key_block: int = _setting(12, "the backbone block (1 … 12) whose attention keys the heads "
+                              "read: 12, the last (the paper's) | a middle one (ours: its keys "
+                              "tell a tool's parts apart better, docs/model.md); with --init, "
+                              "the checkpoint's")
     image_size: int = _setting(448, "input side in pixels: the random crop's in training, "
                                "and inference's (a multiple of the patch size)")
     resize: int = _setting(512, "side the images are resized to before the random crop "
@@ -127,6 +131,9 @@ class TrainConfig:
             if "choices" in meta and getattr(self, name) not in meta["choices"]:
                 raise InputError(None, name, f"one of {', '.join(map(str, meta['choices']))}",
                                  getattr(self, name))
+        if isinstance(self.key_block, bool) or not isinstance(self.key_block, int) \
+                or not 1 <= self.key_block <= 12:
+            raise InputError(None, "key_block", "a backbone block 1 … 12", self.key_block)
         if self.resize < self.image_size:
             raise InputError(None, "resize", f"at least --image-size ({self.image_size})",
                              self.resize)

@@ -107,3 +107,31 @@ def test_bad_dino_checkpoints(tmp_path):
     torch.save(sd, tmp_path / "partial.pth")
     with pytest.raises(InputError, match=r"partial.pth: field 'blocks.3.qkv.weight'"):
         load_dino_checkpoint(tmp_path / "partial.pth")
+
+
+def test_keys_of_a_middle_block(vits14):
+    """--key-block: the keys of that block's input, computed by hand from the blocks before it;
+    the CLS attention stays the last block's; a block outside 1 … 12 is refused."""
+    from gaafdex_core.model.backbone import backbone_id, load_backbone
+
+    x = torch.randn(1, 3, 224, 224)
+    six = load_backbone(key_block=6)
+    with torch.no_grad():
+        last, mid = vits14(x), six(x)
+        t = six.patch_embed(x).flatten(2).transpose(1, 2)
+        t = torch.cat([six.cls_token, t], 1) + six._pos(16, 16)
+        for block in six.blocks[:5]:
+            t = block(t)[0]
+        h = six.blocks[5].norm1(t)
+        k = h @ six.blocks[5].qkv.weight[384:768].T + six.blocks[5].qkv.bias[384:768]
+        full = six(x, tokens=True)
+    by_hand = k[:, 1:].transpose(1, 2).reshape(1, 384, 16, 16)
+    torch.testing.assert_close(mid["keys"], by_hand, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(full["keys"], by_hand, atol=1e-5, rtol=1e-5)
+    assert (mid["keys"] - last["keys"]).abs().max() > 1.0
+    torch.testing.assert_close(mid["cls_attention"], last["cls_attention"])
+    assert backbone_id("dinov2_vits14", None, vits14) == "dinov2_vits14:embedded"
+    assert backbone_id("dinov2_vits14", None, six) == "dinov2_vits14:embedded:keys6"
+    for bad in (0, 13, True, 2.5):
+        with pytest.raises(InputError, match=r"field 'key_block': expected a block 1 … 12"):
+            load_backbone(key_block=bad)

@@ -129,11 +129,25 @@ def test_training_writes_checkpoints_and_resumes_identically(tiny, tmp_path, one
     resumed = train(config(tiny, tmp_path / "part"), resume=True)
     a = load_file(str(tmp_path / "full" / "epoch_001.safetensors"))
     b = load_file(str(tmp_path / "part" / "epoch_001.safetensors"))
-    a0 = load_file(str(tmp_path / "full" / "epoch_000.safetensors"))
-    b0 = load_file(str(tmp_path / "part" / "epoch_000.safetensors"))
-    print("E0", [k for k in a0 if not torch.equal(a0[k], b0[k])][:5])
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert resumed["test"] == full["test"]
+
+
+def test_training_on_a_middle_blocks_keys(tiny, tmp_path, one_thread, backbone_weights):
+    """--key-block 6: the features are that block's keys (cached apart from the last
+    block's), the checkpoint says so, a fine-tune from it and a predictor read them too."""
+    from gaafdex_core.predict import Predictor
+
+    last = train(config(tiny, tmp_path / "last", epochs=1))
+    mid = train(config(tiny, tmp_path / "mid", epochs=1, key_block=6))
+    assert mid["test"] != last["test"]  # other features, another model
+    ck = load_checkpoint(tmp_path / "mid" / "best")
+    assert ck.key_block == 6 and ck.meta["train_config"]["key_block"] == 6
+    assert load_checkpoint(tmp_path / "last" / "best").key_block == 12
+    train(config(tiny, tmp_path / "fine", epochs=1), init=str(tmp_path / "mid" / "best"))
+    assert load_checkpoint(tmp_path / "fine" / "best").key_block == 6
+    pred = Predictor(tmp_path / "fine" / "best")
+    assert pred.backbone.key_block == 6 and pred.backbone_id.endswith(":keys6")
 
 
 def test_ddp_two_gloo_processes(tiny, tmp_path, backbone_weights):
@@ -161,7 +175,11 @@ def test_checkpoint_errors(tmp_path):
     stem = save_checkpoint(tmp_path / "ok", heads, backbone="dinov2_vits14", image_size=224,
                            meta={"epoch": 0}, half=True)
     back = load_checkpoint(stem)
-    assert back.heads.config.width == 32
+    assert back.heads.config.width == 32 and back.key_block == 12
+    assert "key_block" not in json.loads(stem.with_suffix(".json").read_text())
+    mid = save_checkpoint(tmp_path / "mid", heads, backbone="dinov2_vits14", image_size=224,
+                          meta={"epoch": 0}, key_block=8)
+    assert load_checkpoint(mid).key_block == 8
     (tmp_path / "ok.safetensors").write_bytes(b"\x00" * 40)  # corrupt
     with pytest.raises(InputError, match=r"ok.safetensors: expected a safetensors file"):
         load_checkpoint(stem)
@@ -173,6 +191,12 @@ def test_checkpoint_errors(tmp_path):
     with pytest.raises(InputError, match="field 'architecture'"):
         load_checkpoint(tmp_path / "other")
     meta["architecture"] = "gaafdex-heads-v1"
+    meta["key_block"] = 0
+    (tmp_path / "other.json").write_text(json.dumps(meta))
+    with pytest.raises(InputError, match=r"other.json: field 'key_block': expected a backbone "
+                                         r"block 1 … 12, got 0"):
+        load_checkpoint(tmp_path / "other")
+    del meta["key_block"]
     meta["heads"]["width"] = 64  # tensors of another size
     (tmp_path / "other.json").write_text(json.dumps(meta))
     with pytest.raises(InputError, match=r"other.safetensors: field 'exo_branch.0.weight'"):
@@ -196,6 +220,8 @@ def test_the_config_validates_itself_and_the_flags_come_from_it(tmp_path, capsys
         TrainConfig(data="d", out="o", lr=-1.0)
     with pytest.raises(InputError, match="field 'backbone'"):
         TrainConfig(data="d", out="o", backbone="resnet")
+    with pytest.raises(InputError, match="field 'key_block': expected a backbone block"):
+        TrainConfig(data="d", out="o", key_block=13)
     cfg = TrainConfig(data="d", out="o")
     with pytest.raises(dataclasses.FrozenInstanceError):
         cfg.width = 3  # type: ignore[misc]
