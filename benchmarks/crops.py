@@ -10,12 +10,13 @@ sample scenes' renderer), finds the object candidates, takes the one holding mos
 ``--margins`` (of the box's larger side, on each side) and aspect of ``--aspects`` (width :
 height; 1.0 square, 1.333 the training images' 640 × 480), and on the whole image. Per crop:
 the fine map's KLD / SIM / NSS against the GT (``--protocol gt-size``), how often the contact
-pixel (the map's peak) lies where the GT heat is at least half its maximum, and the gesture
-accuracy. Prints a Markdown table, and the first crop's row per pair (a scanned tool's
-scenes apart). ``--clutter MIN MAX``, ``--look real``, ``--scans YAML…`` and ``--pairs
-TASK:TOOL…`` render cluttered, real-look scenes, scanned tools (their share of the samples
-is the YAML's ``fraction``) and only some pairs. Synthetic data only: the real captures
-are not used.
+pixel (the map's peak) lies where the GT heat is at least half its maximum, the gesture
+accuracy, and the median distance (pixels) of the contact from that region (0 on it: a
+region smaller than a token shows its near misses here). Prints a Markdown table, and the
+first crop's row per pair (a scanned tool's scenes apart). ``--clutter MIN MAX``, ``--look
+real``, ``--scans YAML…`` and ``--pairs TASK:TOOL…`` render cluttered, real-look scenes,
+scanned tools (their share of the samples is the YAML's ``fraction``) and only some pairs.
+Synthetic data only: the real captures are not used.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import argparse
 from collections.abc import Iterator, Sequence
 from typing import NamedTuple
 
+import cv2
 import numpy as np
 
 from gaafdex_core.capture import RGBDCapture
@@ -69,25 +71,30 @@ def scenes(repeats: int, seed: int, *, clutter: tuple[int, int] = (0, 0), look: 
                         bool(ego.tool.meta.get("scanned")))
 
 
-def score(m: dict, gt: np.ndarray, task: str, tool: str
-          ) -> tuple[float, float, float, bool, bool]:
+Row = tuple[float, float, float, bool, bool, float]
+
+
+def score(m: dict, gt: np.ndarray, task: str, tool: str) -> Row:
     """A prediction's fine-map KLD / SIM / NSS against the GT, whether its peak is where the
-    GT is at least half its maximum, and whether its gesture is the pair's."""
+    GT is at least half its maximum, whether its gesture is the pair's, and how far (pixels)
+    its peak lies from that GT region (0 on it)."""
     v, u = np.unravel_index(int(np.argmax(m["fine"])), m["fine"].shape)
-    return (kld(m["fine"], gt), sim(m["fine"], gt), nss(m["fine"], gt),
-            bool(gt[v, u] >= 0.5 * gt.max()),
-            int(np.argmax(m["gesture_scores"])) == gesture_for(task, tool))
+    region = gt >= 0.5 * gt.max()
+    off = cv2.distanceTransform((~region).astype(np.uint8), cv2.DIST_L2, 5)[v, u]
+    return (kld(m["fine"], gt), sim(m["fine"], gt), nss(m["fine"], gt), bool(region[v, u]),
+            int(np.argmax(m["gesture_scores"])) == gesture_for(task, tool), float(off))
 
 
-def print_table(rows: dict[str, list[tuple[float, float, float, bool, bool]]], first: str
-                ) -> None:
-    """The Markdown table of :func:`score`'s means per variant (``first``: its column head)."""
-    print(f"| {first} | KLD ↓ | SIM ↑ | NSS ↑ | contact on the GT region | gesture |")
-    print("| --- | --- | --- | --- | --- | --- |")
+def print_table(rows: dict[str, list[Row]], first: str) -> None:
+    """The Markdown table of :func:`score`'s means per variant (``first``: its column head;
+    the peak's distance from the GT region as a median)."""
+    print(f"| {first} | KLD ↓ | SIM ↑ | NSS ↑ | contact on the GT region | gesture | "
+          "contact to the GT region (median px) |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
     for name, r in rows.items():
         x = np.array(r, dtype=float)
         print(f"| {name} | {x[:, 0].mean():.3f} | {x[:, 1].mean():.3f} | {x[:, 2].mean():.3f} "
-              f"| {x[:, 3].mean():.0%} | {x[:, 4].mean():.0%} |")
+              f"| {x[:, 3].mean():.0%} | {x[:, 4].mean():.0%} | {np.median(x[:, 5]):.1f} |")
 
 
 def main() -> None:
@@ -112,8 +119,8 @@ def main() -> None:
     variants: list[tuple[str, tuple[float, float] | None]] = [("whole image", None)]
     variants += [(f"margin {m:.2f}, aspect {a:.3f}", (m, a)) for m in args.margins
                  for a in args.aspects]
-    rows: dict[str, list[tuple[float, float, float, bool, bool]]] = {v[0]: [] for v in variants}
-    by_pair: dict[str, list[tuple[float, float, float, bool, bool]]] = {}
+    rows: dict[str, list[Row]] = {v[0]: [] for v in variants}
+    by_pair: dict[str, list[Row]] = {}
     skipped = 0
     for sc in scenes(args.repeats, args.seed, clutter=(args.clutter[0], args.clutter[1]),
                      look=args.look, scans=tuple(args.scans), pairs=pairs):
