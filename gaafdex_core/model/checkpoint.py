@@ -18,6 +18,7 @@ import torch
 from gaafdex_core.assets import demo_checkpoint
 from gaafdex_core.errors import InputError
 from gaafdex_core.io import atomic_write, write_json
+from gaafdex_core.model.config import DEPTH
 from gaafdex_core.model.heads import ARCHITECTURE, GAAFDexHeads, HeadsConfig
 from gaafdex_core.model.state import load_state_checked
 from gaafdex_core.taxonomy import TASKS
@@ -35,7 +36,7 @@ class Checkpoint:
     meta: dict[str, Any] = field(default_factory=dict)
     path: Path | None = None
     sha256: str | None = None  # of the .safetensors file: which weights exactly
-    key_block: int = 12  # the backbone block whose keys the heads read (12: the last)
+    key_block: int = DEPTH  # the backbone block whose keys the heads read (the last)
 
     @property
     def name(self) -> str:
@@ -60,9 +61,9 @@ def stem_of(path: str | Path) -> Path:
 
 def save_checkpoint(stem: str | Path, heads: GAAFDexHeads, *, backbone: str, image_size: int,
                     meta: dict[str, Any], optimizer: torch.optim.Optimizer | None = None,
-                    half: bool = False, key_block: int = 12) -> Path:
+                    half: bool = False, key_block: int = DEPTH) -> Path:
     """Write ``stem``'s files (each atomically); ``key_block``: the backbone block whose keys
-    the heads read (written only when it is not the last, 12)."""
+    the heads read (written only when it is not the last)."""
     from safetensors.torch import save_file
 
     stem = stem_of(stem)
@@ -73,7 +74,7 @@ def save_checkpoint(stem: str | Path, heads: GAAFDexHeads, *, backbone: str, ima
     config = {"architecture": ARCHITECTURE, "heads": heads.config.to_json(),
               "backbone": backbone, "image_size": image_size, "tasks": list(TASKS),
               "dtype": "float16" if half else "float32", **meta}
-    if key_block != 12:
+    if key_block != DEPTH:
         config["key_block"] = key_block
     if optimizer is not None:
         state, groups = _optimizer_tensors(optimizer)
@@ -143,9 +144,10 @@ def load_checkpoint(path: str | Path, *, device: str = "cpu") -> Checkpoint:
     size = meta["image_size"]
     if isinstance(size, bool) or not isinstance(size, int) or not 14 <= size <= 2048:
         raise InputError(json_path, "image_size", "an input side of 14 … 2048 pixels", size)
-    key_block = meta.get("key_block", 12)
-    if isinstance(key_block, bool) or not isinstance(key_block, int) or not 1 <= key_block <= 12:
-        raise InputError(json_path, "key_block", "a backbone block 1 … 12", key_block)
+    key_block = meta.get("key_block", DEPTH)
+    if isinstance(key_block, bool) or not isinstance(key_block, int) \
+            or not 1 <= key_block <= DEPTH:
+        raise InputError(json_path, "key_block", f"a backbone block 1 … {DEPTH}", key_block)
     for key, (lo, hi) in (("dim", (1, 4096)), ("width", (1, 4096)), ("num_tasks", (1, 64)),
                           ("num_gestures", (1, 64))):
         value = getattr(config, key)

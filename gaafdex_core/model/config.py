@@ -13,6 +13,8 @@ from gaafdex_core.funcfinger import FUNC_RULES
 
 #: The backbones a run can use (gaafdex_core.model.backbone loads them).
 BACKBONES = ("dinov2_vits14", "dino_vits16")
+#: Their depth: the blocks whose keys the heads can read are 1 … DEPTH, the last the paper's.
+DEPTH = 12
 OPTIMIZERS = ("sgd", "adamw")
 CONCENTRATIONS = ("all-classes", "task")
 PROTO_SPACES = ("frozen", "projected")
@@ -45,7 +47,7 @@ class TrainConfig:
     out: str = field(metadata={"help": "the run folder (checkpoints, log)"})
     backbone: str = _setting("dinov2_vits14", " | ".join(BACKBONES), choices=BACKBONES)
     backbone_weights: str | None = _setting(None, "dino_vits16: the official checkpoint file")
-    key_block: int = _setting(12, "the backbone block (1 … 12) whose attention keys the heads "
+    key_block: int = _setting(DEPTH, "the backbone block (1 … 12) whose attention keys the heads "
                               "read: 12, the last (the paper's) | a middle one (ours: its keys "
                               "tell a tool's parts apart better, docs/model.md); with --init, "
                               "the checkpoint's")
@@ -132,8 +134,8 @@ class TrainConfig:
                 raise InputError(None, name, f"one of {', '.join(map(str, meta['choices']))}",
                                  getattr(self, name))
         if isinstance(self.key_block, bool) or not isinstance(self.key_block, int) \
-                or not 1 <= self.key_block <= 12:
-            raise InputError(None, "key_block", "a backbone block 1 … 12", self.key_block)
+                or not 1 <= self.key_block <= DEPTH:
+            raise InputError(None, "key_block", f"a backbone block 1 … {DEPTH}", self.key_block)
         if self.resize < self.image_size:
             raise InputError(None, "resize", f"at least --image-size ({self.image_size})",
                              self.resize)
