@@ -40,12 +40,14 @@ from gaafdex_core.taxonomy import gesture_for
 class Scene(NamedTuple):
     """One benchmark scene: the task, the tool, the capture, the task's GT heatmap, the
     object candidates, the index of the one holding most of the GT heat (the tool; None when
-    no candidate holds any) and whether the tool is a scan."""
+    no candidate holds any) and whether the tool is a scan; ``off_region``: each pixel's
+    distance from the GT region (where the GT is at least half its maximum; 0 on it)."""
 
     task: str
     tool: str
     capture: RGBDCapture
     gt: np.ndarray
+    off_region: np.ndarray
     targets: list[Target]
     best: int | None
     scanned: bool
@@ -66,7 +68,10 @@ def scenes(repeats: int, seed: int, *, clutter: tuple[int, int] = (0, 0), look: 
             gt = ego.heatmaps[task]
             found = find_objects(capture)
             held = found.holding_most(gt)  # ids are the candidates' positions
-            yield Scene(task, tool, capture, gt, [Target.of(o) for o in found.objects],
+            outside = (gt < 0.5 * gt.max()).astype(np.uint8)
+            off_region = cv2.distanceTransform(outside, cv2.DIST_L2, 5)
+            yield Scene(task, tool, capture, gt, off_region,
+                        [Target.of(o) for o in found.objects],
                         None if held is None else held.id,
                         bool(ego.tool.meta.get("scanned")))
 
@@ -74,15 +79,14 @@ def scenes(repeats: int, seed: int, *, clutter: tuple[int, int] = (0, 0), look: 
 Row = tuple[float, float, float, bool, bool, float]
 
 
-def score(m: dict, gt: np.ndarray, task: str, tool: str) -> Row:
-    """A prediction's fine-map KLD / SIM / NSS against the GT, whether its peak is where the
-    GT is at least half its maximum, whether its gesture is the pair's, and how far (pixels)
-    its peak lies from that GT region (0 on it)."""
+def score(m: dict, sc: Scene) -> Row:
+    """A prediction's fine-map KLD / SIM / NSS against the scene's GT, whether its peak is
+    where the GT is at least half its maximum, whether its gesture is the pair's, and how far
+    (pixels) its peak lies from that GT region (0 on it)."""
     v, u = np.unravel_index(int(np.argmax(m["fine"])), m["fine"].shape)
-    region = gt >= 0.5 * gt.max()
-    off = cv2.distanceTransform((~region).astype(np.uint8), cv2.DIST_L2, 5)[v, u]
-    return (kld(m["fine"], gt), sim(m["fine"], gt), nss(m["fine"], gt), bool(region[v, u]),
-            int(np.argmax(m["gesture_scores"])) == gesture_for(task, tool), float(off))
+    off = float(sc.off_region[v, u])
+    return (kld(m["fine"], sc.gt), sim(m["fine"], sc.gt), nss(m["fine"], sc.gt), off == 0,
+            int(np.argmax(m["gesture_scores"])) == gesture_for(sc.task, sc.tool), off)
 
 
 def print_table(rows: dict[str, list[Row]], first: str) -> None:
@@ -131,8 +135,7 @@ def main() -> None:
             if crop is not None:
                 pred.crop_margin, pred.crop_aspect = crop
             target = Target() if crop is None else sc.targets[sc.best]
-            row = score(pred.target_maps(sc.capture, sc.task, [target])[0], sc.gt, sc.task,
-                        sc.tool)
+            row = score(pred.target_maps(sc.capture, sc.task, [target])[0], sc)
             rows[name].append(row)
             if name == variants[1][0]:  # the first crop, per pair (and scan or not)
                 key = f"{sc.task} {sc.tool}" + (" (scan)" if sc.scanned else "")

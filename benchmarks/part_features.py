@@ -25,6 +25,7 @@ import cv2
 import numpy as np
 
 from gaafdex_core.data.synth.render_samples import render_scene_sample
+from gaafdex_core.model.config import DEPTH
 from gaafdex_core.model.inference import images_keys
 from gaafdex_core.objects import Target, crop_image, crop_map, find_objects
 from gaafdex_core.predict import Predictor
@@ -97,11 +98,11 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=9494)
     ap.add_argument("--image-size", type=int, default=224)
     ap.add_argument("--key-blocks", type=int, nargs="+", default=[12],
-                    help="backbone blocks (1 … 12) whose keys are measured, a row each")
+                    help=f"backbone blocks (1 … {DEPTH}) whose keys are measured, a row each")
     ap.add_argument("--scans", nargs="+", default=["benchmarks/scans/ycb_035_power_drill.yaml"])
     args = ap.parse_args()
-    if any(not 1 <= b <= 12 for b in args.key_blocks):
-        ap.error(f"--key-blocks: blocks 1 … 12, got {args.key_blocks}")
+    if any(not 1 <= b <= DEPTH for b in args.key_blocks):
+        ap.error(f"--key-blocks: blocks 1 … {DEPTH}, got {args.key_blocks}")
     pred = Predictor()
     pred.image_size = args.image_size
     found = part_tokens(pred, args.repeats, args.seed, tuple(args.scans),
