@@ -10,15 +10,30 @@
 #    docs/model.md), the best epoch by validation loss, exported fp16 (as shipped until
 #    2026-12-17);
 # 3. fine-tuned from that for 3 epochs on the same data with 500 negative crops (candidates
-#    that are not tools; outlier exposure, ours: docs/model.md), the best by validation loss.
+#    that are not tools; outlier exposure, ours: docs/model.md), the best by validation loss;
+# 4. fine-tuned from that for 3 epochs on the same data and negatives with the corrections of a
+#    scripted review (app/scripted.py: 135 cluttered real-look scenes, 80 of them the scanned
+#    drill; the tool's object chosen, wrong gestures and contacts corrected from the synthetic
+#    truth) at weight 4, the best by validation loss. The operator is OPERATOR, by default the
+#    demo checkpoint shipped when the script starts: the shipped one of 2026-12-18 had its
+#    corrections made by the demo it replaced (sha256 3935c77f…), not by its own stage 3,
+#    which measured worse (docs/model.md, "The demo checkpoint").
 # The paper's defaults (`gaafdex train` without options) measured 3.83 KLD against 2.74 for
 # this checkpoint on the same test split (docs/model.md, "Retraining at full scale"). About
 # 2 hours on the 2-core dev machine (stages 1–2 about 1½ hours; stage 3's negatives 10 min,
-# its new features and 3 epochs 21 min, measured 2026-12-17).
+# its new features and 3 epochs 21 min, measured 2026-12-17; stage 4 about 8 min).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 WORK=${WORK:-out/demo_training}
+SCAN=benchmarks/scans/ycb_035_power_drill.yaml
+# stage 4's scripted operator: a copy of the demo as it is now (stage 3 is not the demo yet)
+OPERATOR=${OPERATOR:-$WORK/operator}
+if [ "$OPERATOR" = "$WORK/operator" ]; then
+  mkdir -p "$WORK"
+  cp checkpoints/demo/gaafdex_demo.safetensors "$WORK/operator.safetensors"
+  cp checkpoints/demo/gaafdex_demo.json "$WORK/operator.json"
+fi
 .venv/bin/gaafdex synth dataset --out "$WORK/data" --per-pair 40 --seed 0
 # what both stages share (OUR_RECIPE but the concentration loss, P() 256 wide)
 RECIPE=(--fp32 --seed 0 --image-size 224 --resize 224 --batch-size 8 --optimizer adamw
@@ -29,7 +44,7 @@ RECIPE=(--fp32 --seed 0 --image-size 224 --resize 224 --batch-size 8 --optimizer
   --concentration task "${RECIPE[@]}"
 # stage 2: the two sets side by side in one FAH folder (the second's files prefixed r_)
 .venv/bin/gaafdex synth dataset --out "$WORK/real" --per-pair 16 --seed 1 --clutter 2 6 \
-  --look real --scans benchmarks/scans/ycb_035_power_drill.yaml
+  --look real --scans "$SCAN"
 rm -rf "$WORK/mix"
 for src in data real; do
   prefix=""; [ "$src" = real ] && prefix=r_
@@ -58,7 +73,20 @@ export_fp16 "$WORK/fine_tune/best" "$WORK/stage2_fp16"
 .venv/bin/gaafdex synth negatives --out "$WORK/negatives" --count 500 --seed 11
 .venv/bin/gaafdex train --data "$WORK/mix" --out "$WORK/negatives_run" --init "$WORK/stage2_fp16" \
   --epochs 3 --negatives "$WORK/negatives" --concentration all-classes "${RECIPE[@]}"
-export_fp16 "$WORK/negatives_run/best" checkpoints/demo/gaafdex_demo
+export_fp16 "$WORK/negatives_run/best" "$WORK/stage3_fp16"
+# stage 4: a scripted review's corrections (the tool chosen among the clutter)
+rm -rf "$WORK/scenes" "$WORK/review"
+.venv/bin/gaafdex synth scenes --out "$WORK/scenes" --seed 6161 --tools screwdriver hammer \
+  bottle cup kettle flashlight knife spraybottle mouse lightswitch scissors --repeats 5 \
+  --clutter 2 6 --look real --scans "$SCAN"
+.venv/bin/gaafdex synth scenes --out "$WORK/scenes" --seed 6262 --tools drill --repeats 80 \
+  --clutter 2 6 --look real --scans "$SCAN"
+.venv/bin/python -m gaafdex_app.scripted --scenes "$WORK/scenes" --out "$WORK/review" \
+  --checkpoint "$OPERATOR" --choose-tool
+.venv/bin/gaafdex train --data "$WORK/mix" --out "$WORK/corrections_run" --init "$WORK/stage3_fp16" \
+  --epochs 3 --negatives "$WORK/negatives" --corrections "$WORK/review" --correction-weight 4 \
+  --concentration all-classes "${RECIPE[@]}"
+export_fp16 "$WORK/corrections_run/best" checkpoints/demo/gaafdex_demo
 # evaluated on a fresh synthetic test split (another seed than training)
 .venv/bin/gaafdex synth dataset --out "$WORK/eval" --per-pair 12 --seed 777 --splits test
 .venv/bin/gaafdex evaluate --data "$WORK/eval" --json "$WORK/eval.json" \

@@ -16,11 +16,12 @@ from gaafdex_core.io import read_color, read_heatmap
 from gaafdex_core.objects import find_objects
 from gaafdex_core.records import ReviewStore, export
 
-# tools whose gestures the demo checkpoints got wrong in rendered scenes (the current one: 3
-# of 5 held-out scenes right before the fine-tuning)
-SCENES = [("kettle", ("click", "hold")), ("cup", ("hold",)), ("flashlight", ("click", "hold"))]
-WEAK = [("click", "kettle"), ("hold", "kettle"), ("hold", "cup"), ("click", "flashlight"),
-        ("hold", "flashlight")]
+# tools whose gestures the demo checkpoint gets wrong in rendered scenes, so that there is
+# something to correct (the demo of 2026-12-18: 6 gestures fixed in these 18 scene × task
+# pairs); re-picked whenever the demo changes (docs/retraining.md)
+SCENES = [("kettle", ("hold", "click")), ("flashlight", ("hold", "click")),
+          ("knife", ("hold", "clamp"))]
+WEAK = [(task, tool) for tool, tasks in SCENES for task in tasks]
 
 
 def test_fine_tuning_on_corrections_improves_held_out_scenes(tmp_path, backbone_weights):
