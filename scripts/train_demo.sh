@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Trains the demo checkpoint in two stages, then exports it (fp16, checkpoints/demo/) and writes
+# Trains the demo checkpoint in four stages, then exports it (fp16, checkpoints/demo/) and writes
 # docs/model_eval.md and docs/model_eval.jpg:
 # 1. our recipe (OUR_RECIPE in gaafdex_core/model/config.py, every departure from the paper as
 #    its named option; P() 256 wide) on plain synthetic data (seed 0, 40 per pair), 18
