@@ -14,10 +14,11 @@
 # 4. fine-tuned from that for 3 epochs on the same data and negatives with the corrections of a
 #    scripted review (app/scripted.py: 135 cluttered real-look scenes, 80 of them the scanned
 #    drill; the tool's object chosen, wrong gestures and contacts corrected from the synthetic
-#    truth) at weight 4, the best by validation loss. The operator is OPERATOR, by default the
-#    demo checkpoint shipped when the script starts: the shipped one of 2026-12-18 had its
-#    corrections made by the demo it replaced (sha256 3935c77f…), not by its own stage 3,
-#    which measured worse (docs/model.md, "The demo checkpoint").
+#    truth) at weight 4, the best by validation loss. The operator is OPERATOR (a checkpoint
+#    stem), by default the demo that the shipped one replaced, taken from the repository's
+#    history (commit cbac996, sha256 3935c77f…): it made the shipped demo's corrections (the
+#    same 179, checked), where the shipped demo itself, trained on these scenes, would correct
+#    few (46) and its own stage 3 measured worse (docs/model.md, "The demo checkpoint").
 # The paper's defaults (`gaafdex train` without options) measured 3.83 KLD against 2.74 for
 # this checkpoint on the same test split (docs/model.md, "Retraining at full scale"). About
 # 2 hours on the 2-core dev machine (stages 1–2 about 1½ hours; stage 3's negatives 10 min,
@@ -27,12 +28,19 @@ cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 WORK=${WORK:-out/demo_training}
 SCAN=benchmarks/scans/ycb_035_power_drill.yaml
-# stage 4's scripted operator: a copy of the demo as it is now (stage 3 is not the demo yet)
+# stage 4's scripted operator: the demo of commit cbac996 unless OPERATOR names another
+OPERATOR_COMMIT=cbac996
 OPERATOR=${OPERATOR:-$WORK/operator}
 if [ "$OPERATOR" = "$WORK/operator" ]; then
   mkdir -p "$WORK"
-  cp checkpoints/demo/gaafdex_demo.safetensors "$WORK/operator.safetensors"
-  cp checkpoints/demo/gaafdex_demo.json "$WORK/operator.json"
+  for ext in safetensors json; do
+    if ! git show "$OPERATOR_COMMIT:checkpoints/demo/gaafdex_demo.$ext" > "$WORK/operator.$ext"; then
+      echo "train_demo.sh: stage 4's operator is checkpoints/demo/gaafdex_demo.$ext as of commit" \
+           "$OPERATOR_COMMIT, not in this clone's history (a shallow clone?): fetch it, or set" \
+           "OPERATOR to a checkpoint stem" >&2
+      exit 2
+    fi
+  done
 fi
 .venv/bin/gaafdex synth dataset --out "$WORK/data" --per-pair 40 --seed 0
 # what both stages share (OUR_RECIPE but the concentration loss, P() 256 wide)
