@@ -18,7 +18,8 @@
 #    stem), by default the demo that the shipped one replaced, taken from the repository's
 #    history (commit cbac996, sha256 3935c77f…): it made the shipped demo's corrections (the
 #    same 179, checked), where the shipped demo itself, trained on these scenes, would correct
-#    few (46) and its own stage 3 measured worse (docs/model.md, "The demo checkpoint").
+#    few (46) and its own stage 3 measured worse (docs/model.md, "Scripted corrections with
+#    the corrected region").
 # The paper's defaults (`gaafdex train` without options) measured 3.83 KLD against 2.74 for
 # this checkpoint on the same test split (docs/model.md, "Retraining at full scale"). About
 # 2 hours on the 2-core dev machine (stages 1–2 about 1½ hours; stage 3's negatives 10 min,
