@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 
 from gaafdex_core.data.synth.render_samples import render_scene_sample
-from gaafdex_core.model.config import DEPTH
+from gaafdex_core.model.config import DEPTH, is_key_block
 from gaafdex_core.model.inference import images_keys
 from gaafdex_core.objects import Target, crop_image, crop_map, find_objects
 from gaafdex_core.predict import Predictor
@@ -34,7 +34,7 @@ PARTS = ("press", "hold")
 
 
 def part_tokens(pred: Predictor, repeats: int, seed: int, scans: tuple[str, ...],
-                blocks: tuple[int, ...] = (12,)
+                blocks: tuple[int, ...] = (DEPTH,)
                 ) -> dict[tuple[str, int], list[tuple[np.ndarray, np.ndarray]]]:
     """Per kind of drill ("procedural", "scan") and key block: each scene's (trigger tokens,
     grip tokens), backbone keys (T×C) centred on the crop's mean token and L2-normalised."""
@@ -97,11 +97,11 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=60)
     ap.add_argument("--seed", type=int, default=9494)
     ap.add_argument("--image-size", type=int, default=224)
-    ap.add_argument("--key-blocks", type=int, nargs="+", default=[12],
+    ap.add_argument("--key-blocks", type=int, nargs="+", default=[DEPTH],
                     help=f"backbone blocks (1 … {DEPTH}) whose keys are measured, a row each")
     ap.add_argument("--scans", nargs="+", default=["benchmarks/scans/ycb_035_power_drill.yaml"])
     args = ap.parse_args()
-    if any(not 1 <= b <= DEPTH for b in args.key_blocks):
+    if not all(is_key_block(b) for b in args.key_blocks):
         ap.error(f"--key-blocks: blocks 1 … {DEPTH}, got {args.key_blocks}")
     pred = Predictor()
     pred.image_size = args.image_size

@@ -34,7 +34,7 @@ from torch import nn
 
 from gaafdex_core.errors import InputError
 from gaafdex_core.io import atomic_write
-from gaafdex_core.model.config import BACKBONES
+from gaafdex_core.model.config import BACKBONES, is_key_block
 from gaafdex_core.model.state import load_state_checked
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
@@ -369,8 +369,7 @@ def load_backbone(name: str = "dinov2_vits14", weights: str | Path | None = None
         raise InputError(None, "backbone", f"one of {', '.join(BACKBONES)}", name)
     if key_block is not None:
         depth = len(model.blocks)
-        if isinstance(key_block, bool) or not isinstance(key_block, int) \
-                or not 1 <= key_block <= depth:
+        if not is_key_block(key_block, depth):
             raise InputError(None, "key_block", f"a block 1 … {depth}", key_block)
         model.key_block = key_block
     return model.eval()

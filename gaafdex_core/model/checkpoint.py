@@ -18,7 +18,7 @@ import torch
 from gaafdex_core.assets import demo_checkpoint
 from gaafdex_core.errors import InputError
 from gaafdex_core.io import atomic_write, write_json
-from gaafdex_core.model.config import DEPTH
+from gaafdex_core.model.config import DEPTH, is_key_block
 from gaafdex_core.model.heads import ARCHITECTURE, GAAFDexHeads, HeadsConfig
 from gaafdex_core.model.state import load_state_checked
 from gaafdex_core.taxonomy import TASKS
@@ -145,8 +145,7 @@ def load_checkpoint(path: str | Path, *, device: str = "cpu") -> Checkpoint:
     if isinstance(size, bool) or not isinstance(size, int) or not 14 <= size <= 2048:
         raise InputError(json_path, "image_size", "an input side of 14 … 2048 pixels", size)
     key_block = meta.get("key_block", DEPTH)
-    if isinstance(key_block, bool) or not isinstance(key_block, int) \
-            or not 1 <= key_block <= DEPTH:
+    if not is_key_block(key_block):
         raise InputError(json_path, "key_block", f"a backbone block 1 … {DEPTH}", key_block)
     for key, (lo, hi) in (("dim", (1, 4096)), ("width", (1, 4096)), ("num_tasks", (1, 64)),
                           ("num_gestures", (1, 64))):

@@ -33,6 +33,11 @@ OUR_RECIPE: dict[str, Any] = {
     "norm": False, "gesture_head": "mlp"}
 
 
+def is_key_block(value: object, depth: int = DEPTH) -> bool:
+    """Whether ``value`` names a block of a ``depth``-block backbone (an int 1 … depth)."""
+    return isinstance(value, int) and not isinstance(value, bool) and 1 <= value <= depth
+
+
 def _setting(default: Any, help: str, **metadata: Any) -> Any:
     return field(default=default, metadata={"help": help, **metadata})
 
@@ -47,10 +52,10 @@ class TrainConfig:
     out: str = field(metadata={"help": "the run folder (checkpoints, log)"})
     backbone: str = _setting("dinov2_vits14", " | ".join(BACKBONES), choices=BACKBONES)
     backbone_weights: str | None = _setting(None, "dino_vits16: the official checkpoint file")
-    key_block: int = _setting(DEPTH, "the backbone block (1 … 12) whose attention keys the heads "
-                              "read: 12, the last (the paper's) | a middle one (ours: its keys "
-                              "tell a tool's parts apart better, docs/model.md); with --init, "
-                              "the checkpoint's")
+    key_block: int = _setting(DEPTH, f"the backbone block (1 … {DEPTH}) whose attention keys the "
+                              f"heads read: {DEPTH}, the last (the paper's) | a middle one (ours: "
+                              "its keys tell a tool's parts apart better, docs/model.md); with "
+                              "--init, the checkpoint's")
     image_size: int = _setting(448, "input side in pixels: the random crop's in training, "
                                "and inference's (a multiple of the patch size)")
     resize: int = _setting(512, "side the images are resized to before the random crop "
@@ -133,8 +138,7 @@ class TrainConfig:
             if "choices" in meta and getattr(self, name) not in meta["choices"]:
                 raise InputError(None, name, f"one of {', '.join(map(str, meta['choices']))}",
                                  getattr(self, name))
-        if isinstance(self.key_block, bool) or not isinstance(self.key_block, int) \
-                or not 1 <= self.key_block <= DEPTH:
+        if not is_key_block(self.key_block):
             raise InputError(None, "key_block", f"a backbone block 1 … {DEPTH}", self.key_block)
         if self.resize < self.image_size:
             raise InputError(None, "resize", f"at least --image-size ({self.image_size})",
