@@ -11,6 +11,7 @@ the tab's lock, so Stop is heard while a grasp runs.
 
 from __future__ import annotations
 
+import logging
 import threading
 import traceback
 from collections.abc import Callable
@@ -21,12 +22,20 @@ import viser
 
 from gaafdex_core.errors import InputError
 from gaafdex_core.hand import controller_units
-from gaafdex_core.robot.fafm import ExecuteConfig, GraspOutcome, StoppedError, fafm_grasp, preshape
+from gaafdex_core.robot.fafm import (
+    ExecuteConfig,
+    GraspOutcome,
+    StoppedError,
+    fafm_grasp,
+    open_hand,
+    preshape,
+)
 from gaafdex_core.robot.inspire import BENDING, HandError, HandState, InspireClient
 
 if TYPE_CHECKING:
     from gaafdex_app.view import ClientView
 
+log = logging.getLogger(__name__)
 PLOT_SECONDS = 6.0
 PLOT_HZ = 10.0
 COLOURS = {"little": "#e8a33d", "ring": "#2cc3d0", "middle": "#3366e6", "index": "#33bf4d",
@@ -46,6 +55,7 @@ class ExecutePanel:
         self._samples: list[HandState] = []
         self._last_plot = 0.0
         self.outcome: dict[str, Any] | None = None
+        self._driven = False  # a motion command was sent and the hand not opened since
         with gui.add_folder("Execute", expand_by_default=False):
             self.url = gui.add_text("Hand URL", initial_value=default_url,
                                     hint="tcp://HOST:PORT or rtu:///dev/ttyUSB0?baud=115200")
@@ -163,12 +173,13 @@ class ExecutePanel:
         units, finger = self._units()
         assert self.client is not None
         with self._hand_lock:
+            self._driven = True
             try:
                 preshape(self.client, units, finger, self.config, on_sample=self._on_sample,
                          stop=self._stop)
                 said = "Pre-shaped."
-            except StoppedError:
-                said = "Stopped; the hand was opened."
+            except StoppedError as err:  # preshape opened the hand and says so
+                said = f"Stopped: {err}."
         self._plot()
         self._say(said)
         self._enable()
@@ -178,8 +189,10 @@ class ExecutePanel:
         assert self.client is not None
         self._say("Grasping …")
         with self._hand_lock:
+            self._driven = True
             outcome = fafm_grasp(self.client, units, finger, self.config,
                                  on_sample=self._on_sample, stop=self._stop)
+            self._driven = outcome.opened is not True
         self._plot()
         self._finish(outcome)
 
@@ -219,6 +232,7 @@ class ExecutePanel:
             return
         with self._hand_lock:
             self.client.open()
+            self._driven = False
         self._say("Opened.")
 
     def on_stop(self) -> None:
@@ -233,9 +247,17 @@ class ExecutePanel:
             self._say("Stopped: the hand holds where it is.")
 
     def close(self) -> None:
-        """The tab closed: end a grasp and drop the connection."""
+        """The tab closed: end a grasp (which opens the hand), open a hand this tab left
+        driven (a pre-shape, a grasp that holds), and drop the connection."""
         self._stop.set()
         if self._worker is not None:
             self._worker.join(5)
-        if self.client is not None:
+        if self.client is None:
+            return
+        with self._hand_lock:
+            if self._driven:
+                ok, said = open_hand(self.client)
+                self._driven = not ok
+                if not ok:
+                    log.warning("tab closed: %s", said)
             self.client.close()

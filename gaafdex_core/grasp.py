@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from gaafdex_core.capture import RGBDCapture
+from gaafdex_core.capture.rgbd import check_pose
 from gaafdex_core.errors import InputError
 from gaafdex_core.geometry import backproject_pixels, transform_point
 from gaafdex_core.hand.gestures import get_gesture
@@ -70,9 +71,12 @@ class Contact:
 def _finite(obj: Mapping[str, Any], key: str, shape: tuple[int, ...], source: str | None
             ) -> np.ndarray:
     try:
-        arr = np.asarray(obj[key], dtype=np.float64)
-    except (TypeError, ValueError):
+        raw = np.asarray(obj[key])
+    except (TypeError, ValueError):  # ragged lists
         raise InputError(source, key, f"numbers of shape {shape}", obj[key]) from None
+    if raw.dtype.kind not in "iuf":  # strings, booleans, nulls, objects: never converted
+        raise InputError(source, key, f"numbers of shape {shape}", obj[key])
+    arr = raw.astype(np.float64)
     if arr.shape != shape or not np.all(np.isfinite(arr)):
         raise InputError(source, key, f"finite numbers of shape {shape}", obj[key])
     return arr
@@ -140,7 +144,8 @@ class Grasp:
                        _finite(obj, "contact_camera", (3,), source),
                        _finite(obj, "contact_world", (3,), source),
                        str(obj["functional_finger"]), int(obj["gesture_id"]), joints,
-                       _finite(obj, "T_world_hand", (4, 4), source))
+                       check_pose(_finite(obj, "T_world_hand", (4, 4), source),
+                                  source=source, field_name="T_world_hand"))
         except InputError as err:
             raise InputError(source, f"{field_name}.{err.field}", err.expected, err.got
                              ) from None
@@ -213,6 +218,7 @@ class GraspProposal:
         for key, shape in (("normal_camera", (3,)), ("normal_world", (3,)),
                            ("T_camera_hand", (4, 4))):
             _finite(obj, key, shape, source)
+        check_pose(obj["T_camera_hand"], source=source, field_name="T_camera_hand")
         target = obj.get("object")
         if target is not None:
             check_object_ref(target, source, "object")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from collections.abc import Sequence
 from typing import NoReturn
 
@@ -31,6 +32,25 @@ def positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected an integer ≥ 1, got {text!r}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected an integer ≥ 1, got {value}")
+    return value
+
+
+def positive_number(text: str) -> float:
+    """An argparse type: a finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text}")
+    return value
+
+
+def positive_seconds(text: str) -> float:
+    """An argparse type: seconds > 0, at most a day."""
+    value = positive_number(text)
+    if value > 86400:
+        raise argparse.ArgumentTypeError(f"expected seconds > 0 (at most 86400), got {text}")
     return value
 
 

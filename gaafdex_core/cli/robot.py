@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from gaafdex_core.cli.common import print_json
+from gaafdex_core.cli.common import positive_number, positive_seconds, print_json
 from gaafdex_core.errors import InputError
 
 
@@ -81,12 +81,11 @@ def cmd_execute(args: argparse.Namespace) -> int:
         report["dry_run"] = [{"register": name, "values": values} for name, values in plan]
     else:
         with InspireClient(args.hand, timeout_s=args.timeout) as client:
-            try:
-                outcome = fafm_grasp(client, units, g.functional_finger, cfg)
-            except KeyboardInterrupt:
-                print("gaafdex: stopped (Ctrl+C); the hand was opened")
-                return 130
+            outcome = fafm_grasp(client, units, g.functional_finger, cfg)
         report["execution"] = outcome.to_json()
+        if outcome.result == "interrupted":
+            print(f"gaafdex: stopped (Ctrl+C): {outcome.message}")
+            return 130
     if args.out:
         from gaafdex_core.io import write_json
 
@@ -226,7 +225,8 @@ def add_hand_sim_parser(hand_sub: argparse._SubParsersAction) -> None:
     sim.add_argument("--capture", help="the proposal's capture (a record names its own)")
     sim.add_argument("--contact", nargs="*", metavar="CH=UNITS",
                      help="contact angles by channel (0…1000, or none)")
-    sim.add_argument("--stiffness", type=float, default=8.0, help="grams per unit (default 8)")
+    sim.add_argument("--stiffness", type=positive_number, default=8.0,
+                     help="grams per unit (default 8)")
     sim.add_argument("--fault", nargs="*", metavar="CH:KIND@S",
                      help="raise an error bit after S seconds, e.g. index:over-current@2")
     sim.add_argument("--seed", type=int, default=0, help="the force noise's seed")
@@ -246,7 +246,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                     "the flange mount)")
     ex.add_argument("--base-camera", metavar="FILE.json",
                     help="T_base_camera (4×4) when the capture's world is not the robot base")
-    ex.add_argument("--timeout", type=float, default=0.3,
+    ex.add_argument("--timeout", type=positive_seconds, default=0.3,
                     help="seconds per Modbus request (default 0.3)")
     ex.add_argument("--out", help="also write the report JSON here")
     ex.add_argument("--json", action="store_true")

@@ -168,6 +168,8 @@ class InspireHand:
                 raise InputError(source, f"joint {name}", "a value for every actuated joint",
                                  "it is missing")
             try:
+                if isinstance(values[name], (str, bytes, bool)):  # "0.5" is not a number
+                    raise TypeError
                 value = float(values[name])
             except (TypeError, ValueError):
                 raise InputError(source, f"joint {name}", "a number (radians)",

@@ -20,6 +20,7 @@ The steps (:func:`fafm_grasp`):
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from collections import deque
@@ -38,6 +39,7 @@ from gaafdex_core.robot.inspire import (
     BENDING,
     CHANNEL_FINGER,
     CHANNELS,
+    HandDataError,
     HandError,
     HandFaultError,
     HandState,
@@ -85,9 +87,13 @@ class ExecuteConfig:
             if not 0 < getattr(self, name) <= getattr(self, cap):
                 raise InputError(source, name, f"1…{getattr(self, cap)} (its cap, {cap})",
                                  getattr(self, name))
-        if self.sample_hz <= 0 or self.close_rate <= 0 or self.timeout_s <= 0:
-            raise InputError(source, "sample_hz/close_rate/timeout_s", "positive numbers",
-                             [self.sample_hz, self.close_rate, self.timeout_s])
+        if self.close_rate <= 0 or self.timeout_s <= 0 or self.preshape_timeout_s <= 0:
+            raise InputError(source, "close_rate/timeout_s/preshape_timeout_s",
+                             "positive numbers",
+                             [self.close_rate, self.timeout_s, self.preshape_timeout_s])
+        if not 1 <= self.sample_hz <= 1000:
+            raise InputError(source, "sample_hz", "1…1000 Hz (force feedback reads the hand "
+                             "at least once a second)", self.sample_hz)
         pose_from_json(self.flange_to_hand, source, "flange_to_hand")
         return self
 
@@ -101,6 +107,11 @@ def load_execute_config(path: str | Path | None) -> ExecuteConfig:
         doc = yaml.safe_load(path.read_text()) or {}
     except FileNotFoundError:
         raise InputError(path, None, "an existing YAML file", "no such file") from None
+    except UnicodeDecodeError as err:
+        raise InputError(path, None, "a UTF-8 text file", f"byte {err.start} is not UTF-8"
+                         ) from None
+    except IsADirectoryError:
+        raise InputError(path, None, "a YAML file", "a folder") from None
     except yaml.YAMLError as err:
         raise InputError(path, None, "valid YAML", str(err)) from None
     names = {f.name for f in fields(ExecuteConfig)}
@@ -150,7 +161,7 @@ class GraspOutcome:
     """A whole execution: per finger, the times, the result, the samples' rate."""
 
     url: str
-    result: str  # stable | timeout | fault | stopped | error
+    result: str  # stable | no contact | timeout | fault | stopped | interrupted | error
     fingers: dict[str, FingerOutcome]
     preshape_s: float
     close_s: float
@@ -159,6 +170,9 @@ class GraspOutcome:
     sample_hz: float
     message: str = ""
     success: bool | None = None  # the operator's mark
+    #: whether the open command reached the hand after a grasp that did not end stable
+    #: (False: the hand may still be closed; None: the grasp held, nothing was opened)
+    opened: bool | None = None
 
     def to_json(self) -> dict[str, Any]:
         """A JSON-ready dict (what a record's ``execution`` holds)."""
@@ -188,34 +202,46 @@ def fafm_grasp(client: InspireClient, gesture: Mapping[str, int], functional_fin
     preshape_s = close_s = 0.0
     sample = _Sampler(client, stop or threading.Event(), on_sample)
 
-    def outcome(result: str, message: str = "") -> GraspOutcome:
+    def outcome(result: str, message: str = "", was_opened: bool | None = None
+                ) -> GraspOutcome:
         stable = [f.time_s for f in fingers.values()]
         done = result == "stable"
         return GraspOutcome(str(client.url), result, fingers, preshape_s, close_s,
                             preshape_s + max(stable, default=0.0) if done else None,
                             sample.count,
-                            sample.count / max(time.monotonic() - t_start, 1e-9), message)
+                            sample.count / max(time.monotonic() - t_start, 1e-9), message,
+                            opened=was_opened)
+
+    t1: float | None = None  # when the close began
+
+    def opened(result: str, why: str) -> GraspOutcome:
+        """Open the hand, then the outcome: why it ended, and whether the open arrived."""
+        nonlocal preshape_s, close_s
+        if t1 is None:
+            preshape_s = time.monotonic() - t_start
+        elif not close_s:
+            close_s = time.monotonic() - t1
+        ok, said = open_hand(client)
+        return outcome(result, f"{why}; {said}", ok)
 
     try:
-        t0 = time.monotonic()
-        s, contact = _preshape(client, plan, cfg, sample)
-        preshape_s = time.monotonic() - t0
+        s, contact = _preshape(client, plan, cfg, sample, t_start + cfg.timeout_s)
+        preshape_s = time.monotonic() - t_start
         target = plan[3][1]
         cmd = {ch: float(s.angle[ch]) for ch in BENDING}
         phase = dict.fromkeys(BENDING, "closing")
         hist = {ch: deque[tuple[float, float]]() for ch in BENDING}
         t1 = next_t = time.monotonic()
+        deadline = t_start + cfg.timeout_s
         while len(fingers) < len(BENDING):
             now = time.monotonic()
-            if now - t_start > cfg.timeout_s:
+            if now >= deadline:
                 for ch in BENDING:
                     if ch not in fingers:
                         fingers[ch] = FingerOutcome(s.angle[ch], float(s.force[ch]), now - t1,
                                                     "unfinished", contact[ch])
                 close_s = now - t1
-                _safe_open(client)
-                return outcome("timeout", f"no stable grasp within {cfg.timeout_s:g} s; "
-                               "the hand was opened")
+                return opened("timeout", f"no stable grasp within {cfg.timeout_s:g} s")
             s = sample()
             moving = [ch for ch in BENDING if ch not in fingers]
             for ch in moving:
@@ -246,21 +272,25 @@ def fafm_grasp(client: InspireClient, gesture: Mapping[str, int], functional_fin
                     fingers[ch] = FingerOutcome(a, f, s.time - t1, done, contact[ch])
             client.set_angles({ch: round(cmd[ch]) for ch in moving})
             next_t += period
-            time.sleep(max(0.0, next_t - time.monotonic()))
+            # never sleep past the deadline, whatever the sampling period
+            time.sleep(max(0.0, min(next_t, deadline) - time.monotonic()))
         close_s = time.monotonic() - t1
+        if all(f.reason == "no contact" for f in fingers.values()):
+            return opened("no contact", "no finger touched the object: nothing is held")
         return outcome("stable")
     except HandFaultError as err:
-        _safe_open(client)
-        return outcome("fault", f"{err}; the hand was opened")
+        return opened("fault", str(err))
+    except HandDataError as err:
+        return opened("fault", str(err))
     except StoppedError as err:
-        _safe_open(client)
-        return outcome("stopped", f"{err}; the hand was opened")
+        return opened("stopped", str(err))
     except HandError as err:
-        _safe_open(client)
-        return outcome("error", str(err))
+        return opened("error", str(err))
     except KeyboardInterrupt:
-        _safe_open(client)
-        raise
+        return opened("interrupted", "interrupted (Ctrl+C)")
+    except Exception as err:  # a bug of ours or of a library: the hand still opens first
+        logging.getLogger(__name__).exception("FAFM grasp failed")
+        return opened("error", f"internal error: {type(err).__name__}: {err}")
 
 
 class _Sampler:
@@ -281,7 +311,7 @@ class _Sampler:
 
 
 def _preshape(client: InspireClient, plan: list[tuple[str, dict[str, int]]],
-              cfg: ExecuteConfig, sample: Callable[[], HandState]
+              cfg: ExecuteConfig, sample: Callable[[], HandState], deadline: float
               ) -> tuple[HandState, dict[str, int | None]]:
     """Steps 1–3: a faulted hand refused, speeds and forces written, the pre-shape reached
     (or its timeout); returns the last state and where fingers met the object meanwhile."""
@@ -291,7 +321,7 @@ def _preshape(client: InspireClient, plan: list[tuple[str, dict[str, int]]],
     pre = plan[2][1]
     client.set_angles(pre)
     contact: dict[str, int | None] = dict.fromkeys(BENDING)
-    end = time.monotonic() + cfg.preshape_timeout_s
+    end = min(time.monotonic() + cfg.preshape_timeout_s, deadline)
     while True:
         s = sample()
         for ch in BENDING:  # a finger may meet the object while pre-shaping
@@ -300,26 +330,37 @@ def _preshape(client: InspireClient, plan: list[tuple[str, dict[str, int]]],
         if time.monotonic() >= end or all(
                 abs(s.angle[ch] - pre[ch]) <= 8 or s.status[ch] == 3 for ch in CHANNELS):
             return s, contact
-        time.sleep(1.0 / cfg.sample_hz)
+        time.sleep(max(0.0, min(1.0 / cfg.sample_hz, end - time.monotonic())))
 
 
 def preshape(client: InspireClient, gesture: Mapping[str, int], functional_finger: str,
              cfg: ExecuteConfig, *, on_sample: Callable[[HandState], None] | None = None,
              stop: threading.Event | None = None) -> HandState:
-    """The pre-shape alone (steps 1–3; the app's Pre-shape button). A stop or an error bit
-    opens the hand and raises (:class:`StoppedError`, :class:`HandFaultError`)."""
+    """The pre-shape alone (steps 1–3; the app's Pre-shape button). Anything that goes wrong
+    once it has begun — a stop, an error bit, a reply that does not decode, a timeout, an
+    exception, Ctrl+C — opens the hand, then raises (the message says whether it opened)."""
+    plan = planned_writes(gesture, functional_finger, cfg)
     sample = _Sampler(client, stop or threading.Event(), on_sample)
     try:
-        return _preshape(client, planned_writes(gesture, functional_finger, cfg), cfg,
-                         sample)[0]
-    except (StoppedError, HandFaultError):
-        _safe_open(client)
+        return _preshape(client, plan, cfg, sample, time.monotonic() + cfg.timeout_s)[0]
+    except BaseException as err:
+        _, said = open_hand(client)
+        if isinstance(err, Exception):
+            err.args = (f"{err}; {said}",)
         raise
 
 
-def _safe_open(client: InspireClient) -> None:
-    """Open the hand, ignoring a second failure (the first one is what is reported)."""
-    try:
-        client.open()
-    except HandError:
-        pass
+def open_hand(client: InspireClient, tries: int = 2) -> tuple[bool, str]:
+    """Send the open command (twice at most); whether it arrived, in a few words. A failure
+    here is never raised: the first failure is the one reported, with this beside it."""
+    last: BaseException | None = None
+    for _ in range(tries):
+        try:
+            client.open()
+            return True, "the hand was opened"
+        except (HandError, OSError, ValueError) as err:
+            last = err
+        except KeyboardInterrupt as err:  # a second Ctrl+C: try once more all the same
+            last = err
+    return False, (f"THE HAND MAY STILL BE CLOSED: the open command did not reach it "
+                   f"({type(last).__name__}: {last}); open it before touching it")

@@ -12,8 +12,9 @@ mappings, never as bare vectors; joint angles ↔ units go through
 from __future__ import annotations
 
 import logging
+import struct
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 from urllib.parse import parse_qs, urlsplit
@@ -49,10 +50,20 @@ ERROR_BITS = {0: "locked rotor", 1: "over-temperature", 2: "over-current",
 STATUS_CODES = {0: "releasing", 1: "grasping", 2: "position reached", 3: "force reached",
                 5: "current protection", 6: "locked rotor", 7: "fault"}
 LIMITS = {"angle": (0, CONTROLLER_MAX), "speed": (0, 1000), "force": (0, 1000)}
+#: What a reading may hold (RH56 manual; FORCE_ACT's bound is ours: three times the largest
+#: set-point). Anything else is a fault of the hand or its link, never used.
+READING_RANGES = {"ANGLE_ACT": (0, CONTROLLER_MAX), "FORCE_ACT": (-3000, 3000),
+                  "ERROR": (0, 2 ** len(ERROR_BITS) - 1), "TEMP": (0, 120)}
 
 
 class HandError(RuntimeError):
     """The hand cannot be reached or did not answer: the URL, what was asked, the timeout."""
+
+
+class HandDataError(HandError):
+    """The hand answered with something no hand sends: a short block of registers, a value
+    outside its register's documented range, an unknown status code, a reply that does not
+    decode. A fault of the hand or its link (never blamed on the user's input)."""
 
 
 class HandFaultError(HandError):
@@ -119,8 +130,11 @@ class HandURL:
         """Parse a hand URL (a clear :class:`InputError` for anything else)."""
         expected = ("a hand URL: tcp://HOST:PORT[?id=N] or "
                     "rtu:///dev/ttyUSB0[?baud=115200&id=1]")
-        parts = urlsplit(str(url))
-        query = {k: v[-1] for k, v in parse_qs(parts.query).items()}
+        try:
+            parts = urlsplit(str(url))
+            query = {k: v[-1] for k, v in parse_qs(parts.query).items()}
+        except ValueError:  # an unclosed [IPv6] bracket, …
+            raise InputError(None, "hand URL", expected, url) from None
         unknown = sorted(set(query) - {"id", "baud"})
         if parts.scheme not in ("tcp", "rtu") or unknown:
             raise InputError(None, "hand URL", expected, url)
@@ -156,15 +170,29 @@ class HandState:
     time: float
 
     @classmethod
-    def from_registers(cls, regs: list[int], t: float) -> HandState:
-        """The state from one read of :data:`STATE_COUNT` registers from :data:`STATE_FIRST`."""
-        def group(start: int, signed: bool = False) -> dict[str, int]:
+    def from_registers(cls, regs: list[int], t: float, url: str = "the hand") -> HandState:
+        """The state from one read of :data:`STATE_COUNT` registers from :data:`STATE_FIRST`;
+        a value outside its register's range is a :class:`HandDataError` naming it."""
+        if len(regs) != STATE_COUNT:
+            raise HandDataError(f"hand {url}: reading ANGLE_ACT…TEMP returned {len(regs)} "
+                                f"registers, not {STATE_COUNT}: a fault of the hand or its link")
+
+        def group(start: int, name: str, signed: bool = False) -> dict[str, int]:
             off = start - STATE_FIRST
-            vals = regs[off:off + 6]
-            return dict(zip(CHANNELS, (to_signed(v) if signed else v for v in vals),
-                            strict=True))
-        return cls(group(ANGLE_ACT), group(FORCE_ACT, signed=True), group(ERROR),
-                   group(STATUS), group(TEMP), t)
+            out = {}
+            for ch, raw in zip(CHANNELS, regs[off:off + 6], strict=True):
+                v = to_signed(raw) if signed else raw
+                ok = (v in STATUS_CODES if name == "STATUS"
+                      else READING_RANGES[name][0] <= v <= READING_RANGES[name][1])
+                if not ok:
+                    allowed = (f"one of the codes {sorted(STATUS_CODES)}" if name == "STATUS"
+                               else "{}…{}".format(*READING_RANGES[name]))
+                    raise HandDataError(f"hand {url}: {name}.{ch} reads {v}, outside its "
+                                        f"range ({allowed}): a fault of the hand or its link")
+                out[ch] = v
+            return out
+        return cls(group(ANGLE_ACT, "ANGLE_ACT"), group(FORCE_ACT, "FORCE_ACT", signed=True),
+                   group(ERROR, "ERROR"), group(STATUS, "STATUS"), group(TEMP, "TEMP"), t)
 
     def to_json(self) -> dict[str, Any]:
         """A JSON-ready dict."""
@@ -202,35 +230,46 @@ class InspireClient:
         self.hand_id = self._read(HAND_ID, 1, "HAND_ID")[0]
 
     # -- the wire -------------------------------------------------------------------------
-    def _read(self, address: int, count: int, what: str) -> list[int]:
+    def _request(self, verb: str, address: int, what: str, call: Callable[[], Any]) -> Any:
+        """One Modbus request; whatever fails is a :class:`HandError` naming the hand, the
+        register and why (a reply that does not decode: :class:`HandDataError`)."""
         from pymodbus.exceptions import ModbusException
 
+        where = f"hand {self.url}: {verb} {what} (register {address})"
         try:
-            rr = self._client.read_holding_registers(address, count=count,
-                                                     device_id=self.url.device_id)
+            rr = call()
         except ModbusException as err:
-            raise HandError(f"hand {self.url}: reading {what} (register {address}) failed "
-                            f"within the {self.timeout_s:g} s timeout: {err}") from None
+            raise HandError(f"{where} failed within the {self.timeout_s:g} s timeout: {err}"
+                            ) from None
+        except OSError as err:
+            raise HandError(f"{where}: the link failed ({err})") from None
+        except (ValueError, TypeError, IndexError, KeyError, struct.error) as err:
+            raise HandDataError(f"{where}: the reply does not decode "
+                                f"({type(err).__name__}: {err})") from None
         if rr.isError():
-            raise HandError(f"hand {self.url}: reading {what} (register {address}): {rr}")
-        return list(rr.registers)
+            raise HandError(f"{where}: {rr}")
+        return rr
+
+    def _read(self, address: int, count: int, what: str) -> list[int]:
+        rr = self._request("reading", address, what, lambda: self._client.read_holding_registers(
+            address, count=count, device_id=self.url.device_id))
+        regs = list(getattr(rr, "registers", None) or [])
+        if len(regs) != count or not all(isinstance(v, int) and 0 <= v <= 0xFFFF
+                                         for v in regs):
+            raise HandDataError(f"hand {self.url}: reading {what} (register {address}) "
+                                f"returned {len(regs)} registers, not {count}: a fault of the "
+                                "hand or its link")
+        return regs
 
     def _write(self, address: int, values: list[int], what: str) -> None:
-        from pymodbus.exceptions import ModbusException
-
-        try:
-            rr = self._client.write_registers(address, values, device_id=self.url.device_id)
-        except ModbusException as err:
-            raise HandError(f"hand {self.url}: writing {what} (register {address}) failed "
-                            f"within the {self.timeout_s:g} s timeout: {err}") from None
-        if rr.isError():
-            raise HandError(f"hand {self.url}: writing {what} (register {address}): {rr}")
+        self._request("writing", address, what, lambda: self._client.write_registers(
+            address, values, device_id=self.url.device_id))
 
     # -- the hand -------------------------------------------------------------------------
     def read_state(self, *, check: bool = True) -> HandState:
         """Angles, forces, errors, status and temperatures in one request."""
         regs = self._read(STATE_FIRST, STATE_COUNT, "ANGLE_ACT…TEMP")
-        state = HandState.from_registers(regs, time.monotonic())
+        state = HandState.from_registers(regs, time.monotonic(), str(self.url))
         if check and any(state.error.values()):
             raise HandFaultError(str(self.url), state.error)
         return state
@@ -239,8 +278,14 @@ class InspireClient:
         """The angle, force and speed set-points as the hand holds them."""
         out = {}
         for name, addr in (("angle", ANGLE_SET), ("force", FORCE_SET), ("speed", SPEED_SET)):
-            out[name] = dict(zip(CHANNELS, self._read(addr, 6, f"{name.upper()}_SET"),
-                                 strict=True))
+            values = self._read(addr, 6, f"{name.upper()}_SET")
+            lo, hi = LIMITS[name]
+            for ch, v in zip(CHANNELS, values, strict=True):
+                if not lo <= v <= hi:
+                    raise HandDataError(f"hand {self.url}: {name.upper()}_SET.{ch} reads {v}, "
+                                        f"outside its range ({lo}…{hi}): a fault of the hand "
+                                        "or its link")
+            out[name] = dict(zip(CHANNELS, values, strict=True))
         return out
 
     def set_angles(self, angles: Mapping[str, int | float]) -> None:

@@ -17,6 +17,7 @@ from open) or are given directly.
 from __future__ import annotations
 
 import asyncio
+import math
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -25,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from gaafdex_core.errors import InputError
 from gaafdex_core.hand.controller import CONTROLLER_CHANNELS, CONTROLLER_MAX
 from gaafdex_core.hand.model import InspireHand
 from gaafdex_core.robot import inspire as reg
@@ -58,6 +60,13 @@ class SimulatedHand:
         for ch in self.config.contact:
             if ch not in reg.BENDING:
                 raise ValueError(f"contact angle for {ch!r}: not a bending channel")
+        for name in ("stiffness_g_per_unit", "full_range_s"):
+            v = getattr(self.config, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise InputError(None, name, "a finite number > 0", v)
+        if not (math.isfinite(self.config.force_noise_g) and self.config.force_noise_g >= 0):
+            raise InputError(None, "force_noise_g", "a finite number ≥ 0",
+                             self.config.force_noise_g)
         self._clock = clock
         self._lock = threading.Lock()
         self._rng = np.random.default_rng(self.config.seed)
