@@ -487,8 +487,12 @@ def test_the_execute_panel_grasps_with_the_simulated_hand(browser, contexts, rev
         # the hand's pressing fingers are at their force (what the simulator reports)
         for ch, f in fingers.items():
             assert abs(f["force_g"] - sim.hand.true_force(ch)) <= 0.1 * sim.hand.true_force(ch)
-    page.get_by_role("button", name="Accept").click()
-    wait_until(lambda: saved(review, scene, task)["status"] == "accepted", what="accepted")
+        page.get_by_role("button", name="Accept").click()
+        wait_until(lambda: saved(review, scene, task)["status"] == "accepted", what="accepted")
+        assert sim.hand.angle_set != [1000] * 6  # the grasp holds while the tab is open
+        page.close()  # a closed tab leaves no hand driven
+        wait_until(lambda: sim.hand.angle_set == [1000] * 6, timeout=30,
+                   what="the hand opened when its tab closed")
     rec = saved(review, scene, task)
     assert rec["execution"]["success"] is True and rec["arm"]["ur_pose"]
 
