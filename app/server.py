@@ -247,7 +247,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``gaafdex-review`` until interrupted."""
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.token is not None and not args.token.strip():
+        parser.error("argument --token: expected a token, 'none', or no value (one is made); "
+                     "got ''")
     token = args.token or ("auto" if args.host not in LOOPBACK else "none")
     token = secrets.token_urlsafe(16) if token == "auto" else None if token == "none" else token
     if args.host not in LOOPBACK:
@@ -269,6 +273,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                         hand_url=args.hand, bag_every=args.every, proposals=args.proposals)
     except InputError as err:
         print(f"gaafdex-review: error: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:  # --out a file, read-only, in /proc, …
+        if err.filename is None:
+            raise
+        print(f"gaafdex-review: error: {err.filename}: expected a folder the records can be "
+              f"written to (--out {args.out}), got '{err.strerror or err}'", file=sys.stderr)
         return 2
     print(f"gaafdex-review: serving {len(app.scenes)} scenes at {app.url} "
           f"(records in {Path(args.out).resolve()}); Ctrl+C stops", flush=True)

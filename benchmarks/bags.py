@@ -3,7 +3,9 @@
 ``python benchmarks/bags.py [--frames 300] [--every 30]`` writes a ROS 1 bag of ``--frames``
 640×480 colour + depth frames at 30 Hz (raw ``rgb8`` + ``16UC1``, depth 10 ms after colour,
 camera infos, a ``/tf`` chain) from a sample scene with rosbags' own writer, then times
-``gaafdex capture import BAG --every N`` (median of 3) and prints a table.
+``gaafdex capture import BAG --every N`` (median of 3), and measures the peak memory of an
+import that picks more and more of the frames (it should stay flat: frames are streamed),
+and prints the tables.
 
 :func:`write_bag` is what the tests use to write real bags in every layout the importer
 reads: ROS 1, ROS 2 sqlite3, ROS 2 MCAP, and the RealSense Viewer's topic names.
@@ -174,6 +176,22 @@ def write_bag(path: Path, capture: RGBDCapture, *, layout: str = "ros1", frames:
     return path
 
 
+def _peak_rss_of_import(bag: Path, out: Path, every: int) -> tuple[int, float]:
+    """Frames imported and the peak RSS (MB) of a fresh process importing ``bag``."""
+    import json
+    import subprocess
+    import sys
+
+    code = ("import json, resource, sys; from pathlib import Path; "
+            "from gaafdex_core.capture.bag import import_bag; "
+            "f, _ = import_bag(Path(sys.argv[1]), Path(sys.argv[2]), every=int(sys.argv[3])); "
+            "print(json.dumps([len(f), resource.getrusage(resource.RUSAGE_SELF).ru_maxrss]))")
+    done = subprocess.run([sys.executable, "-c", code, str(bag), str(out), str(every)],
+                          check=True, capture_output=True, text=True)
+    frames, kb = json.loads(done.stdout.strip().splitlines()[-1])
+    return frames, kb / 1024
+
+
 def main() -> None:
     from gaafdex_core.assets import sample_scenes_dir
     from gaafdex_core.capture.bag import import_bag
@@ -181,6 +199,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--every", type=int, default=30)
+    ap.add_argument("--memory-every", type=int, nargs="+", default=[30, 3, 1],
+                    help="peak memory of an import picking every N-th frame, for each N")
     args = ap.parse_args()
     capture = import_capture(sample_scenes_dir() / "real_blue_mug")
     work = Path(tempfile.mkdtemp(prefix="gaafdex_bag_"))
@@ -194,12 +214,21 @@ def main() -> None:
             t = time.perf_counter()
             folders, _ = import_bag(bag, out, every=args.every)
             runs.append(time.perf_counter() - t)
+            shutil.rmtree(out)
         size = bag.stat().st_size / 1e6
         print(f"| bag ({capture.width}×{capture.height}) | frames | size | written in | "
               f"import --every {args.every} (median of 3) | capture folders |")
         print("|---|---|---|---|---|---|")
         print(f"| ROS 1, rgb8 + 16UC1 | {args.frames} | {size:.0f} MB | {write_s:.1f} s | "
               f"{statistics.median(runs):.2f} s | {len(folders)} |")
+        print()
+        print("| import (fresh process) | frames picked | peak RSS |")
+        print("|---|---|---|")
+        for every in args.memory_every:
+            out = work / f"mem{every}"
+            frames, mb = _peak_rss_of_import(bag, out, every)
+            print(f"| --every {every} | {frames} | {mb:.0f} MB |")
+            shutil.rmtree(out)
     finally:
         shutil.rmtree(work, ignore_errors=True)
 

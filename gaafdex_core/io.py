@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import os
+import stat
 import threading
 from collections.abc import Callable
 from io import BytesIO
@@ -281,9 +282,13 @@ def write_json(path: str | Path, obj: Any) -> Path:
 
 
 def read_json(path: str | Path, *, field_name: str | None = None) -> Any:
-    """Read a JSON file; a missing or malformed one raises :class:`InputError`."""
+    """Read a JSON file; a missing or malformed one, or one that is not a regular file (a
+    FIFO would block the reader for ever), raises :class:`InputError`."""
     path = Path(path)
     try:
+        if not stat.S_ISREG(path.stat().st_mode):
+            raise InputError(path, field_name, "a regular JSON file",
+                             "a folder" if path.is_dir() else "a FIFO, socket or device")
         return json.loads(path.read_text())
     except FileNotFoundError:
         raise InputError(path, field_name, "an existing JSON file", "no such file") from None

@@ -8,6 +8,7 @@ Every error names the bag, the topic and the field (``source`` is ``BAG:TOPIC``)
 from __future__ import annotations
 
 import bisect
+import math
 import struct
 from collections import defaultdict
 from typing import Any
@@ -127,12 +128,22 @@ def intrinsics_from_info(msg: Any, source: str) -> tuple[CameraIntrinsics, list[
     return intr, D
 
 
-def transform_matrix(t: Any) -> np.ndarray:
-    """A ``geometry_msgs/Transform`` as a 4×4."""
-    q = t.rotation
+def transform_matrix(t: Any, source: str | None = None) -> np.ndarray:
+    """A ``geometry_msgs/Transform`` as a 4×4; a quaternion that is zero, not finite or far
+    from unit length, or a translation that is not finite, is an :class:`InputError`."""
+    try:
+        q = np.array([t.rotation.x, t.rotation.y, t.rotation.z, t.rotation.w], np.float64)
+        xyz = np.array([t.translation.x, t.translation.y, t.translation.z], np.float64)
+    except (AttributeError, TypeError, ValueError):
+        raise InputError(source, "transform", "a geometry_msgs/Transform", repr(t)) from None
+    norm = float(np.linalg.norm(q)) if np.isfinite(q).all() else math.nan
+    if not 0.5 < norm < 1.5:  # math.nan fails too
+        raise InputError(source, "rotation", "a unit quaternion (x, y, z, w)", q.tolist())
+    if not np.isfinite(xyz).all():
+        raise InputError(source, "translation", "three finite numbers", xyz.tolist())
     T = np.eye(4)
-    T[:3, :3] = Rotation.from_quat([q.x, q.y, q.z, q.w]).as_matrix()
-    T[:3, 3] = [t.translation.x, t.translation.y, t.translation.z]
+    T[:3, :3] = Rotation.from_quat(q / norm).as_matrix()
+    T[:3, 3] = xyz
     return T
 
 
@@ -144,15 +155,24 @@ class TFBuffer:
         self.static: dict[tuple[str, str], np.ndarray] = {}
         self.dynamic: dict[tuple[str, str], list[tuple[int, np.ndarray]]] = defaultdict(list)
 
-    def add(self, msg: Any, *, static: bool) -> None:
-        """Every ``TransformStamped`` of a ``tf2_msgs/TFMessage``."""
-        for ts in msg.transforms:
-            key = (str(ts.header.frame_id).lstrip("/"), str(ts.child_frame_id).lstrip("/"))
-            T = transform_matrix(ts.transform)
+    def add(self, msg: Any, *, static: bool, source: str | None = None) -> None:
+        """Every ``TransformStamped`` of a ``tf2_msgs/TFMessage`` (a bad one named)."""
+        for n, ts in enumerate(getattr(msg, "transforms", None) or []):
+            where = f"{source}[{n}]" if source else None
+            try:
+                key = (str(ts.header.frame_id).lstrip("/"),
+                       str(ts.child_frame_id).lstrip("/"))
+                T = transform_matrix(ts.transform, where)
+                stamp = stamp_ns(ts.header)
+            except (AttributeError, TypeError, ValueError) as err:
+                if isinstance(err, InputError):
+                    raise
+                raise InputError(where, "transforms", "TransformStamped messages",
+                                 f"{type(err).__name__}: {err}") from None
             if static:
                 self.static[key] = T
             else:  # kept in time order
-                bisect.insort(self.dynamic[key], (stamp_ns(ts.header), T), key=lambda s: s[0])
+                bisect.insort(self.dynamic[key], (stamp, T), key=lambda s: s[0])
 
     def _edge(self, key: tuple[str, str], t_ns: int, max_gap_ns: int) -> np.ndarray | None:
         if key in self.static:
