@@ -8,6 +8,7 @@ An object choice is ``"auto"`` (every candidate scored for the task, the best ch
 
 from __future__ import annotations
 
+import logging
 import threading
 from collections import OrderedDict
 from pathlib import Path
@@ -22,6 +23,7 @@ from gaafdex_core.hand import InspireHand
 from gaafdex_core.objects import SceneObjects, Target, objects_or_none
 from gaafdex_core.taxonomy import gesture_for
 
+log = logging.getLogger(__name__)
 DEFAULT_CACHED_PROPOSALS = 64
 DEFAULT_CACHE_BYTES = 512 * 2**20  # the proposals' heatmaps held, at most
 CACHED_OBJECT_SETS = 16
@@ -60,6 +62,8 @@ class PredictionCache:
                  precomputed: Path | None = None, max_bytes: int = DEFAULT_CACHE_BYTES) -> None:
         self.model = model
         self.precomputed = precomputed  # gaafdex predict --tasks … --out DIR
+        #: (capture id, task) → why its batch proposal was refused (the model proposed)
+        self.refused: dict[tuple[str, str], str] = {}
         self.max_bytes = max_bytes
         self._bytes = 0
         self.hand = hand
@@ -162,7 +166,9 @@ class PredictionCache:
                 target = Target.of(self.objects(capture).get(oid))
             proposal, maps = self.model.predict(capture, task, hand=self.hand, target=target,
                                                 objects=objects, tool=tool)
-            proposal.source = "model"
+            why = self.refused.get((capture.capture_id, task)) if choice == AUTO else None
+            proposal.source = "model" if why is None else \
+                f"model (the batch's proposal was refused: {why})"
             self._store(key, (proposal, maps["fine"]))
             return proposal, maps["fine"]
 
@@ -192,14 +198,17 @@ class PredictionCache:
 
         assert self.precomputed is not None
         try:
-            found = read_item(self.precomputed, capture.capture_id, task)
-        except InputError:
-            return None
-        if found is None:
-            return None
-        proposal, heat = found
-        if proposal.capture_id != capture.capture_id or heat.shape != (capture.height,
-                                                                        capture.width):
+            found = read_item(self.precomputed, capture.capture_id, task,
+                              (capture.width, capture.height))
+            if found is None:
+                return None
+            proposal, heat = found
+            if proposal.capture_id != capture.capture_id:
+                raise InputError(self.precomputed, "capture_id", capture.capture_id,
+                                 proposal.capture_id)
+        except InputError as err:  # the model proposes instead, and the operator is told
+            self.refused[(capture.capture_id, task)] = str(err)
+            log.warning("batch proposal refused, the model proposes: %s", err)
             return None
         proposal.source = f"batch {self.precomputed}"
         return proposal, heat

@@ -139,6 +139,9 @@ class ReviewSession(ReviewQueue):
         assert self.capture is not None and self.task is not None
         self.proposal, self.model_heatmap = self.predictions.get(self.capture, self.task,
                                                                  choice, tool)
+        source = self.proposal.source or ""
+        if source.startswith("model (the batch's") and source not in self.notices:
+            self.notices.append(source)
 
     def _proposed(self, choice: str | None = None, tool: str | None = None) -> Draft:
         assert self.proposal is not None and self.model_heatmap is not None

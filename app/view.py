@@ -397,3 +397,8 @@ class ClientView:
         data = paths["parquet"].read_bytes()
         self.client.send_file_download("corrections.parquet", data, save_immediately=True)
         self.notify("Exported", f"{paths['count']} records → {paths['root']}")
+        if paths["skipped"]:
+            names = ", ".join(list(paths["skipped"])[:5])
+            self.notify("Export: records left out", f"{len(paths['skipped'])} records could not "
+                        f"be read and are not in the export ({names}…; the reasons: "
+                        f"{paths['skipped_path']})", color="red")

@@ -7,9 +7,11 @@ Output layout (what ``gaafdex-review --proposals DIR`` reads)::
     DIR/<capture_id>/<task>.json        the proposal (GraspProposal's JSON, with its checkpoint)
     DIR/<capture_id>/<task>.heat.png    its fine heatmap, 16-bit grayscale (0…65535 = 0…1)
 
-An item is done when its JSON exists and names the same checkpoint (weights hash): the
-heatmap is written first and the JSON last, each atomically, so a killed run leaves no item
-half-written and a rerun skips exactly the finished ones. Shards: capture ``i`` (in sorted
+An item is done when its JSON reads, names the same checkpoint (weights hash) and records the
+SHA-256 of the heatmap beside it: the heatmap is written first and the JSON last, each
+atomically, so a killed run leaves no item half-written, an item mixed from two runs or
+broken after the fact (a truncated PNG, a JSON cut short) is proposed again, and a rerun
+skips exactly the finished ones. Shards: capture ``i`` (in sorted
 order) belongs to rank ``i mod N``; items are separate files, so shards merge by construction.
 Every item is proposed as the app's defaults propose it: the object chosen by the model
 (``auto``), the capture's tool when it goes with the task.
@@ -17,7 +19,7 @@ Every item is proposed as the app's defaults propose it: the object chosen by th
 
 from __future__ import annotations
 
-import json
+import hashlib
 import time
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -29,8 +31,8 @@ import numpy as np
 
 from gaafdex_core.capture import RGBDCapture, import_capture, is_capture_folder
 from gaafdex_core.errors import InputError
-from gaafdex_core.grasp import GraspProposal
-from gaafdex_core.io import atomic_write_bytes, encode_image, read_heatmap, write_json
+from gaafdex_core.grasp import GraspProposal, check_pixels
+from gaafdex_core.io import atomic_write_bytes, encode_image, read_heatmap, read_json, write_json
 from gaafdex_core.objects import SceneObjects, Target, objects_or_none
 from gaafdex_core.taxonomy import check_task, gesture_for
 
@@ -70,30 +72,63 @@ def item_paths(out: Path, capture_id: str, task: str) -> tuple[Path, Path]:
     return out / capture_id / f"{task}.json", out / capture_id / f"{task}.heat.png"
 
 
-def write_heat16(path: Path, heat: np.ndarray) -> Path:
-    """A heatmap in [0, 1] as a 16-bit grayscale PNG (precision 1.5e-5), atomically."""
+def write_heat16(path: Path, heat: np.ndarray) -> str:
+    """A heatmap in [0, 1] as a 16-bit grayscale PNG (precision 1.5e-5), atomically; returns
+    the SHA-256 of the bytes written (what the item's JSON records)."""
     u16 = np.round(np.clip(np.nan_to_num(heat), 0, 1) * 65535).astype(np.uint16)
-    return atomic_write_bytes(path, encode_image(u16))
+    data = encode_image(u16)
+    atomic_write_bytes(path, data)
+    return hashlib.sha256(data).hexdigest()
 
 
-def read_item(out: Path, capture_id: str, task: str
+def _check_item(js: Path, png: Path, size: tuple[int, int] | None) -> GraspProposal:
+    """The item's proposal, checked field by field (its pixels inside a ``(width, height)``
+    image when ``size`` is given), and its heatmap the one it was written with (the JSON's
+    ``heatmap_sha256``): an :class:`InputError` otherwise."""
+    obj = read_json(js)
+    prop = GraspProposal.from_json(obj, source=str(js))
+    if size is not None:
+        check_pixels([list(prop.grasp.contact_pixel)], str(js), "grasp.contact_pixel", size)
+        check_pixels(prop.top_pixels, str(js), "top_pixels", size)
+    want = obj.get("heatmap_sha256")
+    try:
+        have = hashlib.sha256(png.read_bytes()).hexdigest()
+    except OSError as err:
+        raise InputError(png, None, "the item's heatmap", err.strerror or str(err)) from None
+    if want != have:
+        raise InputError(png, "heatmap_sha256", f"the heatmap {js.name} was written with",
+                         "another one (a run stopped between the two files, or a file "
+                         "changed after)" if want else "a proposal that names none")
+    return prop
+
+
+def read_item(out: Path, capture_id: str, task: str, size: tuple[int, int] | None = None
               ) -> tuple[GraspProposal, np.ndarray] | None:
-    """A finished item (None when it is not there); a broken one is an :class:`InputError`."""
+    """A finished item (None when it is not there); a broken or mixed one, or one whose
+    pixels lie outside a ``(width, height)`` image, is an :class:`InputError` naming the
+    file and field."""
     js, png = item_paths(out, capture_id, task)
     if not js.exists() or not png.exists():
         return None
-    prop = GraspProposal.load(js)
-    return prop, read_heatmap(png)
+    prop = _check_item(js, png, size)
+    heat = read_heatmap(png)
+    if size is not None and heat.shape != (size[1], size[0]):
+        raise InputError(png, None, f"a {size[0]}×{size[1]} heatmap (the capture's size)",
+                         f"{heat.shape[1]}×{heat.shape[0]}")
+    return prop, heat
 
 
-def item_done(out: Path, capture_id: str, task: str, checkpoint: str) -> bool:
-    """Whether an item is finished by this checkpoint."""
+def item_done(out: Path, capture_id: str, task: str, checkpoint: str,
+              size: tuple[int, int] | None = None) -> bool:
+    """Whether an item is finished by this checkpoint: its JSON reads (its pixels inside the
+    image), names the checkpoint, and its heatmap is the one written with it (anything else
+    is proposed again)."""
     js, png = item_paths(out, capture_id, task)
     if not (js.exists() and png.exists()):
         return False
     try:
-        return json.loads(js.read_text()).get("checkpoint") == checkpoint
-    except (OSError, ValueError):
+        return _check_item(js, png, size).checkpoint == checkpoint
+    except InputError:
         return False
 
 
@@ -142,7 +177,9 @@ def predict_folder(predictor: Predictor, captures: Sequence[Path], tasks: Sequen
                     for t in tasks:
                         summary.failed[f"{folder.name}/{t}"] = str(err)
                     continue
-                todo = [t for t in tasks if not item_done(out, cap.capture_id, t, version)]
+                size = (cap.width, cap.height)
+                todo = [t for t in tasks
+                        if not item_done(out, cap.capture_id, t, version, size)]
                 summary.skipped += len(tasks) - len(todo)
                 if bar is not None:
                     bar.update(len(tasks) - len(todo))
@@ -184,8 +221,14 @@ def _one(predictor: Predictor, cap: RGBDCapture, objs: SceneObjects, task: str,
     except InputError as err:
         return key, str(err)
     proposal.checkpoint = version
-    js, png = item_paths(out, cap.capture_id, task)
-    write_heat16(png, maps["fine"])  # the heatmap first: the JSON says the item is done
-    write_json(js, proposal.to_json())
+    write_item(out, proposal, maps["fine"])
     return key, None
+
+
+def write_item(out: Path, proposal: GraspProposal, heat: np.ndarray) -> None:
+    """One item: the heatmap first, then the JSON that says it is done (with the heatmap's
+    SHA-256), each atomically."""
+    js, png = item_paths(out, proposal.capture_id, proposal.task)
+    digest = write_heat16(png, heat)
+    write_json(js, dict(proposal.to_json(), heatmap_sha256=digest))
 

@@ -37,7 +37,13 @@ from gaafdex_core.hand.surface import hand_surface_points
 from gaafdex_core.hand.wrist import orientation_candidates, solve_wrist_pose
 from gaafdex_core.io import read_json, write_json
 from gaafdex_core.robot.arm import arm_target, check_arm
-from gaafdex_core.taxonomy import check_gesture_id, check_task, gesture_for
+from gaafdex_core.taxonomy import (
+    NUM_GESTURES,
+    check_gesture_id,
+    check_task,
+    check_tool,
+    gesture_for,
+)
 
 #: The proposal file's schema: 2 nests the grasp (:class:`Grasp`) under ``grasp``.
 SCHEMA_VERSION = 2
@@ -79,6 +85,25 @@ def _finite(obj: Mapping[str, Any], key: str, shape: tuple[int, ...], source: st
     arr = raw.astype(np.float64)
     if arr.shape != shape or not np.all(np.isfinite(arr)):
         raise InputError(source, key, f"finite numbers of shape {shape}", obj[key])
+    return arr
+
+
+def check_pixels(value: Any, source: str | None, name: str,
+                 size: tuple[int, int] | None = None) -> np.ndarray:
+    """A list of ``[u, v]`` pixels: non-negative integers, inside a ``(width, height)`` image
+    when ``size`` is given (an :class:`InputError` naming ``name`` otherwise)."""
+    expected = "a list of [u, v] pixels (non-negative integers" + (
+        f" inside the {size[0]}×{size[1]} image)" if size else ")")
+    try:
+        arr = np.asarray(value) if isinstance(value, list) else None
+    except ValueError:  # ragged
+        arr = None
+    if arr is None or (arr.size and (arr.ndim != 2 or arr.shape[1] != 2
+                                     or arr.dtype.kind not in "iu" or (arr < 0).any())):
+        raise InputError(source, name, expected, value)
+    arr = arr.reshape(-1, 2).astype(np.int64)
+    if size is not None and ((arr[:, 0] >= size[0]).any() or (arr[:, 1] >= size[1]).any()):
+        raise InputError(source, name, expected, value)
     return arr
 
 
@@ -219,6 +244,12 @@ class GraspProposal:
                            ("T_camera_hand", (4, 4))):
             _finite(obj, key, shape, source)
         check_pose(obj["T_camera_hand"], source=source, field_name="T_camera_hand")
+        check_pixels(obj["top_pixels"], source, "top_pixels")
+        scores = obj.get("gesture_scores")
+        if scores is not None:
+            _finite(obj, "gesture_scores", (NUM_GESTURES,), source)
+        if obj.get("tool") is not None:
+            check_tool(obj["tool"], source=source)
         target = obj.get("object")
         if target is not None:
             check_object_ref(target, source, "object")

@@ -362,6 +362,10 @@ class ReviewStore:
                 record.revision = expected_revision + 1
                 record.utc_time = utc_now()
                 record.arm = arm_of(record.grasp)
+                # what is written must read back (a bad pose from a batch file, …): refused
+                # here, naming the field, instead of a record the store then cannot read
+                CorrectionRecord.from_json(json.loads(json.dumps(record.to_json())),
+                                           source=str(self.path(record.record_id)))
                 if heatmap is not None:
                     record.heatmap_path = self._save_heatmap(record, heatmap)
                 write_json(self.path(record.record_id), record.to_json())
@@ -418,10 +422,11 @@ def _grasp_columns(g: Grasp, prefix: str) -> dict[str, Any]:
             f"{prefix}T_world_hand": [x for r in j["T_world_hand"] for x in r]}
 
 
-def export(store: ReviewStore, *, out: Path | None = None) -> dict[str, Path]:
+def export(store: ReviewStore, *, out: Path | None = None) -> dict[str, Any]:
     """Write the final records as Parquet (one row per record, flat columns), their images
     and heatmaps in the AGD20K layout, and COCO-keypoint JSON (the functional fingertip of
-    each record whose image is exported); returns the paths."""
+    each record whose image is exported); returns the paths, the row count, and the records
+    that could not be read ({record id: why}, also in ``skipped.json``)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -430,7 +435,10 @@ def export(store: ReviewStore, *, out: Path | None = None) -> dict[str, Path]:
     rows: list[dict[str, Any]] = []
     coco_images: list[dict[str, Any]] = []
     coco_annotations: list[dict[str, Any]] = []
-    for rec in (r for r in store.all() if r.status in FINAL_STATUSES):
+    store.unreadable.clear()
+    records = store.all()
+    skipped = dict(sorted(store.unreadable.items()))  # named, never dropped silently
+    for rec in (r for r in records if r.status in FINAL_STATUSES):
         row = {k: v for k, v in rec.to_json().items()
                if k not in ("grasp", "proposed", "object", "arm", "execution",
                             "capture_origin")}
@@ -488,4 +496,9 @@ def export(store: ReviewStore, *, out: Path | None = None) -> dict[str, Path]:
             "categories": [{"id": 1, "name": "hand", "keypoints": COCO_KEYPOINTS,
                             "skeleton": []}]}
     coco_path = write_json(out / "keypoints_coco.json", coco)
-    return {"parquet": parquet, "coco": coco_path, "root": out}
+    skipped_path = write_json(out / "skipped.json", {
+        "rows": len(rows), "unreadable": skipped,
+        "note": "records that could not be read and are not in this export; they are kept "
+                "in records/ (or records/set_aside/) as they were"})
+    return {"parquet": parquet, "coco": coco_path, "root": out, "rows": len(rows),
+            "skipped": skipped, "skipped_path": skipped_path}

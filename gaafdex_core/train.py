@@ -56,6 +56,7 @@ from gaafdex_core.losses import (
 )
 from gaafdex_core.metrics import score_maps
 from gaafdex_core.model.checkpoint import (
+    check_device,
     load_checkpoint,
     load_optimizer_state,
     save_checkpoint,
@@ -220,6 +221,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, init: str | None = None
     """Run (or resume) training; returns the last epoch's log entry. ``cfg`` is not changed:
     the run's own settings (the device of this process; with ``init``, that checkpoint's
     heads and input size) are a copy of it, which the checkpoints record."""
+    check_device(cfg.device)
     world = int(os.environ.get("WORLD_SIZE", "1"))
     if world > 1 and not dist.is_initialized():
         dist.init_process_group("nccl" if cfg.device.startswith("cuda") else "gloo")

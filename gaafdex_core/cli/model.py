@@ -86,13 +86,13 @@ def _rank_world(args: argparse.Namespace) -> tuple[int, int, bool]:
     if world > 1:
         import torch.distributed as dist
 
-        if args.shard:
+        if args.shard is not None:
             raise InputError(None, "--shard", "no --shard under torchrun (it shards by rank)",
                              args.shard)
         cuda = args.device.startswith("cuda")
         dist.init_process_group("nccl" if cuda else "gloo")
         return dist.get_rank(), dist.get_world_size(), True
-    return (*parse_shard(args.shard), False) if args.shard else (0, 1, False)
+    return (*parse_shard(args.shard), False) if args.shard is not None else (0, 1, False)
 
 
 def cmd_predict_batch(args: argparse.Namespace) -> int:

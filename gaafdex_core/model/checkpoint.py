@@ -109,9 +109,25 @@ def load_optimizer_state(stem: str | Path, optimizer: torch.optim.Optimizer) -> 
     optimizer.load_state_dict({"state": state, "param_groups": meta["optimizer_param_groups"]})
 
 
+def check_device(device: str, flag: str = "--device") -> str:
+    """A torch device this machine has (``cuda`` without a CUDA GPU, or ``cuda:3`` on a
+    machine with two, is an :class:`InputError` naming the flag)."""
+    import torch
+
+    if device.startswith("cuda"):
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        index = int(device.partition(":")[2] or 0)
+        if index >= count:
+            raise InputError(None, flag, "a device this machine has (torch sees "
+                             f"{count or 'no'} CUDA GPU{'' if count == 1 else 's'}; use cpu)",
+                             device)
+    return device
+
+
 def load_checkpoint(path: str | Path, *, device: str = "cpu") -> Checkpoint:
     """Read and validate a checkpoint; a corrupt one, or one of another architecture, raises
     :class:`InputError` naming the file and the field."""
+    check_device(device)
     from safetensors import SafetensorError
     from safetensors.torch import load_file
 

@@ -361,17 +361,14 @@ def test_no_model_raises_a_clear_error_but_the_capture_opens(scenes, tmp_path):
 def test_precomputed_proposals_are_read_and_the_model_proposes_the_rest(scenes, tmp_path,
                                                                          fake_predictor):
     from gaafdex_app.predictions import AUTO, default_tool
-    from gaafdex_core.batch import item_paths, write_heat16
-    from gaafdex_core.io import write_json
+    from gaafdex_core.batch import write_item
     from gaafdex_core.objects import find_objects
 
     cap = load_capture_folder(scenes / "drill_press_hold")
     batch = tmp_path / "batch"
     prop, maps = fake_predictor.predict(cap, "press", objects=find_objects(cap), tool="drill")
     prop.checkpoint = "batch-ckpt sha256:123"
-    js, png = item_paths(batch, cap.capture_id, "press")
-    write_heat16(png, maps["fine"])
-    write_json(js, prop.to_json())
+    write_item(batch, prop, maps["fine"])
     fake_predictor.calls.clear()
     cache = PredictionCache(fake_predictor, precomputed=batch)
     got, heat = cache.get(cap, "press", AUTO, default_tool(cap, "press"))
