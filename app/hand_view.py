@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Mapping
 
 import numpy as np
@@ -10,6 +11,10 @@ import yourdfpy
 from viser.extras import ViserUrdf
 
 from gaafdex_core.hand import InspireHand
+
+#: one tab's hand built at a time (2 of 120 tabs connecting at once failed with a SystemError
+#: inside trimesh/scipy when they were built in parallel)
+_BUILD_LOCK = threading.Lock()
 
 
 def wxyz_position(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -40,9 +45,10 @@ class HandView:
     def __init__(self, target: viser.ViserServer | viser.ClientHandle, hand: InspireHand,
                  *, root: str) -> None:
         self.hand = hand
-        urdf = yourdfpy.URDF.load(str(hand.urdf_path), load_meshes=True,
-                                  build_scene_graph=True)
-        self.urdf = ViserUrdf(target, urdf, root_node_name=root)
+        with _BUILD_LOCK:  # trimesh/scipy's mesh export is not safe across connect threads
+            urdf = yourdfpy.URDF.load(str(hand.urdf_path), load_meshes=True,
+                                      build_scene_graph=True)
+            self.urdf = ViserUrdf(target, urdf, root_node_name=root)
         self._names = tuple(self.urdf.get_actuated_joint_names())
 
     def set_joints(self, joints: Mapping[str, float]) -> None:

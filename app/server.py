@@ -71,12 +71,16 @@ class ReviewApp:
         self.execute_config = execute_config or ExecuteConfig()
         self.hand_url = hand_url  # only shown in the Execute panel: nothing connects unasked
         self.views: dict[int, ClientView] = {}
+        self._views_lock = threading.Lock()
+        self._building: set[int] = set()  # tabs whose view is being built
+        self._gone: set[int] = set()  # … and that closed meanwhile
         self._export_lock = threading.Lock()
         self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
         self.server.gui.configure_theme(control_width="large")
         self.server.gui.main_panel.dock_right()  # the canvas beside the panel, not under it
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
+        self.handshake_guarded = self._guard_handshake()
         # the page is served at once; the records are checked and the model loads meanwhile
         # (tabs wait for both)
         threading.Thread(target=self._prepare, args=(predictor, checkpoint, prefetch),
@@ -133,7 +137,9 @@ class ReviewApp:
     def _refusal(self, client: viser.ClientHandle) -> str | None:
         """Why a new connection may not drive the app (None: it may): a page of another
         origin, or a missing or wrong ``--token``."""
-        origin, path = self._handshake(client)
+        return self._refusal_of(*self._handshake(client))
+
+    def _refusal_of(self, origin: str | None, path: str | None) -> str | None:
         if origin is not None and origin not in self.allowed_origins():
             return f"the page origin {origin} (--allow-origin lets it in)"
         if self.token is not None:
@@ -153,8 +159,38 @@ class ReviewApp:
             return None, None
         return request.headers.get("Origin"), request.path
 
+    def _guard_handshake(self) -> bool:
+        """Refuse a page of another origin, or a websocket without the token, at its HTTP
+        handshake (403), so that nothing at all is sent to it: the websockets server that
+        viser 1.1.1 runs keeps no public handle, so it is found by its port and its
+        ``process_request`` wrapped. False when it cannot be found (then the refusal comes
+        right after viser's handshake, in :meth:`_connect`)."""
+        import gc
+        import http
+
+        from websockets.asyncio.server import Server
+
+        port = self.server.get_port()
+        found = [o for o in gc.get_objects() if isinstance(o, Server)
+                 and any(sock.getsockname()[1] == port for sock in o.sockets)]
+        if len(found) != 1:
+            return False
+        ws_server = found[0]
+        inner = ws_server.process_request
+
+        def process_request(connection: Any, request: Any) -> Any:
+            if request.headers.get("Upgrade", "").lower() == "websocket":
+                why = self._refusal_of(request.headers.get("Origin"), request.path)
+                if why is not None:
+                    print(f"gaafdex-review: refused {why}", file=sys.stderr)
+                    return connection.respond(http.HTTPStatus.FORBIDDEN, f"refused: {why}\n")
+            return inner(connection, request) if inner is not None else None
+        ws_server.process_request = process_request
+        return True
+
     def _connect(self, client: viser.ClientHandle) -> None:
         why = self._refusal(client)
+        cid = client.client_id
         if why is not None:  # it gets no panel, and its connection is closed
             print(f"gaafdex-review: refused {why}", file=sys.stderr)
             connection = self._connection(client)
@@ -162,10 +198,34 @@ class ReviewApp:
             if connection is not None and loop is not None:
                 asyncio.run_coroutine_threadsafe(connection.close(1008, "refused"), loop)
             return
-        self.views[client.client_id] = ClientView(self, client)
+        with self._views_lock:
+            if cid in self._gone:  # it closed before this callback ran
+                self._gone.discard(cid)
+                return
+            self._building.add(cid)
+        view = None
+        try:
+            view = ClientView(self, client)
+        except Exception:  # a tab that closed mid-build makes viser's calls fail
+            if cid not in self._gone:
+                raise
+        finally:
+            with self._views_lock:
+                self._building.discard(cid)
+                gone = cid in self._gone
+                self._gone.discard(cid)
+                if view is not None and not gone:
+                    self.views[cid] = view
+        if gone and view is not None:  # it closed while its view was built: nothing kept
+            view.execute.close()
 
     def _disconnect(self, client: viser.ClientHandle) -> None:
-        view = self.views.pop(client.client_id, None)
+        with self._views_lock:
+            view = self.views.pop(client.client_id, None)
+            if view is None:  # still building (or not begun): _connect drops it
+                self._gone.add(client.client_id)
+                if len(self._gone) > 1000:  # refused tabs' ids, never built: bounded
+                    self._gone -= set(sorted(self._gone)[:500]) - self._building
         if view is not None:  # a grasp running for the tab is stopped (the hand opens)
             view.execute.close()
 

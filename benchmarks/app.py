@@ -1,6 +1,6 @@
 """Review-app benchmark: scene and task switch times and bytes, Accept → record on disk, start-up
-time and memory for review folders of 10, 1,000 and 10,000 captures, and memory over 200
-scene switches.
+time and memory for review folders of 10, 1,000 and 10,000 captures, memory over 200
+scene switches, and memory over rounds of tabs closed while their views are built.
 
 A real websocket client (the viser protocol, as a browser speaks it) is connected and counts
 every byte the server sends it. The model is the demo checkpoint. Targets: a scene switch
@@ -13,6 +13,7 @@ Large folders are made of linked copies of the sample scenes: each copy has its 
 
     python benchmarks/app.py [--repeat 10] [--sizes 10 1000 10000] [--switches 200]
     python benchmarks/app.py --proposals 10000 --switches 1000   # with precomputed proposals
+    python benchmarks/app.py --only-tabs [--tab-rounds 5 --tabs 30]  # tabs closed mid-build
 """
 
 from __future__ import annotations
@@ -42,6 +43,12 @@ from gaafdex_app.server import SAMPLE_SCENES, ReviewApp
 from gaafdex_app.view import ClientView
 from gaafdex_core.capture import is_capture_folder
 
+#: what a page sends first: viser counts a client as connected once it reports its camera
+CAMERA_MESSAGE = {"type": "ViewerCameraMessage", "wxyz": (1.0, 0.0, 0.0, 0.0),
+                  "position": (0.0, 0.0, 1.0), "fov": 1.0, "near": 0.01, "far": 100.0,
+                  "image_height": 800, "image_width": 1280, "look_at": (0.0, 0.0, 0.0),
+                  "up_direction": (0.0, 0.0, 1.0)}
+
 
 class ByteCounter:
     """A websocket client in a thread that counts the bytes it receives."""
@@ -59,11 +66,7 @@ class ByteCounter:
         async with websockets.connect(self.url, subprotocols=[proto],
                                       max_size=None) as ws:
             # viser counts a client as connected once it reports its camera, as a page does
-            await ws.send(msgspec.msgpack.encode({
-                "type": "ViewerCameraMessage", "wxyz": (1.0, 0.0, 0.0, 0.0),
-                "position": (0.0, 0.0, 1.0), "fov": 1.0, "near": 0.01, "far": 100.0,
-                "image_height": 800, "image_width": 1280, "look_at": (0.0, 0.0, 0.0),
-                "up_direction": (0.0, 0.0, 1.0)}))
+            await ws.send(msgspec.msgpack.encode(CAMERA_MESSAGE))
             while not self._stop.is_set():
                 try:
                     msg = await asyncio.wait_for(ws.recv(), 0.1)
@@ -257,6 +260,37 @@ def memory_over_edits(app: ReviewApp, edits: int) -> None:
           "(target ± 50)")
 
 
+def memory_over_closed_tabs(app: ReviewApp, rounds: int, tabs: int) -> None:
+    """Resident memory over ``rounds`` of ``tabs`` tabs that connect at once and close while
+    their views are being built (each after 0–0.3 s): nothing of theirs is kept."""
+    me = psutil.Process()
+    url = app.url.replace("http://", "ws://")
+
+    async def tab(delay: float) -> None:
+        proto = websockets.Subprotocol(f"viser-v{viser.__version__}")
+        async with websockets.connect(url, subprotocols=[proto], max_size=None) as ws:
+            await ws.send(msgspec.msgpack.encode(CAMERA_MESSAGE))
+            await asyncio.sleep(delay)
+
+    async def one_round() -> None:
+        await asyncio.wait_for(asyncio.gather(*(tab(0.3 * k / tabs) for k in range(tabs))),
+                               120)
+
+    rows = [(0, me.memory_info().rss / 2**20, len(app.views))]
+    for r in range(1, rounds + 1):
+        asyncio.run(one_round())
+        end = time.monotonic() + 120
+        while app._building and time.monotonic() < end:  # the builds under way end
+            time.sleep(0.2)
+        rows.append((r, me.memory_info().rss / 2**20, len(app.views)))
+    print(f"\nmemory over {rounds} rounds of {tabs} tabs closed while their views build\n")
+    print("| round | resident MB | views held |")
+    print("| --- | --- | --- |")
+    for r, rss, views in rows:
+        print(f"| {r} | {rss:.0f} | {views} |")
+    print(f"\nfrom round 1 to {rounds}: {rows[-1][1] - rows[1][1]:+.0f} MB")
+
+
 def linked_proposals(scenes: Path, out: Path) -> Path:
     """Precomputed proposals for every capture of a linked folder (``gaafdex predict
     --tasks hold press`` once per sample scene, then linked under each copy's id)."""
@@ -324,6 +358,10 @@ def main() -> None:
     ap.add_argument("--sizes", type=int, nargs="*", default=[10, 1_000, 10_000])
     ap.add_argument("--switches", type=int, default=200)
     ap.add_argument("--slider-edits", type=int, default=1000)
+    ap.add_argument("--tab-rounds", type=int, default=5,
+                    help="rounds of --tabs tabs closed while their views build (0: none)")
+    ap.add_argument("--tabs", type=int, default=30)
+    ap.add_argument("--only-tabs", action="store_true", help="only the closed-tabs rounds")
     ap.add_argument("--proposals", type=int, default=0, metavar="N",
                     help="only: memory with precomputed proposals for N linked captures")
     args = ap.parse_args()
@@ -333,6 +371,12 @@ def main() -> None:
             memory_with_proposals(linked_folder(work, args.proposals), work, args.switches)
         finally:
             shutil.rmtree(work, ignore_errors=True)
+        return
+    if args.tab_rounds:
+        with serving(SAMPLE_SCENES, work / "rev_tabs") as app:
+            memory_over_closed_tabs(app, args.tab_rounds, args.tabs)
+    if args.only_tabs:
+        shutil.rmtree(work, ignore_errors=True)
         return
     try:
         with serving(SAMPLE_SCENES, work / "rev") as app:
