@@ -24,8 +24,8 @@ import viser
 from gaafdex_app.hand_view import wxyz_position
 from gaafdex_app.scenes import SceneCloud
 from gaafdex_core.capture import RGBDCapture
-from gaafdex_core.grasp import Grasp
 from gaafdex_core.hand import InspireHand
+from gaafdex_core.proposal import Grasp
 from gaafdex_core.render import heat_colormap
 
 HEAT_OVERLAY_WIDTH = 80  # the frustum's heat overlay: the model's map is 16×16 upsampled

@@ -18,9 +18,9 @@ import numpy as np
 
 from gaafdex_core.capture import RGBDCapture
 from gaafdex_core.errors import InputError
-from gaafdex_core.grasp import GraspProposal
 from gaafdex_core.hand import InspireHand
 from gaafdex_core.objects import SceneObjects, Target, objects_or_none
+from gaafdex_core.proposal import GraspProposal
 from gaafdex_core.taxonomy import gesture_for
 
 log = logging.getLogger(__name__)

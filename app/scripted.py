@@ -33,8 +33,9 @@ from gaafdex_app.predictions import WHOLE, PredictionCache
 from gaafdex_app.scenes import scan_scenes
 from gaafdex_app.session import ReviewSession
 from gaafdex_core.errors import InputError
+from gaafdex_core.export import export
 from gaafdex_core.io import read_heatmap
-from gaafdex_core.records import ReviewStore, export
+from gaafdex_core.records import ReviewStore
 from gaafdex_core.taxonomy import gesture_for
 
 ON_PART = 0.3

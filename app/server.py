@@ -25,11 +25,13 @@ from gaafdex_app.predictions import AUTO, PredictionCache, ProposalModel, defaul
 from gaafdex_app.scenes import DEFAULT_MAX_POINTS, CaptureCache, review_pairs, scan_scenes
 from gaafdex_app.view import ClientView
 from gaafdex_core.assets import sample_scenes_dir
-from gaafdex_core.capture.bag import bags_in, frames_cache
+from gaafdex_core.capture.bag import bags_in
+from gaafdex_core.capture.bag_import import frames_cache
 from gaafdex_core.cli.common import OneLineParser, positive_int
 from gaafdex_core.errors import InputError
+from gaafdex_core.export import export
 from gaafdex_core.hand import InspireHand, load_hand
-from gaafdex_core.records import ReviewStore, export
+from gaafdex_core.records import ReviewStore
 from gaafdex_core.robot.fafm import ExecuteConfig, load_execute_config
 
 SAMPLE_SCENES = sample_scenes_dir()
@@ -255,6 +257,11 @@ class ReviewApp:
             import pyarrow.parquet as pq
 
             paths["count"] = pq.read_metadata(paths["parquet"]).num_rows
+            if paths["skipped"]:
+                names = ", ".join(list(paths["skipped"])[:5])
+                paths["left_out"] = (f"{len(paths['skipped'])} records could not be read and "
+                                     f"are not in the export ({names}; the reasons: "
+                                     f"{paths['skipped_path']})")
             return paths
 
     def stop(self) -> None:

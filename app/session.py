@@ -26,10 +26,11 @@ from gaafdex_app.scenes import CaptureCache, SceneCloud, SceneEntry
 from gaafdex_core.capture import RGBDCapture
 from gaafdex_core.errors import InputError
 from gaafdex_core.geometry import backproject_pixels, transform_points
-from gaafdex_core.grasp import Grasp, GraspProposal, corrected_heatmap, grasp_at_pixel
+from gaafdex_core.grasp import corrected_heatmap, grasp_at_pixel
 from gaafdex_core.hand import FINGERS, InspireHand, get_gesture, load_hand
 from gaafdex_core.io import read_heatmap
 from gaafdex_core.objects import SceneObjects
+from gaafdex_core.proposal import Grasp, GraspProposal
 from gaafdex_core.records import CorrectionRecord, ReviewStore, record_id
 from gaafdex_core.taxonomy import check_task, check_tool, gesture_for
 

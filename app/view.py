@@ -117,8 +117,7 @@ class ClientView:
         scene = self.client.scene
         self.wrist = scene.add_transform_controls("/wrist", scale=0.08, depth_test=False)
         self.hand_view = HandView(self.client, self.app.hand, root="/wrist/hand")
-        self.contact = scene.add_icosphere("/grasp/contact", radius=0.005,
-                                           color=(230, 30, 30))
+        self.contact = scene.add_icosphere("/grasp/contact", radius=0.005, color=(230, 30, 30))
         self.fingertip = scene.add_icosphere("/grasp/fingertip", radius=0.0035,
                                              color=(30, 200, 60))
         self.top_points = scene.add_point_cloud("/grasp/top_pixels", np.zeros((1, 3)),
@@ -397,8 +396,5 @@ class ClientView:
         data = paths["parquet"].read_bytes()
         self.client.send_file_download("corrections.parquet", data, save_immediately=True)
         self.notify("Exported", f"{paths['count']} records → {paths['root']}")
-        if paths["skipped"]:
-            names = ", ".join(list(paths["skipped"])[:5])
-            self.notify("Export: records left out", f"{len(paths['skipped'])} records could not "
-                        f"be read and are not in the export ({names}…; the reasons: "
-                        f"{paths['skipped_path']})", color="red")
+        if paths["skipped"]:  # never silently: how many, which, and where the reasons are
+            self.notify("Export: records left out", paths["left_out"], color="red")

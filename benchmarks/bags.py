@@ -183,7 +183,7 @@ def _peak_rss_of_import(bag: Path, out: Path, every: int) -> tuple[int, float]:
     import sys
 
     code = ("import json, resource, sys; from pathlib import Path; "
-            "from gaafdex_core.capture.bag import import_bag; "
+            "from gaafdex_core.capture.bag_import import import_bag; "
             "f, _ = import_bag(Path(sys.argv[1]), Path(sys.argv[2]), every=int(sys.argv[3])); "
             "print(json.dumps([len(f), resource.getrusage(resource.RUSAGE_SELF).ru_maxrss]))")
     done = subprocess.run([sys.executable, "-c", code, str(bag), str(out), str(every)],
@@ -194,7 +194,7 @@ def _peak_rss_of_import(bag: Path, out: Path, every: int) -> tuple[int, float]:
 
 def main() -> None:
     from gaafdex_core.assets import sample_scenes_dir
-    from gaafdex_core.capture.bag import import_bag
+    from gaafdex_core.capture.bag_import import import_bag
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--frames", type=int, default=300)

@@ -24,11 +24,12 @@ from gaafdex_app.scripted import scripted_review
 from gaafdex_core.data.corrections import DEFAULT_HOLDOUT_EVERY
 from gaafdex_core.data.synth.dataset import SCENES, SYNTH_PAIRS, generate_dataset, generate_scenes
 from gaafdex_core.evaluate import evaluate, evaluate_corrections
+from gaafdex_core.export import export
 from gaafdex_core.io import read_json
 from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT
 from gaafdex_core.model.config import OUR_RECIPE, TrainConfig
 from gaafdex_core.predict import Predictor
-from gaafdex_core.records import ReviewStore, export
+from gaafdex_core.records import ReviewStore
 from gaafdex_core.train import train
 
 

@@ -20,9 +20,11 @@ from gaafdex_core.capture import (
     save_capture,
 )
 from gaafdex_core.errors import InputError
-from gaafdex_core.grasp import Grasp, GraspProposal, grasp_at_pixel, propose_grasp
+from gaafdex_core.export import export
+from gaafdex_core.grasp import grasp_at_pixel, propose_grasp
 from gaafdex_core.hand import InspireHand, get_gesture, load_hand
-from gaafdex_core.records import CorrectionRecord, ReviewStore, export
+from gaafdex_core.proposal import Grasp, GraspProposal
+from gaafdex_core.records import CorrectionRecord, ReviewStore
 
 if TYPE_CHECKING:
     from gaafdex_core.predict import Predictor

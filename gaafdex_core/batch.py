@@ -31,9 +31,9 @@ import numpy as np
 
 from gaafdex_core.capture import RGBDCapture, import_capture, is_capture_folder
 from gaafdex_core.errors import InputError
-from gaafdex_core.grasp import GraspProposal, check_pixels
 from gaafdex_core.io import atomic_write_bytes, encode_image, read_heatmap, read_json, write_json
 from gaafdex_core.objects import SceneObjects, Target, objects_or_none
+from gaafdex_core.proposal import GraspProposal, check_pixels
 from gaafdex_core.taxonomy import check_task, gesture_for
 
 if TYPE_CHECKING:

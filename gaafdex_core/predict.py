@@ -26,7 +26,7 @@ import torch
 
 from gaafdex_core.capture import RGBDCapture
 from gaafdex_core.errors import InputError
-from gaafdex_core.grasp import GraspProposal, propose_grasp
+from gaafdex_core.grasp import propose_grasp
 from gaafdex_core.hand.model import InspireHand
 from gaafdex_core.model.backbone import backbone_id, cache_dir, load_backbone, native_bf16
 from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT, load_checkpoint
@@ -41,6 +41,7 @@ from gaafdex_core.objects import (
     masked_heat,
     paste_map,
 )
+from gaafdex_core.proposal import GraspProposal
 from gaafdex_core.taxonomy import check_task, check_tool, gesture_for
 
 

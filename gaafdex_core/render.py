@@ -23,8 +23,8 @@ from gaafdex_core.hand.surface import hand_parts
 from gaafdex_core.meshes import MeshPart
 
 if TYPE_CHECKING:
-    from gaafdex_core.grasp import GraspProposal
     from gaafdex_core.hand.gestures import Gesture
+    from gaafdex_core.proposal import GraspProposal
 
 #: How colours show a heatmap: the image's own colours, the heat blended over them, or the
 #: heat alone.

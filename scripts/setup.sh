@@ -28,7 +28,9 @@ if [ ! -f "$STAMP" ] || [ pyproject.toml -nt "$STAMP" ]; then
   echo "setup: installing torch==2.13.0 and the project into $VENV"
   "$VENV/bin/python" -m pip install -q --upgrade pip 2>&1 | grep -v '^WARNING: Location' || true
   "$VENV/bin/python" -m pip install -q torch==2.13.0 2>&1 | grep -v '^WARNING: Location' || true
-  "$VENV/bin/python" -m pip install -q -e '.[test,hands]' 2>&1 | grep -v '^WARNING: Location' || true
+  # (quiet: setuptools warns of every editable install, which is what this is)
+  PYTHONWARNINGS="ignore:Editable installation" "$VENV/bin/python" -m pip install -q -e '.[test,hands]' 2>&1 \
+    | grep -v '^WARNING: Location' || true
   # mediapipe's pins clash with opencv-python-headless: it comes without its declared
   # dependencies (the [hands] extra lists what it imports).
   "$VENV/bin/python" -m pip install -q --no-deps mediapipe==0.10.14 2>&1 \

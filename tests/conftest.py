@@ -20,8 +20,9 @@ from fakes import FakePredictor
 from gaafdex_core.assets import sample_scenes_dir
 from gaafdex_core.capture import CameraIntrinsics, RGBDCapture
 from gaafdex_core.errors import InputError
-from gaafdex_core.grasp import Grasp, grasp_at_pixel
+from gaafdex_core.grasp import grasp_at_pixel
 from gaafdex_core.hand import get_gesture, load_hand
+from gaafdex_core.proposal import Grasp
 from gaafdex_core.records import CorrectionRecord, record_id
 
 SAMPLE_SCENES = sample_scenes_dir()

@@ -8,10 +8,11 @@ import numpy as np
 
 from gaafdex_core.capture import CameraIntrinsics, RGBDCapture
 from gaafdex_core.geometry import pose
-from gaafdex_core.grasp import GraspProposal, propose_grasp
+from gaafdex_core.grasp import propose_grasp
 from gaafdex_core.hand import InspireHand
 from gaafdex_core.meshes import MeshPart, primitive_mesh
 from gaafdex_core.objects import SceneObjects, Target, masked_heat
+from gaafdex_core.proposal import GraspProposal
 from gaafdex_core.render import look_at, render
 from gaafdex_core.taxonomy import TASKS, gesture_for
 

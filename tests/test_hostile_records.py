@@ -15,7 +15,8 @@ from gaafdex_app.scenes import scan_scenes
 from gaafdex_app.session import UNDO_STEPS, ReviewSession
 from gaafdex_core.capture import RGBDCapture
 from gaafdex_core.errors import InputError
-from gaafdex_core.records import ReviewStore, export
+from gaafdex_core.export import export
+from gaafdex_core.records import ReviewStore
 
 
 def broken_records(store: ReviewStore, good) -> dict[str, str]:

@@ -16,7 +16,7 @@ def _bag_args(args: argparse.Namespace) -> dict:
 
 
 def cmd_bag_import(args: argparse.Namespace) -> int:
-    from gaafdex_core.capture.bag import import_bag
+    from gaafdex_core.capture.bag_import import import_bag
 
     if args.max_dt is not None and not args.max_dt > 0:
         raise InputError(None, "--max-dt", "a positive number of seconds", args.max_dt)

@@ -15,8 +15,8 @@ if TYPE_CHECKING:
     import numpy as np
 
     from gaafdex_core.capture import RGBDCapture
-    from gaafdex_core.grasp import GraspProposal
     from gaafdex_core.hand import InspireHand
+    from gaafdex_core.proposal import GraspProposal
 
 
 def cmd_hand(args: argparse.Namespace) -> int:
@@ -82,7 +82,7 @@ def cmd_gestures(args: argparse.Namespace) -> int:
 def _write_proposal(args: argparse.Namespace, capture: RGBDCapture, heat: np.ndarray,
                     proposal: GraspProposal, hand: InspireHand | None) -> None:
     """What propose and predict share: --out JSON, --render PNG, and the stdout report."""
-    from gaafdex_core.grasp import proposal_json
+    from gaafdex_core.proposal import proposal_json
 
     if args.out:
         proposal.save(Path(args.out))

@@ -21,7 +21,7 @@ class GraspFile:
 
     path: Path
     kind: str  # proposal | record
-    grasp: Any  # gaafdex_core.grasp.Grasp
+    grasp: Any  # gaafdex_core.proposal.Grasp
     T_world_camera: np.ndarray
     capture_path: str | None
 
@@ -29,8 +29,8 @@ class GraspFile:
 def read_grasp_file(path: Path) -> GraspFile:
     """A proposal JSON (``gaafdex predict --out``) or a correction record."""
     from gaafdex_core.capture import read_capture_meta
-    from gaafdex_core.grasp import GraspProposal
     from gaafdex_core.io import read_json
+    from gaafdex_core.proposal import GraspProposal
     from gaafdex_core.records import CorrectionRecord
 
     obj = read_json(path)

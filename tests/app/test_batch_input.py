@@ -15,8 +15,9 @@ from gaafdex_core.batch import item_done, item_paths, read_item, write_heat16, w
 from gaafdex_core.capture import load_capture_folder
 from gaafdex_core.cli import main
 from gaafdex_core.errors import InputError
+from gaafdex_core.export import export
 from gaafdex_core.objects import find_objects
-from gaafdex_core.records import ReviewStore, export
+from gaafdex_core.records import ReviewStore
 
 CKPT = "batch-ckpt sha256:123"
 

@@ -12,9 +12,10 @@ from gaafdex_app.scripted import read_scene_gt, scripted_review
 from gaafdex_core.capture import load_capture_folder
 from gaafdex_core.cli import main
 from gaafdex_core.data.synth.dataset import tool_scenes
+from gaafdex_core.export import export
 from gaafdex_core.io import read_color, read_heatmap
 from gaafdex_core.objects import find_objects
-from gaafdex_core.records import ReviewStore, export
+from gaafdex_core.records import ReviewStore
 
 # tools whose gestures the demo checkpoint gets wrong in rendered scenes, so that there is
 # something to correct (the demo of 2026-12-18: 6 gestures fixed in these 18 scene × task

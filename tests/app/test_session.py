@@ -15,8 +15,9 @@ from gaafdex_app.scenes import SceneCloud, scan_scenes
 from gaafdex_app.session import ReviewSession
 from gaafdex_core.capture import load_capture_folder
 from gaafdex_core.errors import InputError
+from gaafdex_core.export import export
 from gaafdex_core.io import read_color, read_heatmap
-from gaafdex_core.records import ConflictError, ReviewStore, export, record_id
+from gaafdex_core.records import ConflictError, ReviewStore, record_id
 from gaafdex_core.render import blend_heat
 from gaafdex_core.taxonomy import gesture_for
 

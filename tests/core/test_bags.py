@@ -10,7 +10,8 @@ from bags import LAYOUTS, expected_T_world_camera, write_bag
 from conftest import SAMPLE_SCENES
 
 from gaafdex_core.capture import import_capture, load_capture_folder
-from gaafdex_core.capture.bag import bag_info, read_bag
+from gaafdex_core.capture.bag import bag_info
+from gaafdex_core.capture.bag_import import read_bag
 from gaafdex_core.cli import main
 from gaafdex_core.errors import InputError
 

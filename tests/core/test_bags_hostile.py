@@ -18,7 +18,7 @@ from bags import write_bag
 from conftest import SAMPLE_SCENES
 
 from gaafdex_core.capture import import_capture
-from gaafdex_core.capture.bag import frames_cache, read_bag
+from gaafdex_core.capture.bag_import import frames_cache, read_bag
 from gaafdex_core.cli import main
 from gaafdex_core.errors import InputError
 

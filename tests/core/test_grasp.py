@@ -5,7 +5,7 @@ import pytest
 from gaafdex_core.capture import import_capture
 from gaafdex_core.errors import InputError
 from gaafdex_core.geometry import project_points, transform_points
-from gaafdex_core.grasp import ContactParams, GraspProposal, propose_grasp, robust_contact
+from gaafdex_core.grasp import ContactParams, propose_grasp, robust_contact
 from gaafdex_core.hand import (
     FINGERS,
     TIP_LINKS,
@@ -15,6 +15,7 @@ from gaafdex_core.hand import (
     load_hand,
     solve_wrist_pose,
 )
+from gaafdex_core.proposal import GraspProposal
 
 
 def gaussian_heat(shape, u, v, sigma):

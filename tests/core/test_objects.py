@@ -15,7 +15,8 @@ from real import iou
 from gaafdex_core.capture import RGBDCapture, import_capture
 from gaafdex_core.cli import main
 from gaafdex_core.errors import InputError
-from gaafdex_core.objects import ObjectParams, _rejoin, find_objects, render_objects
+from gaafdex_core.objects import ObjectParams, find_objects, render_objects
+from gaafdex_core.objects.candidates import _rejoin
 
 ANNOTATIONS = json.loads(ANNOTATIONS_FILE.read_text())
 def _best(scene, mask: np.ndarray) -> tuple[float, int]:

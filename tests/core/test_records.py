@@ -8,8 +8,9 @@ import pytest
 
 from gaafdex_core.capture import save_capture
 from gaafdex_core.errors import InputError
-from gaafdex_core.grasp import Grasp
-from gaafdex_core.records import ConflictError, ReviewStore, export
+from gaafdex_core.export import export
+from gaafdex_core.proposal import Grasp
+from gaafdex_core.records import ConflictError, ReviewStore
 
 
 def test_save_load_and_a_stale_revision(tmp_path, record_factory):

@@ -17,8 +17,9 @@ from gaafdex_core.capture import import_capture
 from gaafdex_core.cli import main
 from gaafdex_core.errors import InputError
 from gaafdex_core.geometry import point_cloud
-from gaafdex_core.grasp import GraspProposal, propose_grasp
+from gaafdex_core.grasp import propose_grasp
 from gaafdex_core.hand import controller_units, get_gesture, load_hand
+from gaafdex_core.proposal import GraspProposal
 from gaafdex_core.robot.arm import DEFAULT_T_FLANGE_HAND, arm_target, ur_pose, ur_pose_matrix
 from gaafdex_core.robot.fafm import ExecuteConfig, fafm_grasp, load_execute_config
 from gaafdex_core.robot.inspire import (

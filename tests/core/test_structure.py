@@ -1,6 +1,6 @@
 """The layout holds: no import cycle among the project's modules, the library never imports
-the app or viser, the modules the structure issue named stay small, and every module says
-what it is for in its first line."""
+the app or viser, no module grows past 450 lines (the ones the structure issue named: 400),
+and every module says what it is for in its first line."""
 
 import ast
 from pathlib import Path
@@ -15,6 +15,7 @@ MAX_LINES = {"gaafdex_core/capture/rgbd.py": 400, "gaafdex_core/capture/folder.p
              "gaafdex_app/view.py": 400, "gaafdex_core/cli/__init__.py": 400,
              "gaafdex_core/cli/data.py": 400, "gaafdex_core/cli/grasp.py": 400,
              "gaafdex_core/cli/model.py": 400}
+MODULE_LINES = 450
 
 
 def modules() -> dict[str, Path]:
@@ -91,11 +92,14 @@ def test_the_library_never_imports_the_app_or_viser():
                 assert not n.startswith(("gaafdex_app", "viser")), f"{name} imports {n}"
 
 
-def test_the_named_modules_stay_small():
+def test_the_modules_stay_small():
     for rel, limit in MAX_LINES.items():
         pkg, _, rest = rel.partition("/")
         lines = len((PACKAGES[pkg] / rest).read_text().splitlines())
         assert lines <= limit, f"{rel}: {lines} lines (at most {limit})"
+    for name, path in modules().items():  # issue 32: one job a module, ~450 lines at most
+        lines = len(path.read_text().splitlines())
+        assert lines <= MODULE_LINES, f"{name}: {lines} lines (at most {MODULE_LINES})"
 
 
 def test_every_module_has_a_docstring():

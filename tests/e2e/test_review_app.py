@@ -17,9 +17,9 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from gaafdex_core.grasp import Grasp
 from gaafdex_core.hand import DEFAULT_URDF, load_hand
 from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT
+from gaafdex_core.proposal import Grasp
 from gaafdex_core.records import ReviewStore
 
 CHROMIUM = "/usr/bin/chromium"

@@ -17,8 +17,9 @@ from gaafdex_core.assets import sample_scenes_dir
 from gaafdex_core.cli import main
 from gaafdex_core.data.corrections import CorrectionSet
 from gaafdex_core.errors import InputError
+from gaafdex_core.export import export
 from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT
-from gaafdex_core.records import ReviewStore, export
+from gaafdex_core.records import ReviewStore
 
 SAMPLE_SCENES = sample_scenes_dir()
 SCENES = ("drill_press_hold", "mouse_click", "cup_hold")

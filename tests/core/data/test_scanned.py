@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from gaafdex_core.data.synth.dataset import generate_dataset
+from gaafdex_core.data.synth.hand_placement import MAX_PENETRATION_M
 from gaafdex_core.data.synth.render_samples import (
-    MAX_PENETRATION_M,
     render_ego,
     render_exo,
     render_scene_sample,

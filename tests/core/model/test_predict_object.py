@@ -12,7 +12,7 @@ from fakes import tabletop
 
 from gaafdex_core.cli import main
 from gaafdex_core.errors import InputError
-from gaafdex_core.grasp import GraspProposal, propose_grasp
+from gaafdex_core.grasp import propose_grasp
 from gaafdex_core.objects import (
     Target,
     crop_box,
@@ -22,6 +22,7 @@ from gaafdex_core.objects import (
     paste_map,
 )
 from gaafdex_core.predict import Predictor
+from gaafdex_core.proposal import GraspProposal
 from gaafdex_core.taxonomy import gesture_for
 
 

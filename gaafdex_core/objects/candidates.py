@@ -1,0 +1,347 @@
+"""Object candidates on the support plane: DBSCAN, image components, their cuts and joins
+(steps 2–3 of :mod:`gaafdex_core.objects`)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import cv2
+import numpy as np
+
+from gaafdex_core.capture import RGBDCapture
+from gaafdex_core.errors import InputError
+from gaafdex_core.objects.plane import (
+    _pixel_points,
+    _plane_basis,
+    _voxel_ids,
+    find_support_plane,
+)
+from gaafdex_core.objects.scene import (
+    DEFAULT_PARAMS,
+    ObjectCandidate,
+    ObjectParams,
+    SceneObjects,
+    SupportPlane,
+)
+
+
+def _dbscan_labels(pts: np.ndarray, params: ObjectParams) -> np.ndarray:
+    """Per point: its DBSCAN cluster (−1 noise), clustered on voxel representatives."""
+    import open3d as o3d
+
+    inverse, centres = _voxel_ids(pts, params.voxel_m)
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(centres))
+    labels = np.asarray(pcd.cluster_dbscan(eps=params.eps_m, min_points=params.min_points))
+    return labels[inverse]
+
+
+def _normals(capture: RGBDCapture, z: np.ndarray, scale: int
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """H×W×3 camera-frame points and unit normals (towards the camera; NaN without depth)
+    of depth ``z`` from central differences ``scale`` pixels apart of the box-filtered
+    point map."""
+    K = capture.intrinsics
+    H, W = capture.height, capture.width
+    valid = np.isfinite(z).astype(np.float32)
+    zz = np.nan_to_num(z, nan=0.0).astype(np.float32)
+    k = (2 * scale + 1, 2 * scale + 1)
+    wsum = cv2.boxFilter(valid, -1, k, normalize=False)
+    zs = cv2.boxFilter(zz, -1, k, normalize=False) / np.maximum(wsum, 1e-6)
+    zs[~np.isfinite(z)] = np.nan
+    u, v = np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32))
+    P = np.stack([(u - K.cx) / K.fx * zs, (v - K.cy) / K.fy * zs, zs], axis=-1)
+    du = np.full_like(P, np.nan)
+    dv = np.full_like(P, np.nan)
+    du[:, scale:-scale] = P[:, 2 * scale:] - P[:, : -2 * scale]
+    dv[scale:-scale] = P[2 * scale:] - P[: -2 * scale]
+    n = np.cross(du, dv)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True) + 1e-12
+    n = np.where((n[..., 2:3] > 0), -n, n)  # towards the camera: n·p < 0
+    return P, n
+
+
+def _component_labels(capture: RGBDCapture, object_px: np.ndarray, params: ObjectParams
+                      ) -> np.ndarray:
+    """H×W int32 labels (−1 none): connected components of ``object_px`` split at depth
+    jumps (more than ``edge_rel`` × depth between neighbours) and at concave creases (the
+    surface normals of neighbours ``normal_scale_px`` apart turning towards each other by
+    more than ``crease_deg``), where one object meets another or the table."""
+    z = np.where(object_px, capture.depth_m, np.float32(np.nan)).astype(np.float32)
+    P, n = _normals(capture, z, params.normal_scale_px)
+    z = P[..., 2]
+    H, W = z.shape
+    edge = ~np.isfinite(z)
+    cos_max = np.cos(np.radians(params.crease_deg))
+    s = params.normal_scale_px
+    for dv, du in ((0, s), (s, 0)):
+        pa, pb = P[: H - dv, : W - du], P[dv:, du:]
+        na, nb = n[: H - dv, : W - du], n[dv:, du:]
+        za, zb = pa[..., 2], pb[..., 2]
+        with np.errstate(invalid="ignore"):
+            jump = np.abs(za - zb) > params.edge_rel * np.maximum(za, zb)
+            concave = (np.einsum("...i,...i", nb - na, pb - pa) < 0) & (
+                np.einsum("...i,...i", na, nb) < cos_max)
+        cut = np.nan_to_num(jump | concave, nan=False).astype(bool)
+        edge[: H - dv, : W - du] |= cut
+        edge[dv:, du:] |= cut
+    fg = (object_px & ~edge).astype(np.uint8)
+    count, lab = cv2.connectedComponents(fg, connectivity=4)
+    lab = lab.astype(np.int32) - 1  # background → −1
+    sizes = np.bincount(lab[lab >= 0].ravel(), minlength=max(count - 1, 0))
+    small = np.flatnonzero(sizes < params.min_pixels)
+    lab[np.isin(lab, small)] = -1
+    # the edge pixels of the objects take a neighbouring component's label
+    for _ in range(2 * s + 1):
+        rest = object_px & (lab < 0)
+        if not rest.any():
+            break
+        grown = cv2.dilate((lab + 1).astype(np.uint16), np.ones((3, 3), np.uint8))
+        lab[rest] = grown[rest].astype(np.int32) - 1
+    return lab
+
+
+def solidity(mask: np.ndarray, valid_depth: np.ndarray) -> float:
+    """The fraction of a mask's pixels with at least 5 of their 8 neighbours in the mask or
+    without depth: about 1 for a surface seen whole (the sensor's holes in it and all), about
+    0.6 for scattered speckle in front of another surface."""
+    if not mask.any():
+        return 0.0
+    near = (mask | ~valid_depth).astype(np.uint8)
+    neighbours = cv2.filter2D(near, -1, np.ones((3, 3), np.float32),
+                              borderType=cv2.BORDER_CONSTANT) - near
+    return float(((neighbours >= 5) & mask).sum() / mask.sum())
+
+
+def _close_mask(mask: np.ndarray, capture: RGBDCapture) -> np.ndarray:
+    """``mask`` with the depth holes it encloses filled (and small gaps closed): only
+    pixels without depth are added, never another surface's."""
+    k = max(3, round(0.01 * max(mask.shape)) | 1)
+    closed = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE,
+                              cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))) > 0
+    holes = ~capture.valid_depth
+    filled = mask | (closed & holes)
+    # holes fully enclosed by the object: flood the outside and take what it cannot reach
+    inv = (~filled).astype(np.uint8)
+    _, lab = cv2.connectedComponents(inv, connectivity=4)
+    border = np.unique(np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]]))
+    enclosed = (inv > 0) & ~np.isin(lab, border)
+    return filled | (enclosed & holes)
+
+
+def objects_or_none(capture: RGBDCapture) -> SceneObjects:
+    """:func:`find_objects`, or no candidates where the capture has no valid depth (the
+    whole image is then worked on)."""
+    try:
+        return find_objects(capture)
+    except InputError:
+        return SceneObjects(None, [])
+
+
+def find_objects(capture: RGBDCapture, params: ObjectParams = DEFAULT_PARAMS) -> SceneObjects:
+    """The support plane and the object candidates of a capture (module docstring)."""
+    flat, pts = _pixel_points(capture)
+    if len(pts) == 0:
+        raise InputError(capture.depth_source or capture.source, "depth",
+                         "valid depth to find objects in", "no valid pixel")
+    plane = find_support_plane(capture, pts, flat, params)
+    if plane is not None:
+        h = plane.height(pts)
+        keep = (h > plane.distance_m) & (h <= params.max_height_m)
+        inliers = np.abs(h) <= plane.distance_m
+        basis = _plane_basis(plane.normal)
+        plane_uv = pts[inliers] @ basis.T
+        keep[keep] = _footprint(pts[keep] @ basis.T, plane_uv, 2 * params.voxel_m)
+    else:
+        keep = np.ones(len(pts), dtype=bool)
+    obj_flat, obj_pts = flat[keep], pts[keep]
+    H, W = capture.height, capture.width
+    labels = np.full(H * W, -1, dtype=np.int32)
+    if len(obj_pts):
+        if params.method in ("dbscan", "hybrid"):
+            labels[obj_flat] = _dbscan_labels(obj_pts, params)
+        else:
+            px = np.zeros(H * W, dtype=bool)
+            px[obj_flat] = True
+            labels = _component_labels(capture, px.reshape(H, W), params).ravel()
+    labels_img = labels.reshape(H, W)
+    lookup = np.full(H * W, -1, dtype=np.int64)
+    lookup[flat] = np.arange(len(flat))
+    parts = [labels_img == lab for lab in np.unique(labels_img[labels_img >= 0])]
+
+    def size_of(m: np.ndarray) -> float:  # a part's longest side along the plane
+        return float(max(_centre_extent(pts[lookup[np.flatnonzero(m & capture.valid_depth)]],
+                                        plane)[1][:2]))
+
+    if params.method == "hybrid":  # a cluster too large for one tool: split at edges
+        split = []
+        for m in parts:
+            if size_of(m) <= params.max_object_m:
+                split.append(m)
+                continue
+            split += _rejoin(_component_labels(capture, m, params), size_of, params)
+        parts = split
+    parts = [m for m in parts if int(m.sum()) >= params.min_pixels
+             and solidity(m, capture.valid_depth) >= params.min_solidity]
+    parts = _merge_contained(parts, pts, lookup, plane, capture, params)
+    if plane is not None:
+        parts = _merge_rims(parts, pts, lookup, plane, capture, params)
+    parts = [m for m in parts if max(_centre_extent(
+        pts[lookup[np.flatnonzero(m & capture.valid_depth)]], plane)[1]) <= params.max_candidate_m]
+    parts.sort(key=lambda m: -int(m.sum()))
+    objects = []
+    for i, m in enumerate(parts):
+        m_valid = m & capture.valid_depth
+        p = pts[lookup[np.flatnonzero(m_valid)]]
+        centre, extent = _centre_extent(p, plane)
+        closed = _close_mask(m, capture)
+        vs, us = np.nonzero(closed)
+        box = (int(us.min()), int(vs.min()), int(us.max()) + 1, int(vs.max()) + 1)
+        objects.append(ObjectCandidate(i, box, closed, centre, extent, int(m_valid.sum())))
+    return SceneObjects(plane, objects, params)
+
+
+def _rejoin(sub: np.ndarray, size_of: Callable[[np.ndarray], float], params: ObjectParams
+            ) -> list[np.ndarray]:
+    """The parts of a cut cluster (``sub``: H×W labels, −1 none), neighbours joined again
+    while the joined part still fits one tool (``size_of`` at most ``max_object_m``), the
+    most compact join first: the edges that cut one object from another are kept, those
+    within one object (a drill's grip meeting its battery at a crease) are undone."""
+    groups = {int(lab): sub == lab for lab in np.unique(sub[sub >= 0])}
+    pairs: set[tuple[int, int]] = set()
+    for a, b in ((sub[:, :-1], sub[:, 1:]), (sub[:-1], sub[1:])):
+        touch = (a >= 0) & (b >= 0) & (a != b)
+        pairs |= {(int(min(x, y)), int(max(x, y))) for x, y in zip(a[touch], b[touch],
+                                                                     strict=True)}
+    joined = {(i, j): size_of(groups[i] | groups[j]) for i, j in pairs}  # each join's size
+    while joined:
+        (i, j), size = min(joined.items(), key=lambda kv: (kv[1], kv[0]))
+        if size > params.max_object_m:
+            break
+        groups[i] |= groups.pop(j)  # j's neighbours become i's; only i's joins change size
+        nbrs = {x for pair in joined if i in pair or j in pair for x in pair} - {i, j}
+        joined = {p: v for p, v in joined.items() if i not in p and j not in p}
+        joined |= {(min(i, x), max(i, x)): size_of(groups[i] | groups[x]) for x in nbrs}
+    return list(groups.values())
+
+
+def _merge_into_larger(parts: list[np.ndarray], accepts: Callable[[int, int], bool]
+                       ) -> list[np.ndarray]:
+    """Merge each part, the smallest first, into the first larger one (a lower index: the
+    parts are sorted by decreasing size) for which ``accepts(larger, smaller)``."""
+    merged = [False] * len(parts)
+    for j in range(len(parts) - 1, 0, -1):
+        for i in range(j):
+            if not merged[i] and accepts(i, j):
+                parts[i] = parts[i] | parts[j]
+                merged[j] = True
+                break
+    return [m for m, gone in zip(parts, merged, strict=True) if not gone]
+
+
+def _merge_contained(parts: list[np.ndarray], pts: np.ndarray, lookup: np.ndarray,
+                     plane: SupportPlane | None, capture: RGBDCapture,
+                     params: ObjectParams) -> list[np.ndarray]:
+    """Merge each part whose points lie mostly (``contained_fraction``) inside a larger
+    part's box (its extent grown by ``eps_m``) into that part: the inside of a mug or a
+    bowl, seen past its rim, is of the mug."""
+    parts = sorted(parts, key=lambda m: -int(m.sum()))
+    points = [pts[lookup[np.flatnonzero(m & capture.valid_depth)]] for m in parts]
+    frames = [_box_frame(p, plane) for p in points]
+
+    def inside(i: int, j: int) -> bool:
+        axes, lo, hi = frames[i]
+        c = points[j] @ axes.T
+        return bool(np.all((c >= lo - params.eps_m) & (c <= hi + params.eps_m), axis=1).mean()
+                    >= params.contained_fraction)
+
+    return _merge_into_larger(parts, inside)
+
+
+def _circle(xy: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """The least-squares circle through 2-D points (Kåsa's algebraic fit): centre, radius
+    and the RMS of the points' distances from it."""
+    a = np.c_[xy, np.ones(len(xy))]
+    (d, e, f), *_ = np.linalg.lstsq(a, -(xy ** 2).sum(1), rcond=None)
+    centre = -np.array([d, e]) / 2
+    radius = float(np.sqrt(max(centre @ centre - f, 0.0)))
+    return centre, radius, float(np.sqrt(np.mean((np.linalg.norm(xy - centre, axis=1)
+                                                  - radius) ** 2)))
+
+
+def _merge_rims(parts: list[np.ndarray], pts: np.ndarray, lookup: np.ndarray,
+                plane: SupportPlane, capture: RGBDCapture, params: ObjectParams
+                ) -> list[np.ndarray]:
+    """Merge two parts that are one open container seen past its rim (a bowl's outer wall
+    and its inside; a mug's body and its inner back wall, which a depth edge and the
+    sensor's shadow along the rim cut apart): their tops are at one height (within the
+    plane's inlier distance), the points of both tops lie on one circle in the plane
+    (RMS within ``voxel_m``, the cloud's resolution; radius at most half of
+    ``max_object_m``), and the smaller part lies inside that circle (within ``eps_m``)."""
+    basis = _plane_basis(plane.normal)
+    tol = plane.distance_m
+    uv, tops, rims = [], [], []
+    for m in parts:
+        p = pts[lookup[np.flatnonzero(m & capture.valid_depth)]]
+        h = plane.height(p)
+        top = float(np.percentile(h, 98)) if len(h) else 0.0
+        uv.append(p @ basis.T)
+        tops.append(top)
+        rims.append(uv[-1][h >= top - tol])
+
+    def one_rim(i: int, j: int) -> bool:
+        if abs(tops[i] - tops[j]) > tol or len(rims[i]) < 3 or len(rims[j]) < 3:
+            return False
+        centre, radius, rms = _circle(np.concatenate([rims[i], rims[j]]))
+        if rms > params.voxel_m or radius > params.max_object_m / 2:
+            return False
+        return bool(np.percentile(np.linalg.norm(uv[j] - centre, axis=1), 99)
+                    <= radius + params.eps_m)
+
+    return _merge_into_larger(parts, one_rim)
+
+
+def _box_frame(p: np.ndarray, plane: SupportPlane | None
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The axes (rows) of :func:`_centre_extent` and the points' low and high coordinates
+    along them."""
+    axes = _axes(p, plane)
+    c = p @ axes.T
+    return axes, c.min(0), c.max(0)
+
+
+def _footprint(uv: np.ndarray, plane_uv: np.ndarray, cell: float) -> np.ndarray:
+    """Whether each 2-D point (plane coordinates) lies inside the convex hull of
+    ``plane_uv``, rasterised on a grid of ``cell`` metres."""
+    lo = plane_uv.min(0)
+    grid = np.floor((plane_uv - lo) / cell).astype(np.int32)
+    size = grid.max(0) + 1
+    raster = np.zeros((int(size[1]), int(size[0])), dtype=np.uint8)
+    hull = cv2.convexHull(grid.reshape(-1, 1, 2))
+    cv2.fillConvexPoly(raster, hull, 1)
+    g = np.floor((uv - lo) / cell).astype(np.int64)
+    ok = (g[:, 0] >= 0) & (g[:, 0] < size[0]) & (g[:, 1] >= 0) & (g[:, 1] < size[1])
+    out = np.zeros(len(uv), dtype=bool)
+    out[ok] = raster[g[ok, 1], g[ok, 0]] > 0
+    return out
+
+
+def _axes(p: np.ndarray, plane: SupportPlane | None) -> np.ndarray:
+    """Three unit axes (rows) for points: the in-plane principal axes and the plane's
+    normal, or the points' own principal axes."""
+    mean = p.mean(0)
+    if plane is not None:
+        basis = _plane_basis(plane.normal)
+        uv = (p - mean) @ basis.T
+        _, _, vt = np.linalg.svd(uv - uv.mean(0), full_matrices=False)
+        return np.vstack([vt @ basis, plane.normal[None]])
+    _, _, axes = np.linalg.svd(p - mean, full_matrices=False)
+    return axes
+
+
+def _centre_extent(p: np.ndarray, plane: SupportPlane | None
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Centre (the middle of the extent) and extent of points along :func:`_axes`."""
+    axes = _axes(p, plane)
+    coords = p @ axes.T
+    lo, hi = coords.min(0), coords.max(0)
+    return ((lo + hi) / 2) @ axes, hi - lo
