@@ -57,6 +57,16 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         format_table,
     )
 
+    if args.real:
+        from gaafdex_core.cli.real import shared_dir
+        from gaafdex_core.evaluate_real import evaluate_real, format_real
+
+        real = evaluate_real(Path(args.real), shared_dir(args.shared), args.checkpoint,
+                             device=args.device, sources=args.sources)
+        if args.json:
+            write_json(Path(args.json), real)
+        print(format_real(real))
+        return 0
     if args.corrections:
         result = evaluate_corrections(args.corrections, args.checkpoint, device=args.device,
                                       holdout_every=args.holdout_every, part=args.part,
@@ -150,6 +160,11 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     ev.add_argument("--data", help="an FAH-layout dataset (its test split)")
     ev.add_argument("--corrections", metavar="REVIEW_DIR",
                     help="score on a review export's held-out part instead")
+    ev.add_argument("--real", metavar="ANNOTATIONS", help="score on real images annotated by "
+                    "looking instead (data/real/annotations.json; docs/real.md)")
+    ev.add_argument("--shared", help="--real: the folder its images are under (default "
+                    "$GAAFDEX_SHARED)")
+    ev.add_argument("--sources", nargs="*", help="--real: only these sources")
     ev.add_argument("--holdout-every", type=int, default=DEFAULT_HOLDOUT_EVERY)
     ev.add_argument("--part", default="held-out", help="held-out | train | all")
     ev.add_argument("--checkpoint", help="default: the demo checkpoint")

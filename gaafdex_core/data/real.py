@@ -1,0 +1,287 @@
+"""Real images annotated by looking (``data/real/annotations.json``): where each project tool
+is in an image of ``../shared/real_adapt/``, and for each task FAH pairs with it the region
+where the functional finger goes; read with every field checked, turned into dense GT the
+way AGD20K makes it from points, drawn as a contact sheet.
+
+The file (schema 1)::
+
+    {"schema_version": 1, "about": "…",
+     "images": [{"id": "ycbv_000002", "file": "real_adapt/ycbv_coco_masks/…/000002-color.png",
+                 "source": "ycbv", "size": [640, 480], "provenance": "…",
+                 "objects": [{"tool": "drill", "instance": "ycb_035_power_drill",
+                              "box": [u0, v0, u1, v1],
+                              "regions": {"press": [[u0, v0, u1, v1], …], "hold": [...]},
+                              "note": "…"}],
+                 "others": [{"name": "021_bleach_cleanser", "box": [u0, v0, u1, v1]}]}]}
+
+``file`` is relative to the shared folder (``$GAAFDEX_SHARED``); the images are never copied
+into the project. Boxes are pixels, end exclusive. ``regions`` covers exactly the tasks FAH
+pairs with the tool (:func:`~gaafdex_core.taxonomy.tasks_for_tool`), each one or more boxes
+inside the image. ``others`` are the image's objects that are not project tools (the
+candidates an object choice must pass over). ``source`` names where the image comes from,
+so that a source can be held out (:func:`leave_one_source_out`).
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gaafdex_core.errors import InputError
+from gaafdex_core.io import read_json
+from gaafdex_core.taxonomy import TOOLS, tasks_for_tool
+
+SCHEMA_VERSION = 1
+Box = tuple[int, int, int, int]
+_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
+
+
+@dataclass(frozen=True)
+class RealObject:
+    """One annotated tool: its box, and per task the boxes where the functional finger goes."""
+
+    tool: str
+    box: Box
+    regions: dict[str, list[Box]]
+    instance: str | None = None
+    note: str = ""
+
+
+@dataclass(frozen=True)
+class RealImage:
+    """One annotated image: where it is, where it comes from, its tools and other objects."""
+
+    id: str
+    file: str
+    source: str
+    size: tuple[int, int]  # width, height
+    provenance: str
+    objects: list[RealObject]
+    others: list[tuple[str, Box]] = field(default_factory=list)
+
+    def path(self, shared: str | Path) -> Path:
+        """The image file under the shared folder."""
+        return Path(shared) / self.file
+
+
+def _box(value: Any, size: tuple[int, int], source: str, name: str) -> Box:
+    w, h = size
+    ok = (isinstance(value, list) and len(value) == 4
+          and all(isinstance(x, int) and not isinstance(x, bool) for x in value))
+    if not ok or not (0 <= value[0] < value[2] <= w and 0 <= value[1] < value[3] <= h):
+        raise InputError(source, name, f"a box [u0, v0, u1, v1] of integers inside the {w}×{h} "
+                         "image (0 ≤ u0 < u1 ≤ width, 0 ≤ v0 < v1 ≤ height)", value)
+    return (value[0], value[1], value[2], value[3])
+
+
+def _text(obj: dict[str, Any], key: str, source: str, name: str, *, required: bool = True
+          ) -> str:
+    value = obj.get(key)
+    if value is None and not required:
+        return ""
+    if not isinstance(value, str) or not value.strip():
+        raise InputError(source, f"{name}.{key}", "a non-empty text", value)
+    return value
+
+
+def _object(obj: Any, size: tuple[int, int], source: str, name: str) -> RealObject:
+    if not isinstance(obj, dict):
+        raise InputError(source, name, "an object {tool, box, regions}", obj)
+    unknown = sorted(set(obj) - {"tool", "instance", "box", "regions", "note"})
+    if unknown:
+        raise InputError(source, f"{name}.{unknown[0]}", "only tool, instance, box, regions, "
+                         "note", unknown[0])
+    tool = obj.get("tool")
+    if tool not in TOOLS:
+        raise InputError(source, f"{name}.tool", f"one of {', '.join(TOOLS)}", tool)
+    box = _box(obj.get("box"), size, source, f"{name}.box")
+    regions = obj.get("regions")
+    tasks = tasks_for_tool(tool)
+    if not isinstance(regions, dict) or sorted(regions) != sorted(tasks):
+        raise InputError(source, f"{name}.regions", f"one entry for each task FAH pairs with "
+                         f"{tool} ({', '.join(tasks)})",
+                         sorted(regions) if isinstance(regions, dict) else regions)
+    out: dict[str, list[Box]] = {}
+    for task in tasks:
+        boxes = regions[task]
+        if not isinstance(boxes, list) or not boxes:
+            raise InputError(source, f"{name}.regions.{task}", "a list of one or more boxes",
+                             boxes)
+        out[task] = [_box(b, size, source, f"{name}.regions.{task}[{i}]")
+                     for i, b in enumerate(boxes)]
+    instance = obj.get("instance")
+    if instance is not None and not isinstance(instance, str):
+        raise InputError(source, f"{name}.instance", "a text naming the object instance",
+                         instance)
+    return RealObject(tool, box, out, instance, _text(obj, "note", source, name,
+                                                      required=False))
+
+
+def _image(obj: Any, source: str, name: str) -> RealImage:
+    if not isinstance(obj, dict):
+        raise InputError(source, name, "an object {id, file, source, size, objects, …}", obj)
+    unknown = sorted(set(obj) - {"id", "file", "source", "size", "provenance", "objects",
+                                 "others"})
+    if unknown:
+        raise InputError(source, f"{name}.{unknown[0]}", "only id, file, source, size, "
+                         "provenance, objects, others", unknown[0])
+    rid = obj.get("id")
+    if not isinstance(rid, str) or not _ID.match(rid):
+        raise InputError(source, f"{name}.id", "letters, digits, '.', '_', '-' (≤ 128)", rid)
+    file = _text(obj, "file", source, name)
+    if Path(file).is_absolute() or ".." in Path(file).parts:
+        raise InputError(source, f"{name}.file", "a path inside the shared folder", file)
+    size = obj.get("size")
+    if not (isinstance(size, list) and len(size) == 2 and all(
+            isinstance(x, int) and not isinstance(x, bool) and 0 < x <= 100_000 for x in size)):
+        raise InputError(source, f"{name}.size", "[width, height] in pixels", size)
+    wh = (size[0], size[1])
+    objects = obj.get("objects")
+    if not isinstance(objects, list) or not objects:
+        raise InputError(source, f"{name}.objects", "a list of one or more tools", objects)
+    tools = [_object(o, wh, source, f"{name}.objects[{i}]") for i, o in enumerate(objects)]
+    others_raw = obj.get("others", [])
+    if not isinstance(others_raw, list):
+        raise InputError(source, f"{name}.others", "a list of {name, box}", others_raw)
+    others = []
+    for i, o in enumerate(others_raw):
+        where = f"{name}.others[{i}]"
+        if not isinstance(o, dict) or set(o) != {"name", "box"}:
+            raise InputError(source, where, "an object {name, box}", o)
+        others.append((_text(o, "name", source, where), _box(o["box"], wh, source,
+                                                              f"{where}.box")))
+    return RealImage(rid, file, _text(obj, "source", source, name), wh,
+                     _text(obj, "provenance", source, name), tools, others)
+
+
+def load_real_annotations(path: str | Path, shared: str | Path | None = None
+                          ) -> list[RealImage]:
+    """The annotated images of a file, every field checked (an :class:`InputError` naming the
+    file and the field otherwise); with ``shared``, every image must exist there and be of
+    its ``size`` (read from its header)."""
+    path = Path(path)
+    doc = read_json(path)
+    if not isinstance(doc, dict) or doc.get("schema_version") != SCHEMA_VERSION:
+        got = doc.get("schema_version") if isinstance(doc, dict) else type(doc).__name__
+        raise InputError(path, "schema_version", str(SCHEMA_VERSION), got)
+    images = doc.get("images")
+    if not isinstance(images, list) or not images:
+        raise InputError(path, "images", "a list of annotated images", images)
+    out = [_image(im, str(path), f"images[{i}]") for i, im in enumerate(images)]
+    seen: dict[str, int] = {}
+    for i, im in enumerate(out):
+        if im.id in seen:
+            raise InputError(path, f"images[{i}].id", f"an id not used before (images"
+                             f"[{seen[im.id]}] has it)", im.id)
+        seen[im.id] = i
+    if shared is not None:
+        from gaafdex_core.io import image_size
+
+        for i, im in enumerate(out):
+            file = im.path(shared)
+            if not file.is_file():
+                raise InputError(path, f"images[{i}].file", f"an image under {shared}",
+                                 im.file)
+            if image_size(file) != im.size:
+                raise InputError(path, f"images[{i}].size", f"the image's size "
+                                 f"{image_size(file)}", list(im.size))
+    return out
+
+
+def region_mask(boxes: Sequence[Box], size: tuple[int, int]) -> np.ndarray:
+    """The H×W mask of a region's boxes."""
+    w, h = size
+    mask = np.zeros((h, w), dtype=bool)
+    for u0, v0, u1, v1 in boxes:
+        mask[v0:v1, u0:u1] = True
+    return mask
+
+
+def dense_gt(boxes: Sequence[Box], size: tuple[int, int], *, step_frac: float = 0.25
+             ) -> np.ndarray:
+    """Dense GT for KLD/SIM/NSS the way AGD20K makes it from annotated points: points on a grid
+    over each box (``step_frac`` of its shorter side apart, at least 3 px), a Gaussian blob
+    of σ = the grid step at each, summed and scaled to a maximum of 1 (H×W float32)."""
+    w, h = size
+    yy, xx = np.mgrid[0:h, 0:w]
+    out = np.zeros((h, w), dtype=np.float64)
+    for u0, v0, u1, v1 in boxes:
+        step = max(3.0, step_frac * min(u1 - u0, v1 - v0))
+        for u in np.arange(u0 + step / 2, u1, step):
+            for v in np.arange(v0 + step / 2, v1, step):
+                out += np.exp(-((xx - u) ** 2 + (yy - v) ** 2) / (2 * step ** 2))
+    return (out / out.max()).astype(np.float32)
+
+
+def cases(images: Sequence[RealImage]) -> Iterator[tuple[RealImage, RealObject, str]]:
+    """Every (image, tool, task) the annotations hold, in file order."""
+    for im in images:
+        for obj in im.objects:
+            for task in obj.regions:
+                yield im, obj, task
+
+
+def leave_one_source_out(images: Sequence[RealImage]
+                         ) -> dict[str, tuple[list[RealImage], list[RealImage]]]:
+    """Per source: (the images of every other source, to train on; the source's, to score)."""
+    sources = sorted({im.source for im in images})
+    return {s: ([im for im in images if im.source != s], [im for im in images if im.source == s])
+            for s in sources}
+
+
+TASK_COLOURS = {"hold": (40, 200, 60), "press": (230, 40, 40), "click": (250, 160, 20),
+                "clamp": (190, 60, 220), "grip": (30, 160, 230), "open": (240, 230, 40)}
+
+
+def draw_annotations(rgb: np.ndarray, image: RealImage) -> np.ndarray:
+    """The image with each tool's box (white, its name), its regions (a colour per task,
+    the task named) and the other objects' boxes (grey)."""
+    import cv2
+
+    out = np.ascontiguousarray(rgb.copy())
+    for _, (u0, v0, u1, v1) in image.others:
+        cv2.rectangle(out, (u0, v0), (u1 - 1, v1 - 1), (150, 150, 150), 1)
+    for obj in image.objects:
+        u0, v0, u1, v1 = obj.box
+        cv2.rectangle(out, (u0, v0), (u1 - 1, v1 - 1), (255, 255, 255), 2)
+        cv2.putText(out, obj.tool, (u0 + 2, max(12, v0 - 4)), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
+                    (255, 255, 255), 1)
+        for task, boxes in obj.regions.items():
+            colour = TASK_COLOURS[task]
+            for a, b, c, d in boxes:
+                layer = out.copy()
+                cv2.rectangle(layer, (a, b), (c - 1, d - 1), colour, -1)
+                out = cv2.addWeighted(layer, 0.35, out, 0.65, 0)
+                cv2.rectangle(out, (a, b), (c - 1, d - 1), colour, 2)
+            a, b = boxes[0][:2]
+            cv2.putText(out, task, (a + 2, b + 13), cv2.FONT_HERSHEY_SIMPLEX, 0.45, colour, 1)
+    return out
+
+
+def contact_sheet(images: Sequence[RealImage], shared: str | Path, *, columns: int = 4,
+                  tile: int = 320) -> np.ndarray:
+    """Every annotated image drawn (:func:`draw_annotations`), ``tile`` px wide, its id below
+    it, ``columns`` a row (H×W×3 uint8 RGB)."""
+    import cv2
+
+    from gaafdex_core.io import read_color
+
+    tiles = []
+    for im in images:
+        drawn = draw_annotations(read_color(im.path(shared), expect_size=im.size), im)
+        h = round(drawn.shape[0] * tile / drawn.shape[1])
+        t = cv2.resize(drawn, (tile, h), interpolation=cv2.INTER_AREA)
+        label = np.full((18, tile, 3), 30, np.uint8)
+        cv2.putText(label, f"{im.id} ({im.source})", (4, 13), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
+                    (255, 255, 255), 1)
+        tiles.append(np.vstack([t, label]))
+    height = max(t.shape[0] for t in tiles)
+    tiles = [np.vstack([t, np.zeros((height - t.shape[0], tile, 3), np.uint8)]) for t in tiles]
+    while len(tiles) % columns:
+        tiles.append(np.zeros_like(tiles[0]))
+    return np.vstack([np.hstack(tiles[i:i + columns]) for i in range(0, len(tiles), columns)])

@@ -1,0 +1,130 @@
+"""Real images annotated by looking (issue 33): the project's annotation file covers the
+tools of real_adapt and reads, a malformed one is one clear line, the dense GT sits on the
+region, sources can be held out, and the real validation scores the model."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gaafdex_core.cli import main
+from gaafdex_core.data.real import (
+    cases,
+    dense_gt,
+    leave_one_source_out,
+    load_real_annotations,
+    region_mask,
+)
+from gaafdex_core.errors import InputError
+
+ANNOTATIONS = Path(__file__).parents[3] / "data" / "real" / "annotations.json"
+#: the project tools that appear in real_adapt (issue 33's list, and the mouse)
+COVERED = {"drill", "bottle", "cup", "scissors", "knife", "hammer", "screwdriver",
+           "spraybottle", "flashlight", "mouse"}
+
+
+def test_the_annotations_read_and_cover_the_tools_of_real_adapt():
+    images = load_real_annotations(ANNOTATIONS)
+    assert {obj.tool for im in images for obj in im.objects} == COVERED
+    assert {im.source for im in images} == {"ycbv", "umd", "umd_ood", "gqcnn"}
+    for im, obj, task in cases(images):
+        for u0, v0, u1, v1 in obj.regions[task]:  # each region on (or at) its tool
+            a0, b0, a1, b1 = obj.box
+            assert a0 - 3 <= u0 < u1 <= a1 + 3 and b0 - 3 <= v0 < v1 <= b1 + 3, (im.id, task)
+
+
+def test_every_annotated_image_is_in_the_shared_folder_at_its_size(shared):
+    images = load_real_annotations(ANNOTATIONS, shared)
+    assert len(images) >= 24
+
+
+def good_doc() -> dict:
+    return {"schema_version": 1, "images": [{
+        "id": "x", "file": "real_adapt/x.png", "source": "s", "size": [64, 48],
+        "provenance": "made up",
+        "objects": [{"tool": "drill", "box": [10, 10, 50, 40],
+                     "regions": {"press": [[20, 15, 25, 20]], "hold": [[20, 20, 30, 38]]}}]}]}
+
+
+def spoil(doc: dict, change) -> dict:
+    change(doc)
+    return doc
+
+
+BAD = {
+    "schema": (lambda d: d.update(schema_version=2), "field 'schema_version'"),
+    "unknown tool": (lambda d: d["images"][0]["objects"][0].update(tool="wrench"),
+                     "field 'images[0].objects[0].tool'"),
+    "a task missing": (lambda d: d["images"][0]["objects"][0]["regions"].pop("press"),
+                       "field 'images[0].objects[0].regions'"),
+    "a task it does not pair with": (
+        lambda d: d["images"][0]["objects"][0]["regions"].update(open=[[1, 1, 2, 2]]),
+        "one entry for each task FAH pairs with drill"),
+    "box outside": (lambda d: d["images"][0]["objects"][0].update(box=[10, 10, 80, 40]),
+                    "field 'images[0].objects[0].box'"),
+    "region as text": (lambda d: d["images"][0]["objects"][0]["regions"].update(
+        hold=[["20", 20, 30, 38]]), "field 'images[0].objects[0].regions.hold[0]'"),
+    "outside the shared folder": (lambda d: d["images"][0].update(file="../../etc/passwd"),
+                                  "field 'images[0].file'"),
+    "duplicate id": (lambda d: d["images"].append(json.loads(json.dumps(d["images"][0]))),
+                     "field 'images[1].id'"),
+    "an unknown key": (lambda d: d["images"][0].update(colour="red"), "images[0].colour"),
+}
+
+
+@pytest.mark.parametrize("case", BAD, ids=list(BAD))
+def test_a_malformed_file_is_one_line(case, tmp_path, capfd):
+    change, said = BAD[case]
+    path = tmp_path / "ann.json"
+    path.write_text(json.dumps(spoil(good_doc(), change)))
+    with pytest.raises(InputError, match="ann.json"):
+        load_real_annotations(path)
+    assert main(["real", "check", str(path)]) == 2
+    err = capfd.readouterr().err
+    assert err.count("\n") == 1 and said in err, err
+
+
+def test_dense_gt_is_a_blob_over_the_region():
+    region = [(20, 10, 40, 30)]
+    gt = dense_gt(region, (64, 48))
+    assert gt.shape == (48, 64) and gt.max() == pytest.approx(1.0)
+    v, u = np.unravel_index(int(np.argmax(gt)), gt.shape)
+    assert 20 <= u < 40 and 10 <= v < 30
+    inside = region_mask([(15, 5, 45, 35)], (64, 48))
+    assert gt[inside].sum() > 0.8 * gt.sum()  # the mass on the region (a margin of 5 px)
+    assert gt[0, 63] < 1e-3
+
+
+def test_leave_one_source_out_holds_each_source_out():
+    images = load_real_annotations(ANNOTATIONS)
+    splits = leave_one_source_out(images)
+    assert set(splits) == {im.source for im in images}
+    for source, (train, held) in splits.items():
+        assert held and all(im.source == source for im in held)
+        assert all(im.source != source for im in train)
+        assert len(train) + len(held) == len(images)
+
+
+@pytest.mark.slow
+def test_the_real_validation_scores_the_model(real_predictor, shared):
+    from gaafdex_core.evaluate_real import evaluate_real, format_real
+
+    result = evaluate_real(ANNOTATIONS, shared, predictor=real_predictor,
+                           sources=["umd_ood", "ycbv"])
+    rows = result["rows"]
+    assert len(rows) == sum(1 for im, _, _ in cases(load_real_annotations(ANNOTATIONS))
+                            if im.source in ("umd_ood", "ycbv"))
+    images = {im.id: im for im in load_real_annotations(ANNOTATIONS)}
+    for r in rows:
+        obj = next(o for o in images[r["image"]].objects if o.tool == r["tool"])
+        u, v = r["box_contact"]  # the map is kept on the object's box
+        assert obj.box[0] <= u < obj.box[2] and obj.box[1] <= v < obj.box[3]
+        assert r["box_hit"] == bool(region_mask(obj.regions[r["task"]], images[r["image"]].size)
+                                    [v, u])
+    assert result["per_source"]["ycbv"]["multi_object_cases"] == 13
+    hits = np.mean([r["box_hit"] for r in rows])
+    assert result["overall"]["box_hit"] == pytest.approx(hits)
+    assert "| ycbv |" in format_real(result)
+    with pytest.raises(InputError, match="--sources"):
+        evaluate_real(ANNOTATIONS, shared, predictor=real_predictor, sources=["nope"])
