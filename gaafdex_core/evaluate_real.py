@@ -6,9 +6,11 @@ tool.
   region, the map's KLD / SIM / NSS against the dense GT (both cut to the crop the model
   sees, ``gt-size`` protocol), is the model's own gesture the pair's.
 - ``auto``: every annotated object of the image a candidate (the tools and the others), the
-  best for the task chosen by today's rule (the model's task score on each crop): is the
-  tool's the one chosen, is the contact on the region. Single-object images choose
-  trivially; their share is reported.
+  best for the task chosen by the heads' task score on each crop ("task only"), and, when
+  the predictor has a tool classifier, the one most likely to be the named tool ("tool
+  named", :mod:`gaafdex_core.model.tool_id`): is the tool's the one chosen, is the contact
+  on the region. Single-object images choose trivially: the choice is reported over the
+  multi-object ones.
 
 Most of these images have no depth, so the contact is the fine map's peak (with depth the
 post-processing's contact lies within 6 px of it on every real capture measured,
@@ -61,6 +63,9 @@ def evaluate_images(predictor: Predictor, images: Sequence[RealImage], shared: s
         cap = image_capture(im, shared)
         boxes = [o.box for o in im.objects] + [b for _, b in im.others]
         targets = [Target.from_box(list(b), cap) for b in boxes]
+        classifier = predictor.tool_classifier if predictor.choose_by == "tool" else None
+        emb = (predictor.embeddings(predictor.target_images(cap, targets))
+               if classifier is not None else None)
         for k, obj in enumerate(im.objects):
             for task, region in obj.regions.items():
                 maps = predictor.target_maps(cap, task, targets)
@@ -73,6 +78,11 @@ def evaluate_images(predictor: Predictor, images: Sequence[RealImage], shared: s
                                    protocol="gt-size")
                 chosen = int(np.argmax([float(m["task_score"]) for m in maps]))
                 au, av = peak(maps[chosen]["fine"])
+                named = chosen  # with the tool named: P(tool) × the task score
+                if classifier is not None and emb is not None:
+                    named = int(np.argmax(classifier.tool_scores(emb, obj.tool) * np.array(
+                        [float(m["task_score"]) for m in maps])))
+                nu, nv = peak(maps[named]["fine"])
                 rows.append({
                     "image": im.id, "source": im.source, "tool": obj.tool, "task": task,
                     "instance": obj.instance, "candidates": len(targets),
@@ -82,7 +92,9 @@ def evaluate_images(predictor: Predictor, images: Sequence[RealImage], shared: s
                     "gesture_ok": int(np.argmax(mine["gesture_scores"]))
                     == gesture_for(task, obj.tool),
                     "auto_chosen": chosen, "auto_choice_ok": chosen == k,
-                    "auto_contact": [au, av], "auto_hit": bool(mask[av, au])})
+                    "auto_contact": [au, av], "auto_hit": bool(mask[av, au]),
+                    "named_chosen": named, "named_choice_ok": named == k,
+                    "named_hit": bool(mask[nv, nu])})
     return rows
 
 
@@ -104,6 +116,8 @@ def summarise(rows: Sequence[dict[str, Any]], by: str | None = None) -> dict[str
                     "auto_choice_ok": rate("auto_choice_ok", rs),
                     "multi_object_cases": len(multi),
                     "auto_choice_ok_multi": rate("auto_choice_ok", multi),
+                    "named_hit": rate("named_hit", rs),
+                    "named_choice_ok_multi": rate("named_choice_ok", multi),
                     "KLD": float(np.mean([r["KLD"] for r in finite])) if finite else None,
                     "SIM": float(np.mean([r["SIM"] for r in finite])) if finite else None,
                     "NSS": float(np.mean([r["NSS"] for r in finite])) if finite else None}
@@ -131,7 +145,10 @@ def evaluate_real(annotations: str | Path, shared: str | Path,
 
         predictor = Predictor(checkpoint, device=device)
     rows = evaluate_images(predictor, images, shared)
+    classifier = predictor.tool_classifier if predictor.choose_by == "tool" else None
+    seen = sorted({im.source for im in images} & set(classifier.sources if classifier else ()))
     return {"annotations": str(annotations), "checkpoint": predictor.version,
+            "tool_classifier_in_sample": seen,
             "images": len(images), "rows": rows, "overall": summarise(rows)["all"],
             "per_source": summarise(rows, "source"), "per_tool": summarise(rows, "tool")}
 
@@ -145,15 +162,21 @@ def format_real(result: dict[str, Any]) -> str:
         return "–" if x is None else f"{x:.3f}"
     lines = [f"real validation: {result['images']} images, {len(result['rows'])} cases, "
              f"checkpoint {result['checkpoint']}", ""]
-    head = ("| {} | cases | contact on region (box) | KLD | SIM | NSS | gesture | object chosen "
-            "(all / multi-object) | contact on region (auto) |")
+    if result.get("tool_classifier_in_sample"):
+        lines += [f"note: the tool classifier was fitted on crops of "
+                  f"{', '.join(result['tool_classifier_in_sample'])}: its 'tool named' "
+                  "columns are in-sample there (held-out figures: benchmarks/tool_id.py)", ""]
+    head = ("| {} | cases | contact on region (box) | KLD | SIM | NSS | gesture | object chosen, "
+            "task only (multi-object) | … tool named | contact on region, task only | … tool "
+            "named |")
     for title, table in (("all", {"all": result["overall"]}), ("source", result["per_source"]),
                          ("tool", result["per_tool"])):
-        lines += [head.format(title), "| --- " * 9 + "|"]
+        lines += [head.format(title), "| --- " * 11 + "|"]
         for key, s in table.items():
             lines.append(f"| {key} | {s['cases']} | {pct(s['box_hit'])} | {num(s['KLD'])} | "
                          f"{num(s['SIM'])} | {num(s['NSS'])} | {pct(s['gesture_ok'])} | "
-                         f"{pct(s['auto_choice_ok'])} / {pct(s['auto_choice_ok_multi'])} "
-                         f"({s['multi_object_cases']}) | {pct(s['auto_hit'])} |")
+                         f"{pct(s['auto_choice_ok_multi'])} ({s['multi_object_cases']}) | "
+                         f"{pct(s['named_choice_ok_multi'])} | {pct(s['auto_hit'])} | "
+                         f"{pct(s['named_hit'])} |")
         lines.append("")
     return "\n".join(lines)

@@ -9,7 +9,10 @@ the heatmap is mapped back to the full image and masked to the object (its mask,
 box); the contact is taken from that object's depth only (the wrist's orientation still
 avoids the whole scene's surfaces). With no object named and candidates given, every
 candidate is scored for the task (the model's task score on its crop,
-:func:`~gaafdex_core.model.inference.heads_maps`) and the best one is chosen.
+:func:`~gaafdex_core.model.inference.heads_maps`) and, by default when the checkpoint has a
+tool classifier (``<stem>.tools.json``, :mod:`gaafdex_core.model.tool_id`) and a tool is
+named, by P(tool) × the task score; the best one is chosen (``choose_by="task"``: by the
+task score alone, as before).
 """
 
 from __future__ import annotations
@@ -31,6 +34,13 @@ from gaafdex_core.hand.model import InspireHand
 from gaafdex_core.model.backbone import backbone_id, cache_dir, load_backbone, native_bf16
 from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT, load_checkpoint
 from gaafdex_core.model.inference import image_maps, images_keys, task_maps
+from gaafdex_core.model.tool_id import (
+    IMAGE_SIZE,
+    ToolClassifier,
+    classifier_path,
+    crop_embeddings,
+    load_classifier,
+)
 from gaafdex_core.objects import (
     CROP_ASPECT,
     CROP_MARGIN,
@@ -43,6 +53,8 @@ from gaafdex_core.objects import (
 )
 from gaafdex_core.proposal import GraspProposal
 from gaafdex_core.taxonomy import check_task, check_tool, gesture_for
+
+CHOOSE_BY = ("tool", "task")
 
 
 class Predictor:
@@ -59,7 +71,7 @@ class Predictor:
                  backbone_weights: str | Path | None = None,
                  autocast: bool | None = None, feature_cache: int = 64,
                  batch_size: int = 8, crop_margin: float = CROP_MARGIN,
-                 crop_aspect: float = CROP_ASPECT) -> None:
+                 crop_aspect: float = CROP_ASPECT, choose_by: str = "tool") -> None:
         crop_box((0, 0, 1, 1), crop_margin, crop_aspect)  # refuses a bad margin or aspect
         self.checkpoint = load_checkpoint(checkpoint or DEMO_CHECKPOINT, device=device)
         self.heads = self.checkpoint.heads
@@ -77,6 +89,15 @@ class Predictor:
         self._features_capacity = feature_cache
         self._features_lock = threading.Lock()
         self.backbone_images = 0  # images the backbone has run on (the LRU's misses)
+        if choose_by not in CHOOSE_BY:
+            raise InputError(None, "--choose-by", " or ".join(CHOOSE_BY), choose_by)
+        #: how a candidate is chosen with no object named but a tool: "tool" (ours: P(tool)
+        #: of the checkpoint's tool classifier, <stem>.tools.json, × the task score) or
+        #: "task" (the heads' task score on each crop alone)
+        self.choose_by = choose_by
+        tools = classifier_path(self.checkpoint.path) if self.checkpoint.path else None
+        self.tool_classifier: ToolClassifier | None = (
+            load_classifier(tools) if tools is not None and tools.exists() else None)
         if self.heads.config.dim != self.backbone.dim:
             raise InputError(self.checkpoint.path, "heads.dim",
                              f"the backbone's width {self.backbone.dim}", self.heads.config.dim)
@@ -123,6 +144,12 @@ class Predictor:
             while len(self._features) > max(self._features_capacity, len(set(digests))):
                 self._features.popitem(last=False)
         return {k: torch.stack([f[k] for f in found]) for k in found[0]} if found else {}
+
+    def embeddings(self, images: list[np.ndarray]) -> np.ndarray:
+        """The tool classifier's features of images (:func:`crop_embeddings`)."""
+        size = self.tool_classifier.image_size if self.tool_classifier else IMAGE_SIZE
+        return crop_embeddings(self.backbone, images, image_size=size, device=self.device,
+                               batch=self.batch_size)
 
     def clear_features(self) -> None:
         """Forget every image's features (the next call runs the backbone again)."""
@@ -178,9 +205,19 @@ class Predictor:
             targets = [Target.of(o) for o in objects.objects]
             all_maps = self.target_maps(capture, task, targets)
             scores = [float(m["task_score"]) for m in all_maps]
-            best = int(np.argmax(scores))
             candidates = [{"id": t.object_id, "box": list(t.box or ()), "score": s}
                           for t, s in zip(targets, scores, strict=True)]
+            best = int(np.argmax(scores))
+            if self.choose_by == "tool" and self.tool_classifier is not None:
+                emb = self.embeddings(self.target_images(capture, targets))
+                classifier = self.tool_classifier
+                for c, e in zip(candidates, emb, strict=True):
+                    c["tools"] = classifier.top(e)
+                if tool is not None:
+                    p_tool = classifier.tool_scores(emb, tool)
+                    for c, p in zip(candidates, p_tool, strict=True):
+                        c["tool_score"] = float(p)
+                    best = int(np.argmax(p_tool * np.asarray(scores)))
             target, m = targets[best], all_maps[best]
         else:
             target = target or Target()

@@ -25,8 +25,18 @@ class FakePredictor:
     name = "fake model"
     version = "fake (epoch 0) sha256:000000000000"
 
-    def __init__(self) -> None:
+    def __init__(self, *, by_tool: bool = False) -> None:
         self.calls: list[tuple[str, str]] = []
+        #: with a tool named and no object, take the candidate :meth:`tool_choice` names (a
+        #: stand-in for the tool classifier), else the largest
+        self.by_tool = by_tool
+
+    @staticmethod
+    def tool_choice(tool: str, candidates: int) -> int:
+        """The candidate the fake takes for a named tool: its index in TOOLS, modulo."""
+        from gaafdex_core.taxonomy import TOOLS
+
+        return TOOLS.index(tool) % candidates
 
     def heatmap(self, capture: RGBDCapture, task: str) -> np.ndarray:
         """The task's heatmap: H×W float32 in [0, 1], peaking at a pixel with valid depth."""
@@ -46,7 +56,8 @@ class FakePredictor:
         self.calls.append((capture.capture_id, task))
         heat = self.heatmap(capture, task)
         if target is None and objects is not None and objects.objects:
-            target = Target.of(objects.objects[0])
+            k = self.tool_choice(tool, len(objects.objects)) if self.by_tool and tool else 0
+            target = Target.of(objects.objects[k])
         if target is not None and target.mask is not None:
             heat = masked_heat(heat, target.mask)
             if not (heat * target.mask).any():  # the task's peak is elsewhere: the object's

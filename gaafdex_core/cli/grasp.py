@@ -158,7 +158,7 @@ def cmd_predict(args: argparse.Namespace) -> int:
         if args.object is not None:
             target = Target.of(objects.get(args.object, source=capture.source))
     predictor = Predictor(args.checkpoint, device=args.device,
-                          backbone_weights=args.backbone_weights)
+                          backbone_weights=args.backbone_weights, choose_by=args.choose_by)
     tool = args.tool  # default: the capture's own, when it goes with the task
     if tool is None and capture.tool and gesture_for(args.task, capture.tool) is not None:
         tool = capture.tool
@@ -213,7 +213,12 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     which.add_argument("--whole-image", action="store_true",
                        help="run on the whole image, without objects")
     pr.add_argument("--tool", help="the tool (FAH name): fixes the gesture through the "
-                    "task–tool table; default the capture's, else the model's gesture")
+                    "task–tool table, and with no object named chooses the candidate most "
+                    "likely to be it; default the capture's, else the model's gesture")
+    pr.add_argument("--choose-by", default="tool", choices=("tool", "task"),
+                    help="with no object named: tool (default, ours: the tool classifier of "
+                    "the checkpoint's <stem>.tools.json, when it has one) | task (the heads' "
+                    "task score on each candidate's crop)")
     pr.add_argument("--checkpoint", help="default: the demo checkpoint")
     pr.add_argument("--backbone-weights", help="for a checkpoint trained on dino_vits16")
     pr.add_argument("--device", default="cpu", type=device, help="cpu | cuda | cuda:N")

@@ -320,6 +320,34 @@ def test_a_click_on_the_cloud_moves_the_contact(browser, contexts, review):
     assert np.linalg.norm(grasp.fingertip_world(load_hand()) - grasp.contact_world) < 1e-6
 
 
+def test_on_auto_the_tool_moves_the_grasp_to_that_tools_object(browser, contexts,
+                                                              sample_scene_copies, tmp_path):
+    from fakes import FakePredictor
+
+    from gaafdex_core.capture import load_capture_folder
+
+    model = FakePredictor(by_tool=True)  # takes the candidate it "recognises" as the tool
+    app = start_app(sample_scene_copies(["drill_press_hold"]), tmp_path / "rev", model)
+    try:
+        page = open_page(contexts, browser, app)
+        scene, task = value(page, "Scene"), value(page, "Task")
+        assert value(page, "Object") == "auto (best for the task)"
+        objects = app.predictions.objects(load_capture_folder(app.scenes[0].folder)).objects
+        shot = wait_for_drawing(page, what="a drawn cloud")
+        for tool in ("stapler", "drill"):  # press's tools: the fake takes 1, then 0
+            choose(page, "Tool", tool)
+            want = objects[FakePredictor.tool_choice(tool, len(objects))]
+            rec = wait_until(lambda w=want, t=tool: (r := saved(app, scene, task))
+                             and r["tool"] == t and r["object"]["id"] == w.id and r,
+                             what=f"the record on the {tool}'s object")
+            u, v = rec["grasp"]["contact_pixel"]
+            assert want.mask[v, u]  # the contact, so the hand, on that object
+            assert value(page, "Object") == "auto (best for the task)"
+            shot = wait_for_drawing(page, shot, what=f"the heatmap on the {tool}'s object")
+    finally:
+        app.stop()
+
+
 def test_an_object_chosen_by_dropdown_and_by_click_moves_the_grasp(browser, contexts, review,
                                                                     tmp_path):
     from gaafdex_core.capture import load_capture_folder

@@ -27,7 +27,7 @@ COVERED = {"drill", "bottle", "cup", "scissors", "knife", "hammer", "screwdriver
 def test_the_annotations_read_and_cover_the_tools_of_real_adapt():
     images = load_real_annotations(ANNOTATIONS)
     assert {obj.tool for im in images for obj in im.objects} == COVERED
-    assert {im.source for im in images} == {"ycbv", "umd", "umd_ood", "gqcnn"}
+    assert {im.source for im in images} == {"ycbv", "umd", "umd_ood", "gqcnn", "ego"}
     for im, obj, task in cases(images):
         for u0, v0, u1, v1 in obj.regions[task]:  # each region on (or at) its tool
             a0, b0, a1, b1 = obj.box
@@ -36,7 +36,7 @@ def test_the_annotations_read_and_cover_the_tools_of_real_adapt():
 
 def test_every_annotated_image_is_in_the_shared_folder_at_its_size(shared):
     images = load_real_annotations(ANNOTATIONS, shared)
-    assert len(images) >= 24
+    assert len(images) >= 30
 
 
 def good_doc() -> dict:
@@ -78,7 +78,7 @@ def test_a_malformed_file_is_one_line(case, tmp_path, capfd):
     change, said = BAD[case]
     path = tmp_path / "ann.json"
     path.write_text(json.dumps(spoil(good_doc(), change)))
-    with pytest.raises(InputError, match="ann.json"):
+    with pytest.raises(InputError, match=r"ann\.json"):
         load_real_annotations(path)
     assert main(["real", "check", str(path)]) == 2
     err = capfd.readouterr().err

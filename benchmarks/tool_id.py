@@ -1,0 +1,186 @@
+"""Benchmark: choosing the named tool's object — the tool classifier
+(:mod:`gaafdex_core.model.tool_id`) against the rule before it (the heads' task score on each
+crop) and against class means of the same features.
+
+``python benchmarks/tool_id.py [--shared ../shared] [--fit-repeats 6] [--test-repeats 2]
+[--negatives 300] [--write checkpoints/demo/gaafdex_demo.tools.json]``
+
+Exemplar crops: synthetic cluttered scenes of every task–tool pair (``--fit-repeats`` each,
+seed 6161, with the scanned YCB drill), the tool's candidate labelled with its tool;
+synthetic non-tool candidates (``negative_crops``, seed 6262) as ``none``; the real
+annotated tools of ``data/real/annotations.json`` and the images' other objects (``none``).
+
+Measured, each case with the tool named (``--tool``) and with only the task:
+- **real, leave one source out**: class means fitted on the synthetic crops and the real
+  crops of every other source, scored on the held-out source's images (every annotated
+  object a candidate);
+- **synthetic**: fresh scenes (seed 6363, ``--test-repeats`` each), the candidates of
+  ``gaafdex objects``, the right one holding most of the GT heat.
+
+Rules: ``task score`` (before: the heads' task score), ``P(tool)`` (the classifier alone),
+``P(tool) × task score`` (the default), ``class means × task score`` (nearest class means
+instead of the classifier). With ``--write`` the classifier fitted on all the exemplars
+(synthetic and every real source) is written where the Predictor finds it
+(``<stem>.tools.json``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+from crops import scenes  # benchmarks/crops.py: synthetic scenes with their tool
+
+from gaafdex_core.data.real import load_real_annotations
+from gaafdex_core.data.synth.negatives import negative_crops
+from gaafdex_core.evaluate_real import image_capture
+from gaafdex_core.model.tool_id import NONE, fit_classifier
+from gaafdex_core.objects import Target
+from gaafdex_core.predict import Predictor
+
+SCAN = str(Path(__file__).with_name("scans") / "ycb_035_power_drill.yaml")
+ANNOTATIONS = Path(__file__).parents[1] / "data" / "real" / "annotations.json"
+
+
+def synthetic_scenes(pred: Predictor, repeats: int, seed: int) -> list[dict]:
+    """Each scene: its task, tool, candidates' embeddings and task scores, the right index."""
+    out = []
+    for sc in scenes(repeats, seed, clutter=(2, 6), look="real", scans=(SCAN,)):
+        if sc.best is None:
+            continue
+        images = pred.target_images(sc.capture, sc.targets)
+        maps = pred.target_maps(sc.capture, sc.task, sc.targets)
+        out.append({"task": sc.task, "tool": sc.tool, "emb": pred.embeddings(images),
+                    "task_score": np.array([float(m["task_score"]) for m in maps]),
+                    "right": sc.best})
+    return out
+
+
+def real_cases(pred: Predictor, shared: Path) -> tuple[list[dict], list[tuple]]:
+    """The real cases (as :func:`synthetic_scenes`' rows, with the source) and the real
+    exemplars (embedding, label, source)."""
+    cases, exemplars = [], []
+    for im in load_real_annotations(ANNOTATIONS, shared):
+        cap = image_capture(im, shared)
+        boxes = [o.box for o in im.objects] + [b for _, b in im.others]
+        targets = [Target.from_box(list(b), cap) for b in boxes]
+        emb = pred.embeddings(pred.target_images(cap, targets))
+        labels = [o.tool for o in im.objects] + [NONE] * len(im.others)
+        exemplars += [(e, lab, im.source) for e, lab in zip(emb, labels, strict=True)]
+        for k, obj in enumerate(im.objects):
+            for task in obj.regions:
+                maps = pred.target_maps(cap, task, targets)
+                cases.append({"task": task, "tool": obj.tool, "emb": emb, "right": k,
+                              "task_score": np.array([float(m["task_score"]) for m in maps]),
+                              "source": im.source, "image": im.id})
+    return cases, exemplars
+
+
+def class_means(embeddings: np.ndarray, labels: list[str]) -> tuple[list[str], np.ndarray]:
+    """The classes and their normalised mean embeddings (the simpler classifier)."""
+    classes = sorted(set(labels))
+    lab = np.array(labels)
+    means = np.stack([embeddings[lab == c].mean(axis=0) for c in classes])
+    return classes, means / np.linalg.norm(means, axis=1, keepdims=True)
+
+
+def choices(rows: list[dict], model) -> dict[str, list[bool]]:
+    """Per rule, whether each row's right candidate is chosen."""
+    classifier, (classes, means) = model
+    out: dict[str, list[bool]] = {"task score (before)": [], "P(tool)": [],
+                                  "P(tool) × task score": [], "class means × task score": []}
+    for r in rows:
+        ts, right = r["task_score"], r["right"]
+        p = classifier.tool_scores(r["emb"], r["tool"])
+        z = 20.0 * r["emb"] @ means.T
+        q = np.exp(z - z.max(axis=1, keepdims=True))
+        q = (q / q.sum(axis=1, keepdims=True))[:, classes.index(r["tool"])] \
+            if r["tool"] in classes else np.zeros(len(ts))
+        out["task score (before)"].append(int(np.argmax(ts)) == right)
+        out["P(tool)"].append(int(np.argmax(p)) == right)
+        out["P(tool) × task score"].append(int(np.argmax(p * ts)) == right)
+        out["class means × task score"].append(int(np.argmax(q * ts)) == right)
+    return out
+
+
+def table(title: str, groups: dict[str, list[dict]], protos_of) -> None:
+    print(f"\n{title}\n")
+    print("| held out | cases (multi-object) | task score (before) | P(tool) | "
+          "P(tool) × task score | class means × task score |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    total: dict[str, list[bool]] = {}
+    for name, rows in groups.items():
+        multi = [r for r in rows if len(r["emb"]) > 1]
+        if not multi:
+            continue
+        got = choices(multi, protos_of(name))
+        for k, v in got.items():
+            total.setdefault(k, []).extend(v)
+        print(f"| {name} | {len(rows)} ({len(multi)}) | "
+              + " | ".join(f"{np.mean(v):.0%}" for v in got.values()) + " |")
+    n = len(next(iter(total.values()))) if total else 0
+    print(f"| all | ({n}) | " + " | ".join(f"{np.mean(v):.0%}" for v in total.values()) + " |")
+
+
+def exemplar_sets(pred: Predictor, shared: Path, fit_repeats: int, test_repeats: int,
+                  negatives: int) -> dict:
+    """The synthetic exemplars (embedding, label), the synthetic test scenes, the real cases
+    and the real exemplars."""
+    fit_scenes = synthetic_scenes(pred, fit_repeats, 6161)
+    syn = [(r["emb"][r["right"]], r["tool"]) for r in fit_scenes]
+    negs = []
+    for crop, _ in negative_crops(6262):
+        negs.append(crop)
+        if len(negs) == negatives:
+            break
+    syn += [(e, NONE) for e in pred.embeddings(negs)]
+    real, exemplars = real_cases(pred, shared)
+    return {"syn": syn, "test": synthetic_scenes(pred, test_repeats, 6363), "real": real,
+            "exemplars": exemplars, "negatives": len(negs)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--shared", default=os.environ.get("GAAFDEX_SHARED", "../shared"))
+    ap.add_argument("--checkpoint", default=None)
+    ap.add_argument("--fit-repeats", type=int, default=6)
+    ap.add_argument("--test-repeats", type=int, default=2)
+    ap.add_argument("--negatives", type=int, default=300)
+    ap.add_argument("--write", metavar="FILE.tools.json")
+    args = ap.parse_args()
+    shared = Path(args.shared)
+    pred = Predictor(args.checkpoint)
+    t0 = time.perf_counter()
+    data = exemplar_sets(pred, shared, args.fit_repeats, args.test_repeats, args.negatives)
+    syn, real, exemplars = data["syn"], data["real"], data["exemplars"]
+    print(f"exemplars: {len(syn)} synthetic ({data['negatives']} none), {len(exemplars)} "
+          f"real; {time.perf_counter() - t0:.0f} s")
+
+    def fit(held_out: str | None, real_too: bool = True):
+        rows = syn + [(e, lab) for e, lab, s in exemplars if real_too and s != held_out]
+        emb, labels = np.stack([e for e, _ in rows]), [lab for _, lab in rows]
+        used = ["synthetic", *sorted({s for _, _, s in exemplars if real_too and s != held_out})]
+        return (fit_classifier(emb, labels, backbone=pred.backbone_id, sources=used),
+                class_means(emb, labels))
+
+    by_source: dict[str, list[dict]] = {}
+    for r in real:
+        by_source.setdefault(r["source"], []).append(r)
+    table("real, leave one source out (fitted on synthetic + the other sources)",
+          by_source, fit)
+    synthetic_only = fit(None, real_too=False)
+    table("real, fitted on synthetic crops alone", by_source, lambda _: synthetic_only)
+    everything = fit(None)
+    table("synthetic scenes (seed 6363), fitted on synthetic + every real source",
+          {"synthetic": data["test"]}, lambda _: everything)
+    if args.write:
+        everything[0].save(args.write)
+        print(f"wrote {args.write}: {len(everything[0].classes)} classes, "
+              f"{sum(everything[0].counts)} crops")
+
+
+if __name__ == "__main__":
+    main()

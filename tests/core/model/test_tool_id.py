@@ -1,0 +1,102 @@
+"""The tool classifier (issue 33): it learns labelled crop features, reads back what it wrote,
+refuses a malformed file naming the field, and the demo's picks the named tool's candidate."""
+
+import json
+
+import numpy as np
+import pytest
+
+from gaafdex_core.errors import InputError
+from gaafdex_core.model.tool_id import (
+    NONE,
+    classifier_path,
+    fit_classifier,
+    load_classifier,
+)
+
+
+def clusters(seed: int = 0, per: int = 20, dim: int = 32):
+    """Unit vectors around three directions, labelled drill, cup and none."""
+    rng = np.random.default_rng(seed)
+    centres = rng.normal(size=(3, dim))
+    x = np.concatenate([c + 0.3 * rng.normal(size=(per, dim)) for c in centres])
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    return x, ["drill"] * per + ["cup"] * per + [NONE] * per, centres
+
+
+def test_the_classifier_learns_and_reads_back(tmp_path):
+    x, labels, _centres = clusters()
+    clf = fit_classifier(x, labels, backbone="test")
+    assert clf.classes == ("cup", "drill", "none")  # in CLASSES order
+    test, _, _ = clusters(seed=0, per=5)
+    pred = np.array(clf.classes)[np.argmax(clf.probabilities(test), axis=1)]
+    assert list(pred) == ["drill"] * 5 + ["cup"] * 5 + [NONE] * 5
+    assert clf.tool_scores(test[:1], "drill")[0] > 0.8
+    assert clf.tool_scores(test[:1], "kettle")[0] == 0.0  # never seen: no score
+    back = load_classifier(clf.save(tmp_path / "x.tools.json"))
+    np.testing.assert_allclose(back.probabilities(test), clf.probabilities(test), atol=1e-4)
+    assert next(iter(back.top(test[0]))) == "drill" and next(iter(back.top(test[5]))) == "cup"
+
+
+def test_a_class_weighs_the_same_whatever_its_count():
+    x, labels, _ = clusters(per=20)
+    keep = [i for i, lab in enumerate(labels) if lab != "cup" or i % 10 == 0]  # 2 cups
+    clf = fit_classifier(x[keep], [labels[i] for i in keep], backbone="test")
+    test, _, _ = clusters(seed=0, per=20)
+    cups = test[20:40]
+    assert (np.array(clf.classes)[np.argmax(clf.probabilities(cups), axis=1)] == "cup"
+            ).mean() > 0.7
+
+
+@pytest.mark.parametrize("change, field", [
+    (lambda d: d.update(schema=7), "field 'schema'"),
+    (lambda d: d.update(classes=["drill", "wrench", "none"]), "field 'classes'"),
+    (lambda d: d["weights"][0].__setitem__(0, "0.1"), "field 'weights'"),
+    (lambda d: d["weights"].pop(), "field 'weights'"),
+    (lambda d: d.update(bias=[float("nan")] * 3), "field 'bias'"),
+    (lambda d: d.update(counts=[1, 0, 2]), "field 'counts'"),
+    (lambda d: d.update(image_size=True), "field 'image_size'"),
+])
+def test_a_malformed_classifier_is_refused_by_field(change, field, tmp_path):
+    x, labels, _ = clusters()
+    path = fit_classifier(x, labels, backbone="test").save(tmp_path / "c.tools.json")
+    doc = json.loads(path.read_text())
+    change(doc)
+    path.write_text(json.dumps(doc))
+    with pytest.raises(InputError, match=field):
+        load_classifier(path)
+
+
+def test_the_classifier_lies_beside_its_checkpoint():
+    assert classifier_path("a/b/ck.json").name == "ck.tools.json"
+    assert classifier_path("a/b/ck.safetensors") == classifier_path("a/b/ck")
+
+
+@pytest.mark.slow
+def test_the_demo_chooses_the_named_tools_candidate(real_predictor):
+    from gaafdex_core.data.synth.render_samples import render_scene_sample
+    from gaafdex_core.objects import find_objects
+
+    assert real_predictor.tool_classifier is not None  # shipped beside the demo
+    right, scored = {"tool": 0, "task": 0}, 0
+    pairs = [("press", "drill"), ("press", "spraybottle"), ("hold", "cup"),
+             ("grip", "scissors"), ("open", "bottle"), ("click", "mouse")]
+    for k, (task, tool) in enumerate(pairs):  # fresh scenes, among 3 other objects
+        rng = np.random.default_rng([4040, k])
+        capture, ego = render_scene_sample(tool, (task,), rng, f"{tool}_{task}",
+                                           clutter=(3, 3), look="real")
+        found = find_objects(capture)
+        held = found.holding_most(ego.heatmaps[task])
+        if held is None or len(found.objects) < 2:  # no choice to make (as the benchmark)
+            continue
+        scored += 1
+        for rule in ("tool", "task"):
+            real_predictor.choose_by = rule
+            proposal, _ = real_predictor.predict(capture, task, objects=found, tool=tool)
+            right[rule] += proposal.object["id"] == held.id
+            if rule == "tool":  # every candidate lists its likeliest classes
+                for c in proposal.candidates:
+                    assert set(c) >= {"id", "box", "score", "tool_score", "tools"}
+    real_predictor.choose_by = "tool"
+    assert scored >= 4 and right["tool"] >= right["task"], (scored, right)
+    assert right["tool"] >= scored - 1, (scored, right)
