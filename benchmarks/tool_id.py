@@ -46,7 +46,8 @@ ANNOTATIONS = Path(__file__).parents[1] / "data" / "real" / "annotations.json"
 
 
 def synthetic_scenes(pred: Predictor, repeats: int, seed: int) -> list[dict]:
-    """Each scene: its task, tool, candidates' embeddings and task scores, the right index."""
+    """Each scene: its task, tool, candidates' embeddings and task scores, the right index
+    (as a set: a real image's every instance of the tool is right)."""
     out = []
     for sc in scenes(repeats, seed, clutter=(2, 6), look="real", scans=(SCAN,)):
         if sc.best is None:
@@ -55,7 +56,7 @@ def synthetic_scenes(pred: Predictor, repeats: int, seed: int) -> list[dict]:
         maps = pred.target_maps(sc.capture, sc.task, sc.targets)
         out.append({"task": sc.task, "tool": sc.tool, "emb": pred.embeddings(images),
                     "task_score": np.array([float(m["task_score"]) for m in maps]),
-                    "right": sc.best})
+                    "right": {sc.best}})
     return out
 
 
@@ -70,10 +71,11 @@ def real_cases(pred: Predictor, shared: Path) -> tuple[list[dict], list[tuple]]:
         emb = pred.embeddings(pred.target_images(cap, targets))
         labels = [o.tool for o in im.objects] + [NONE] * len(im.others)
         exemplars += [(e, lab, im.source) for e, lab in zip(emb, labels, strict=True)]
-        for k, obj in enumerate(im.objects):
+        for obj in im.objects:
             for task in obj.regions:
                 maps = pred.target_maps(cap, task, targets)
-                cases.append({"task": task, "tool": obj.tool, "emb": emb, "right": k,
+                same = {j for j, o in enumerate(im.objects) if o.tool == obj.tool}
+                cases.append({"task": task, "tool": obj.tool, "emb": emb, "right": same,
                               "task_score": np.array([float(m["task_score"]) for m in maps]),
                               "source": im.source, "image": im.id})
     return cases, exemplars
@@ -88,7 +90,8 @@ def class_means(embeddings: np.ndarray, labels: list[str]) -> tuple[list[str], n
 
 
 def choices(rows: list[dict], model) -> dict[str, list[bool]]:
-    """Per rule, whether each row's right candidate is chosen."""
+    """Per rule, whether each row's right candidate (any instance of the named tool) is
+    chosen."""
     classifier, (classes, means) = model
     out: dict[str, list[bool]] = {"task score (before)": [], "P(tool)": [],
                                   "P(tool) × task score": [], "class means × task score": []}
@@ -99,10 +102,10 @@ def choices(rows: list[dict], model) -> dict[str, list[bool]]:
         q = np.exp(z - z.max(axis=1, keepdims=True))
         q = (q / q.sum(axis=1, keepdims=True))[:, classes.index(r["tool"])] \
             if r["tool"] in classes else np.zeros(len(ts))
-        out["task score (before)"].append(int(np.argmax(ts)) == right)
-        out["P(tool)"].append(int(np.argmax(p)) == right)
-        out["P(tool) × task score"].append(int(np.argmax(p * ts)) == right)
-        out["class means × task score"].append(int(np.argmax(q * ts)) == right)
+        out["task score (before)"].append(int(np.argmax(ts)) in right)
+        out["P(tool)"].append(int(np.argmax(p)) in right)
+        out["P(tool) × task score"].append(int(np.argmax(p * ts)) in right)
+        out["class means × task score"].append(int(np.argmax(q * ts)) in right)
     return out
 
 
@@ -130,7 +133,7 @@ def exemplar_sets(pred: Predictor, shared: Path, fit_repeats: int, test_repeats:
     """The synthetic exemplars (embedding, label), the synthetic test scenes, the real cases
     and the real exemplars."""
     fit_scenes = synthetic_scenes(pred, fit_repeats, 6161)
-    syn = [(r["emb"][r["right"]], r["tool"]) for r in fit_scenes]
+    syn = [(r["emb"][next(iter(r["right"]))], r["tool"]) for r in fit_scenes]
     negs = []
     for crop, _ in negative_crops(6262):
         negs.append(crop)

@@ -8,14 +8,17 @@ tool.
 - ``auto``: every annotated object of the image a candidate (the tools and the others), the
   best for the task chosen by the heads' task score on each crop ("task only"), and, when
   the predictor has a tool classifier, the one most likely to be the named tool ("tool
-  named", :mod:`gaafdex_core.model.tool_id`): is the tool's the one chosen, is the contact
-  on the region. Single-object images choose trivially: the choice is reported over the
-  multi-object ones.
+  named", :mod:`gaafdex_core.model.tool_id`): is a tool of that kind the one chosen (any
+  instance: several bottles are each "the bottle"), is the contact on that one's region.
+  Single-object images choose trivially: the choice is reported over the multi-object ones.
 
 Most of these images have no depth, so the contact is the fine map's peak (with depth the
 post-processing's contact lies within 6 px of it on every real capture measured,
-docs/objects.md). The images are real_adapt's: they may be trained, tuned and chosen on;
-a source trained on is scored with the others held out (``leave_one_source_out``).
+docs/objects.md). Images with depth are also run as ``gaafdex predict --tool`` runs: the
+candidates of ``gaafdex objects`` (is the tool among them: candidate recall, box IoU ≥
+:data:`RECALL_IOU`), the one chosen, and the post-processing's contact. The images are
+real_adapt's: they may be trained, tuned and chosen on; a source trained on is scored with
+the others held out (``leave_one_source_out``).
 """
 
 from __future__ import annotations
@@ -32,11 +35,14 @@ from gaafdex_core.capture.rgbd import safe_capture_id
 from gaafdex_core.data.real import RealImage, dense_gt, load_real_annotations, region_mask
 from gaafdex_core.io import read_color
 from gaafdex_core.metrics import score_maps
-from gaafdex_core.objects import Target, crop_map
+from gaafdex_core.objects import Target, crop_map, find_objects
 from gaafdex_core.taxonomy import gesture_for
 
 if TYPE_CHECKING:
     from gaafdex_core.predict import Predictor
+
+#: a candidate is the annotated tool when their boxes overlap this much
+RECALL_IOU = 0.5
 
 
 def image_capture(image: RealImage, shared: str | Path) -> RGBDCapture:
@@ -44,9 +50,41 @@ def image_capture(image: RealImage, shared: str | Path) -> RGBDCapture:
     used)."""
     rgb = read_color(image.path(shared), expect_size=image.size)
     w, h = image.size
-    intr = CameraIntrinsics(w, h, float(max(w, h)), float(max(w, h)), w / 2, h / 2)
-    return RGBDCapture(rgb, np.full((h, w), np.nan, np.float32), intr,
-                       capture_id=safe_capture_id(image.id), source=str(image.path(shared)))
+    if image.depth is None:
+        intr = CameraIntrinsics(w, h, float(max(w, h)), float(max(w, h)), w / 2, h / 2)
+        depth = np.full((h, w), np.nan, np.float32)
+    else:
+        intr = CameraIntrinsics(w, h, *image.depth.intrinsics)
+        depth = read_depth_npy(Path(shared) / image.depth.file, (h, w))
+    return RGBDCapture(rgb, depth, intr, capture_id=safe_capture_id(image.id),
+                       source=str(image.path(shared)))
+
+
+def read_depth_npy(path: Path, shape: tuple[int, int]) -> np.ndarray:
+    """An H×W (or H×W×1) ``.npy`` of metres as float32, none where ≤ 0 or not finite (never
+    unpickled: object arrays are refused)."""
+    from gaafdex_core.errors import InputError
+
+    try:
+        raw = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as err:
+        raise InputError(path, "depth", "a .npy of numbers", str(err)) from None
+    if raw.ndim == 3 and raw.shape[2] == 1:
+        raw = raw[:, :, 0]
+    if raw.shape != shape or raw.dtype.kind not in "iuf":
+        raise InputError(path, "depth", f"{shape[1]}×{shape[0]} numbers (metres)",
+                         f"{raw.dtype} of shape {raw.shape}")
+    depth = raw.astype(np.float32)
+    depth[~(np.isfinite(depth) & (depth > 0))] = np.nan
+    return depth
+
+
+def iou(a: Sequence[int], b: Sequence[int]) -> float:
+    """Intersection over union of two boxes (u0, v0, u1, v1)."""
+    iw = max(0, min(a[2], b[2]) - max(a[0], b[0]))
+    ih = max(0, min(a[3], b[3]) - max(a[1], b[1]))
+    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - iw * ih
+    return iw * ih / union if union else 0.0
 
 
 def peak(heat: np.ndarray) -> tuple[int, int]:
@@ -66,9 +104,23 @@ def evaluate_images(predictor: Predictor, images: Sequence[RealImage], shared: s
         classifier = predictor.tool_classifier if predictor.choose_by == "tool" else None
         emb = (predictor.embeddings(predictor.target_images(cap, targets))
                if classifier is not None else None)
+        found = find_objects(cap) if im.depth is not None else None
         for k, obj in enumerate(im.objects):
+            recall = None if found is None else max(
+                (iou(o.box, obj.box) for o in found.objects), default=0.0) >= RECALL_IOU
             for task, region in obj.regions.items():
                 maps = predictor.target_maps(cap, task, targets)
+                cand: dict[str, Any] = {"candidate_recall": recall}
+                if found is not None and found.objects:  # the pipeline itself, as predict
+                    proposal, _ = predictor.predict(cap, task, objects=found, tool=obj.tool)
+                    cu, cv = proposal.grasp.contact_pixel
+                    box = (proposal.object or {}).get("box") or [0, 0, 0, 0]
+                    overlap = [iou(box, o.box) for o in im.objects]
+                    best = int(np.argmax(overlap))
+                    ok, hit = _same_tool(im, obj.tool, task, best, (cu, cv))
+                    ok = ok and overlap[best] >= RECALL_IOU
+                    cand.update(candidates_found=len(found.objects), cand_choice_ok=ok,
+                                cand_contact=[cu, cv], cand_hit=ok and hit)
                 mask = region_mask(region, im.size)
                 mine = maps[k]
                 u, v = peak(mine["fine"])
@@ -78,11 +130,13 @@ def evaluate_images(predictor: Predictor, images: Sequence[RealImage], shared: s
                                    protocol="gt-size")
                 chosen = int(np.argmax([float(m["task_score"]) for m in maps]))
                 au, av = peak(maps[chosen]["fine"])
-                named = chosen  # with the tool named: P(tool) × the task score
+                named = chosen  # with the tool named: P(tool) × task score, as predict
                 if classifier is not None and emb is not None:
                     named = int(np.argmax(classifier.tool_scores(emb, obj.tool) * np.array(
                         [float(m["task_score"]) for m in maps])))
                 nu, nv = peak(maps[named]["fine"])
+                auto_ok, auto_hit = _same_tool(im, obj.tool, task, chosen, (au, av))
+                named_ok, named_hit = _same_tool(im, obj.tool, task, named, (nu, nv))
                 rows.append({
                     "image": im.id, "source": im.source, "tool": obj.tool, "task": task,
                     "instance": obj.instance, "candidates": len(targets),
@@ -91,11 +145,21 @@ def evaluate_images(predictor: Predictor, images: Sequence[RealImage], shared: s
                     "gesture": int(np.argmax(mine["gesture_scores"])),
                     "gesture_ok": int(np.argmax(mine["gesture_scores"]))
                     == gesture_for(task, obj.tool),
-                    "auto_chosen": chosen, "auto_choice_ok": chosen == k,
-                    "auto_contact": [au, av], "auto_hit": bool(mask[av, au]),
-                    "named_chosen": named, "named_choice_ok": named == k,
-                    "named_hit": bool(mask[nv, nu])})
+                    "auto_chosen": chosen, "auto_choice_ok": auto_ok,
+                    "auto_contact": [au, av], "auto_hit": auto_hit,
+                    "named_chosen": named, "named_choice_ok": named_ok,
+                    "named_hit": named_hit, **cand})
     return rows
+
+
+def _same_tool(im: RealImage, tool: str, task: str, j: int, contact: tuple[int, int]
+               ) -> tuple[bool, bool]:
+    """Whether annotated object ``j`` is a ``tool`` (any instance: the named tool was found),
+    and whether the contact lies on that instance's region for ``task``."""
+    if j >= len(im.objects) or im.objects[j].tool != tool:
+        return False, False
+    u, v = contact
+    return True, bool(region_mask(im.objects[j].regions[task], im.size)[v, u])
 
 
 def summarise(rows: Sequence[dict[str, Any]], by: str | None = None) -> dict[str, dict[str, Any]]:
@@ -110,6 +174,8 @@ def summarise(rows: Sequence[dict[str, Any]], by: str | None = None) -> dict[str
         def rate(name: str, of: Sequence[dict[str, Any]]) -> float | None:
             return float(np.mean([r[name] for r in of])) if of else None
         finite = [r for r in rs if np.isfinite(r["KLD"])]
+        with_depth = [r for r in rs if r.get("candidate_recall") is not None]
+        found = [r for r in with_depth if r.get("cand_choice_ok") is not None]
         out[key] = {"cases": len(rs), "box_hit": rate("box_hit", rs),
                     "gesture_ok": rate("gesture_ok", rs),
                     "auto_hit": rate("auto_hit", rs),
@@ -118,6 +184,10 @@ def summarise(rows: Sequence[dict[str, Any]], by: str | None = None) -> dict[str
                     "auto_choice_ok_multi": rate("auto_choice_ok", multi),
                     "named_hit": rate("named_hit", rs),
                     "named_choice_ok_multi": rate("named_choice_ok", multi),
+                    "depth_cases": len(with_depth),
+                    "candidate_recall": rate("candidate_recall", with_depth),
+                    "cand_choice_ok": rate("cand_choice_ok", found),
+                    "cand_hit": rate("cand_hit", found),
                     "KLD": float(np.mean([r["KLD"] for r in finite])) if finite else None,
                     "SIM": float(np.mean([r["SIM"] for r in finite])) if finite else None,
                     "NSS": float(np.mean([r["NSS"] for r in finite])) if finite else None}
@@ -179,4 +249,10 @@ def format_real(result: dict[str, Any]) -> str:
                          f"{pct(s['named_choice_ok_multi'])} | {pct(s['auto_hit'])} | "
                          f"{pct(s['named_hit'])} |")
         lines.append("")
+    s = result["overall"]
+    if s["depth_cases"]:
+        lines += [f"with depth ({s['depth_cases']} cases): the tool among `gaafdex objects`' "
+                  f"candidates (box IoU ≥ {RECALL_IOU}) {pct(s['candidate_recall'])}; "
+                  f"`gaafdex predict --tool` chooses it {pct(s['cand_choice_ok'])}, its "
+                  f"contact on the region {pct(s['cand_hit'])}", ""]
     return "\n".join(lines)

@@ -53,6 +53,15 @@ class RealObject:
 
 
 @dataclass(frozen=True)
+class RealDepth:
+    """An image's depth: a ``.npy`` of metres (H×W or H×W×1, ≤ 0 or non-finite: none) and
+    its camera (fx, fy, cx, cy, pixels)."""
+
+    file: str
+    intrinsics: tuple[float, float, float, float]
+
+
+@dataclass(frozen=True)
 class RealImage:
     """One annotated image: where it is, where it comes from, its tools and other objects."""
 
@@ -63,6 +72,7 @@ class RealImage:
     provenance: str
     objects: list[RealObject]
     others: list[tuple[str, Box]] = field(default_factory=list)
+    depth: RealDepth | None = None
 
     def path(self, shared: str | Path) -> Path:
         """The image file under the shared folder."""
@@ -126,10 +136,10 @@ def _image(obj: Any, source: str, name: str) -> RealImage:
     if not isinstance(obj, dict):
         raise InputError(source, name, "an object {id, file, source, size, objects, …}", obj)
     unknown = sorted(set(obj) - {"id", "file", "source", "size", "provenance", "objects",
-                                 "others"})
+                                 "others", "depth"})
     if unknown:
         raise InputError(source, f"{name}.{unknown[0]}", "only id, file, source, size, "
-                         "provenance, objects, others", unknown[0])
+                         "provenance, objects, others, depth", unknown[0])
     rid = obj.get("id")
     if not isinstance(rid, str) or not _ID.match(rid):
         raise InputError(source, f"{name}.id", "letters, digits, '.', '_', '-' (≤ 128)", rid)
@@ -156,7 +166,26 @@ def _image(obj: Any, source: str, name: str) -> RealImage:
         others.append((_text(o, "name", source, where), _box(o["box"], wh, source,
                                                               f"{where}.box")))
     return RealImage(rid, file, _text(obj, "source", source, name), wh,
-                     _text(obj, "provenance", source, name), tools, others)
+                     _text(obj, "provenance", source, name), tools, others,
+                     _depth(obj.get("depth"), source, f"{name}.depth"))
+
+
+def _depth(value: Any, source: str, name: str) -> RealDepth | None:
+    if value is None:
+        return None
+    if not isinstance(value, dict) or set(value) != {"file", "intrinsics"}:
+        raise InputError(source, name, "an object {file, intrinsics}", value)
+    file = value["file"]
+    if not (isinstance(file, str) and file.endswith(".npy") and not Path(file).is_absolute()
+            and ".." not in Path(file).parts):
+        raise InputError(source, f"{name}.file", "a .npy of metres inside the shared folder",
+                         file)
+    k = value["intrinsics"]
+    if not (isinstance(k, list) and len(k) == 4 and all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) and 0 < x < 1e6
+            for x in k)):
+        raise InputError(source, f"{name}.intrinsics", "[fx, fy, cx, cy] in pixels", k)
+    return RealDepth(file, (float(k[0]), float(k[1]), float(k[2]), float(k[3])))
 
 
 def load_real_annotations(path: str | Path, shared: str | Path | None = None
@@ -190,6 +219,9 @@ def load_real_annotations(path: str | Path, shared: str | Path | None = None
             if image_size(file) != im.size:
                 raise InputError(path, f"images[{i}].size", f"the image's size "
                                  f"{image_size(file)}", list(im.size))
+            if im.depth is not None and not (Path(shared) / im.depth.file).is_file():
+                raise InputError(path, f"images[{i}].depth.file", f"a file under {shared}",
+                                 im.depth.file)
     return out
 
 

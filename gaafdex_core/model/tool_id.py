@@ -5,7 +5,7 @@ concatenated — fitted on labelled crops: synthetic tools, the real annotated t
 ``data/real/``, and crops of objects that are no tool (class ``none``).
 
 ``gaafdex predict --tool T`` with no object named chooses the candidate with the highest
-P(T) × the heads' task score (measured against class means, P(T) alone and the task score
+P(T) × the heads' task score (measured against P(T) alone, class means and the task score
 alone: ``benchmarks/tool_id.py``, docs/real.md); with no tool named the task score chooses,
 as before (the classifier's P(any tool of the task) measured no better). The classifier
 ships beside the checkpoint as ``<stem>.tools.json`` (plain numbers, checked when read;
@@ -14,6 +14,7 @@ never unpickled).
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,15 +24,16 @@ import numpy as np
 import torch
 
 from gaafdex_core.errors import InputError
-from gaafdex_core.io import read_json, write_json
+from gaafdex_core.io import atomic_write_bytes, read_json
 from gaafdex_core.model.backbone import ViT, normalise
 from gaafdex_core.model.features import view_image
 from gaafdex_core.taxonomy import TOOLS, check_tool
 
 NONE = "none"
 CLASSES: tuple[str, ...] = (*TOOLS, NONE)
-#: the L2 penalty on the classifier's weights (one setting, not tuned)
-WEIGHT_DECAY = 1e-3
+#: the L2 penalty on the classifier's weights: chosen among 1e-1 … 1e-6 by the held-out
+#: real and the synthetic choice rates (benchmarks/tool_id.py, docs/real.md)
+WEIGHT_DECAY = 1e-4
 #: the input side the crops are seen at
 IMAGE_SIZE = 224
 SCHEMA = 1
@@ -96,8 +98,12 @@ class ToolClassifier:
                 "weights": np.round(self.weights, 6).tolist()}
 
     def save(self, path: str | Path) -> Path:
-        """Write as JSON (atomically)."""
-        return write_json(Path(path), self.to_json())
+        """Write as JSON (atomically), one class's weights a line."""
+        doc = self.to_json()
+        rows = doc.pop("weights")
+        head = json.dumps(doc, indent=1)[:-2]
+        text = head + ',\n "weights": [\n' + ",\n".join(json.dumps(r) for r in rows) + "\n ]\n}\n"
+        return atomic_write_bytes(Path(path), text.encode())
 
 
 def fit_classifier(embeddings: np.ndarray, labels: Sequence[str], *, backbone: str,

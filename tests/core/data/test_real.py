@@ -28,6 +28,7 @@ def test_the_annotations_read_and_cover_the_tools_of_real_adapt():
     images = load_real_annotations(ANNOTATIONS)
     assert {obj.tool for im in images for obj in im.objects} == COVERED
     assert {im.source for im in images} == {"ycbv", "umd", "umd_ood", "gqcnn", "ego"}
+    assert sum(im.depth is not None for im in images) == 2  # the GQ-CNN clutter scenes
     for im, obj, task in cases(images):
         for u0, v0, u1, v1 in obj.regions[task]:  # each region on (or at) its tool
             a0, b0, a1, b1 = obj.box
@@ -36,7 +37,7 @@ def test_the_annotations_read_and_cover_the_tools_of_real_adapt():
 
 def test_every_annotated_image_is_in_the_shared_folder_at_its_size(shared):
     images = load_real_annotations(ANNOTATIONS, shared)
-    assert len(images) >= 30
+    assert len(images) >= 32
 
 
 def good_doc() -> dict:
@@ -70,6 +71,12 @@ BAD = {
     "duplicate id": (lambda d: d["images"].append(json.loads(json.dumps(d["images"][0]))),
                      "field 'images[1].id'"),
     "an unknown key": (lambda d: d["images"][0].update(colour="red"), "images[0].colour"),
+    "depth not a .npy": (lambda d: d["images"][0].update(
+        depth={"file": "real_adapt/d.pkl", "intrinsics": [500, 500, 32, 24]}),
+        "field 'images[0].depth.file'"),
+    "intrinsics as text": (lambda d: d["images"][0].update(
+        depth={"file": "real_adapt/d.npy", "intrinsics": ["500", 500, 32, 24]}),
+        "field 'images[0].depth.intrinsics'"),
 }
 
 
@@ -83,6 +90,22 @@ def test_a_malformed_file_is_one_line(case, tmp_path, capfd):
     assert main(["real", "check", str(path)]) == 2
     err = capfd.readouterr().err
     assert err.count("\n") == 1 and said in err, err
+
+
+def test_an_image_with_depth_is_a_capture_with_its_depth(shared, tmp_path):
+    from gaafdex_core.evaluate_real import image_capture, read_depth_npy
+
+    images = {im.id: im for im in load_real_annotations(ANNOTATIONS, shared)}
+    cap = image_capture(images["gqcnn_clutter_0"], shared)
+    assert cap.intrinsics.fx == 525.0 and 0.5 < np.nanmedian(cap.depth_m) < 0.9
+    assert np.isnan(image_capture(images["ycbv_000002"], shared).depth_m).all()
+    bad = tmp_path / "d.npy"
+    np.save(bad, np.array([{"a": 1}], dtype=object), allow_pickle=True)
+    with pytest.raises(InputError, match=r"d\.npy: field 'depth'"):  # never unpickled
+        read_depth_npy(bad, (480, 640))
+    np.save(bad, np.zeros((10, 10), np.float32))
+    with pytest.raises(InputError, match="640×480"):
+        read_depth_npy(bad, (480, 640))
 
 
 def test_dense_gt_is_a_blob_over_the_region():
@@ -123,6 +146,7 @@ def test_the_real_validation_scores_the_model(real_predictor, shared):
         assert r["box_hit"] == bool(region_mask(obj.regions[r["task"]], images[r["image"]].size)
                                     [v, u])
     assert result["per_source"]["ycbv"]["multi_object_cases"] == 13
+    assert all(r["candidate_recall"] is None for r in rows)  # no depth in these sources
     hits = np.mean([r["box_hit"] for r in rows])
     assert result["overall"]["box_hit"] == pytest.approx(hits)
     assert "| ycbv |" in format_real(result)

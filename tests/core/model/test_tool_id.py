@@ -73,30 +73,28 @@ def test_the_classifier_lies_beside_its_checkpoint():
 
 
 @pytest.mark.slow
-def test_the_demo_chooses_the_named_tools_candidate(real_predictor):
+def test_the_demo_chooses_by_its_tool_classifier(real_predictor):
+    """With a tool named, the candidate of the highest P(tool) is the one worked on, and
+    every candidate lists its classes; --choose-by task keeps the task score's choice (how
+    often each is right: benchmarks/tool_id.py)."""
     from gaafdex_core.data.synth.render_samples import render_scene_sample
     from gaafdex_core.objects import find_objects
 
     assert real_predictor.tool_classifier is not None  # shipped beside the demo
-    right, scored = {"tool": 0, "task": 0}, 0
-    pairs = [("press", "drill"), ("press", "spraybottle"), ("hold", "cup"),
-             ("grip", "scissors"), ("open", "bottle"), ("click", "mouse")]
-    for k, (task, tool) in enumerate(pairs):  # fresh scenes, among 3 other objects
-        rng = np.random.default_rng([4040, k])
-        capture, ego = render_scene_sample(tool, (task,), rng, f"{tool}_{task}",
-                                           clutter=(3, 3), look="real")
-        found = find_objects(capture)
-        held = found.holding_most(ego.heatmaps[task])
-        if held is None or len(found.objects) < 2:  # no choice to make (as the benchmark)
-            continue
-        scored += 1
-        for rule in ("tool", "task"):
-            real_predictor.choose_by = rule
-            proposal, _ = real_predictor.predict(capture, task, objects=found, tool=tool)
-            right[rule] += proposal.object["id"] == held.id
-            if rule == "tool":  # every candidate lists its likeliest classes
-                for c in proposal.candidates:
-                    assert set(c) >= {"id", "box", "score", "tool_score", "tools"}
-    real_predictor.choose_by = "tool"
-    assert scored >= 4 and right["tool"] >= right["task"], (scored, right)
-    assert right["tool"] >= scored - 1, (scored, right)
+    rng = np.random.default_rng([4040, 0])
+    capture, _ = render_scene_sample("drill", ("press",), rng, "drill_press", clutter=(3, 3),
+                                     look="real")
+    found = find_objects(capture)
+    assert len(found.objects) > 1
+    proposal, _ = real_predictor.predict(capture, "press", objects=found, tool="drill")
+    cands = proposal.candidates
+    assert all(set(c) >= {"id", "box", "score", "tool_score", "tools"} for c in cands)
+    assert proposal.object["id"] == max(cands, key=lambda c: c["tool_score"])["id"]
+    assert all(0 <= c["tool_score"] <= 1 and len(c["tools"]) == 3 for c in cands)
+    try:
+        real_predictor.choose_by = "task"
+        by_task, _ = real_predictor.predict(capture, "press", objects=found, tool="drill")
+    finally:
+        real_predictor.choose_by = "tool"
+    assert by_task.object["id"] == max(by_task.candidates, key=lambda c: c["score"])["id"]
+    assert "tool_score" not in by_task.candidates[0]
