@@ -33,6 +33,7 @@ import cv2
 import numpy as np
 
 from gaafdex_core.capture import import_capture
+from gaafdex_core.evaluate_real import iou
 from gaafdex_core.io import write_image
 from gaafdex_core.objects import METHODS, ObjectParams, Target, find_objects
 from gaafdex_core.predict import Predictor
@@ -43,15 +44,6 @@ MODES = ("whole image", "auto object", "chosen object")
 #: the annotated objects whose instance the demo checkpoint was trained on (``--seen``: those
 #: of another checkpoint)
 DEMO_SEEN: tuple[str, ...] = ("drill",)  # the YCB drill scan, in its fine-tuning set
-
-
-def iou(a: list[int] | tuple[int, ...], b: list[int] | tuple[int, ...]) -> float:
-    """Intersection over union of two boxes (u0, v0, u1, v1)."""
-    iw = max(0, min(a[2], b[2]) - max(a[0], b[0]))
-    ih = max(0, min(a[3], b[3]) - max(a[1], b[1]))
-    inter = iw * ih
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
-    return inter / union if union else 0.0
 
 
 def inside(pixel: tuple[int, int], boxes: list[list[int]]) -> bool:

@@ -87,6 +87,7 @@ class Predictor:
         self.crop_aspect = crop_aspect
         self._features: OrderedDict[bytes, dict[str, torch.Tensor]] = OrderedDict()
         self._features_capacity = feature_cache
+        self._embeddings: OrderedDict[bytes, np.ndarray] = OrderedDict()  # tool classifier's
         self._features_lock = threading.Lock()
         self.backbone_images = 0  # images the backbone has run on (the LRU's misses)
         if choose_by not in CHOOSE_BY:
@@ -118,13 +119,17 @@ class Predictor:
         return image_maps(self.backbone, self.heads, rgb, task, image_size=self.image_size,
                           device=self.device, autocast=self.autocast)
 
+    @staticmethod
+    def _digests(images: list[np.ndarray]) -> list[bytes]:
+        """Each image's key in the LRUs (its pixels and shape)."""
+        return [hashlib.blake2b(np.ascontiguousarray(im).tobytes(), digest_size=16,
+                                person=str(im.shape).encode()[:16]).digest() for im in images]
+
     def features(self, images: list[np.ndarray]) -> dict[str, torch.Tensor]:
         """What every task's heads read of RGB images (the heads' task-free outputs over the
         backbone's keys, stacked): from the LRU where it has them, the others through the
         backbone in batches of ``batch_size``."""
-        digests = [hashlib.blake2b(np.ascontiguousarray(im).tobytes(), digest_size=16,
-                                   person=str(im.shape).encode()[:16]).digest()
-                   for im in images]
+        digests = self._digests(images)
         with self._features_lock:
             missing = list(dict.fromkeys(d for d in digests if d not in self._features))
             first = {d: images[digests.index(d)] for d in missing}
@@ -146,15 +151,31 @@ class Predictor:
         return {k: torch.stack([f[k] for f in found]) for k in found[0]} if found else {}
 
     def embeddings(self, images: list[np.ndarray]) -> np.ndarray:
-        """The tool classifier's features of images (:func:`crop_embeddings`)."""
+        """The tool classifier's features of images (:func:`crop_embeddings`), kept in an LRU
+        like :meth:`features` (a scene's candidates are embedded once, whatever the task or
+        tool asked next)."""
         size = self.tool_classifier.image_size if self.tool_classifier else IMAGE_SIZE
-        return crop_embeddings(self.backbone, images, image_size=size, device=self.device,
-                               batch=self.batch_size)
+        digests = self._digests(images)
+        with self._features_lock:
+            missing = list(dict.fromkeys(d for d in digests if d not in self._embeddings))
+            if missing:
+                first = [images[digests.index(d)] for d in missing]
+                for d, e in zip(missing, crop_embeddings(
+                        self.backbone, first, image_size=size, device=self.device,
+                        batch=self.batch_size), strict=True):
+                    self._embeddings[d] = e
+            out = [self._embeddings[d] for d in digests]
+            for d in digests:
+                self._embeddings.move_to_end(d)
+            while len(self._embeddings) > max(self._features_capacity, len(set(digests))):
+                self._embeddings.popitem(last=False)
+        return np.stack(out) if out else np.zeros((0, 2 * self.backbone.dim), np.float32)
 
     def clear_features(self) -> None:
         """Forget every image's features (the next call runs the backbone again)."""
         with self._features_lock:
             self._features.clear()
+            self._embeddings.clear()
 
     def target_images(self, capture: RGBDCapture, targets: list[Target]) -> list[np.ndarray]:
         """What the model sees of each target: the whole image, or the object's crop."""

@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 from fakes import tabletop
 from real import ANNOTATIONS as ANNOTATIONS_FILE  # benchmarks/real.py (pytest: pythonpath)
-from real import iou
 
 from gaafdex_core.capture import RGBDCapture, import_capture
 from gaafdex_core.cli import main
 from gaafdex_core.errors import InputError
+from gaafdex_core.evaluate_real import iou
 from gaafdex_core.objects import ObjectParams, find_objects, render_objects
 from gaafdex_core.objects.candidates import _rejoin
 

@@ -78,7 +78,7 @@ def test_the_demo_chooses_by_its_tool_classifier(real_predictor):
     every candidate lists its classes; --choose-by task keeps the task score's choice (how
     often each is right: benchmarks/tool_id.py)."""
     from gaafdex_core.data.synth.render_samples import render_scene_sample
-    from gaafdex_core.objects import find_objects
+    from gaafdex_core.objects import Target, find_objects
 
     assert real_predictor.tool_classifier is not None  # shipped beside the demo
     rng = np.random.default_rng([4040, 0])
@@ -98,3 +98,8 @@ def test_the_demo_chooses_by_its_tool_classifier(real_predictor):
         real_predictor.choose_by = "tool"
     assert by_task.object["id"] == max(by_task.candidates, key=lambda c: c["score"])["id"]
     assert "tool_score" not in by_task.candidates[0]
+    crops = real_predictor.target_images(capture, [Target.of(o) for o in found.objects])
+    held = len(real_predictor._embeddings)
+    again = real_predictor.embeddings(crops)  # the candidates were embedded once: kept
+    assert len(real_predictor._embeddings) == held and again.shape[0] == len(crops)
+    np.testing.assert_allclose(np.linalg.norm(again, axis=1), 1.0, atol=1e-5)
