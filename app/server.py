@@ -82,7 +82,7 @@ class ReviewApp:
         self.server.gui.main_panel.dock_right()  # the canvas beside the panel, not under it
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
-        self.handshake_guarded = self._guard_handshake()
+        self._guard_handshake()
         # the page is served at once; the records are checked and the model loads meanwhile
         # (tabs wait for both)
         threading.Thread(target=self._prepare, args=(predictor, checkpoint, prefetch),

@@ -71,9 +71,12 @@ def real_cases(pred: Predictor, shared: Path) -> tuple[list[dict], list[tuple]]:
         emb = pred.embeddings(pred.target_images(cap, targets))
         labels = [o.tool for o in im.objects] + [NONE] * len(im.others)
         exemplars += [(e, lab, im.source) for e, lab in zip(emb, labels, strict=True)]
+        task_maps: dict[str, list] = {}  # every candidate's, once per task
         for obj in im.objects:
             for task in obj.regions:
-                maps = pred.target_maps(cap, task, targets)
+                if task not in task_maps:
+                    task_maps[task] = pred.target_maps(cap, task, targets)
+                maps = task_maps[task]
                 same = {j for j, o in enumerate(im.objects) if o.tool == obj.tool}
                 cases.append({"task": task, "tool": obj.tool, "emb": emb, "right": same,
                               "task_score": np.array([float(m["task_score"]) for m in maps]),

@@ -105,14 +105,21 @@ def evaluate_images(predictor: Predictor, images: Sequence[RealImage], shared: s
         emb = (predictor.embeddings(predictor.target_images(cap, targets))
                if classifier is not None else None)
         found = find_objects(cap) if im.depth is not None else None
+        task_maps: dict[str, list[dict[str, Any]]] = {}  # every candidate's, per task
+        proposals: dict[tuple[str, str], Any] = {}  # the pipeline's, per task and tool
         for k, obj in enumerate(im.objects):
             recall = None if found is None else max(
                 (iou(o.box, obj.box) for o in found.objects), default=0.0) >= RECALL_IOU
             for task, region in obj.regions.items():
-                maps = predictor.target_maps(cap, task, targets)
+                if task not in task_maps:
+                    task_maps[task] = predictor.target_maps(cap, task, targets)
+                maps = task_maps[task]
                 cand: dict[str, Any] = {"candidate_recall": recall}
                 if found is not None and found.objects:  # the pipeline itself, as predict
-                    proposal, _ = predictor.predict(cap, task, objects=found, tool=obj.tool)
+                    if (task, obj.tool) not in proposals:
+                        proposals[task, obj.tool] = predictor.predict(
+                            cap, task, objects=found, tool=obj.tool)[0]
+                    proposal = proposals[task, obj.tool]
                     cu, cv = proposal.grasp.contact_pixel
                     box = (proposal.object or {}).get("box") or [0, 0, 0, 0]
                     overlap = [iou(box, o.box) for o in im.objects]

@@ -20,6 +20,7 @@ from __future__ import annotations
 import hashlib
 import threading
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -125,29 +126,40 @@ class Predictor:
         return [hashlib.blake2b(np.ascontiguousarray(im).tobytes(), digest_size=16,
                                 person=str(im.shape).encode()[:16]).digest() for im in images]
 
+    def _cached(self, lru: OrderedDict[bytes, Any], images: list[np.ndarray],
+                compute: Callable[[list[np.ndarray]], list[Any]]) -> list[Any]:
+        """Each image's value from ``lru`` (keyed by its pixels), the missing ones computed
+        at once by ``compute``; the least recently used beyond the capacity dropped."""
+        digests = self._digests(images)
+        with self._features_lock:
+            missing = list(dict.fromkeys(d for d in digests if d not in lru))
+            if missing:
+                computed = compute([images[digests.index(d)] for d in missing])
+                lru.update(zip(missing, computed, strict=True))
+            found = [lru[d] for d in digests]
+            for d in digests:
+                lru.move_to_end(d)
+            while len(lru) > max(self._features_capacity, len(set(digests))):
+                lru.popitem(last=False)
+        return found
+
     def features(self, images: list[np.ndarray]) -> dict[str, torch.Tensor]:
         """What every task's heads read of RGB images (the heads' task-free outputs over the
         backbone's keys, stacked): from the LRU where it has them, the others through the
         backbone in batches of ``batch_size``."""
-        digests = self._digests(images)
-        with self._features_lock:
-            missing = list(dict.fromkeys(d for d in digests if d not in self._features))
-            first = {d: images[digests.index(d)] for d in missing}
-            for s in range(0, len(missing), self.batch_size):
-                chunk = missing[s:s + self.batch_size]
-                keys = images_keys(self.backbone, [first[d] for d in chunk],
-                                   image_size=self.image_size, device=self.device,
-                                   autocast=self.autocast, batch=self.batch_size)
+        def compute(todo: list[np.ndarray]) -> list[dict[str, torch.Tensor]]:
+            out = []
+            for s in range(0, len(todo), self.batch_size):
+                chunk = todo[s:s + self.batch_size]
+                keys = images_keys(self.backbone, chunk, image_size=self.image_size,
+                                   device=self.device, autocast=self.autocast,
+                                   batch=self.batch_size)
                 with torch.no_grad():
                     shared = self.heads.ego_shared(keys.to(self.device))
                 self.backbone_images += len(chunk)
-                for n, d in enumerate(chunk):
-                    self._features[d] = {k: v[n] for k, v in shared.items()}
-            found = [self._features[d] for d in digests]
-            for d in digests:
-                self._features.move_to_end(d)
-            while len(self._features) > max(self._features_capacity, len(set(digests))):
-                self._features.popitem(last=False)
+                out += [{k: v[n] for k, v in shared.items()} for n in range(len(chunk))]
+            return out
+        found = self._cached(self._features, images, compute)
         return {k: torch.stack([f[k] for f in found]) for k in found[0]} if found else {}
 
     def embeddings(self, images: list[np.ndarray]) -> np.ndarray:
@@ -155,21 +167,9 @@ class Predictor:
         like :meth:`features` (a scene's candidates are embedded once, whatever the task or
         tool asked next)."""
         size = self.tool_classifier.image_size if self.tool_classifier else IMAGE_SIZE
-        digests = self._digests(images)
-        with self._features_lock:
-            missing = list(dict.fromkeys(d for d in digests if d not in self._embeddings))
-            if missing:
-                first = [images[digests.index(d)] for d in missing]
-                for d, e in zip(missing, crop_embeddings(
-                        self.backbone, first, image_size=size, device=self.device,
-                        batch=self.batch_size), strict=True):
-                    self._embeddings[d] = e
-            out = [self._embeddings[d] for d in digests]
-            for d in digests:
-                self._embeddings.move_to_end(d)
-            while len(self._embeddings) > max(self._features_capacity, len(set(digests))):
-                self._embeddings.popitem(last=False)
-        return np.stack(out) if out else np.zeros((0, 2 * self.backbone.dim), np.float32)
+        found = self._cached(self._embeddings, images, lambda todo: list(crop_embeddings(
+            self.backbone, todo, image_size=size, device=self.device, batch=self.batch_size)))
+        return np.stack(found) if found else np.zeros((0, 2 * self.backbone.dim), np.float32)
 
     def clear_features(self) -> None:
         """Forget every image's features (the next call runs the backbone again)."""

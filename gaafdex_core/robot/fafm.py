@@ -213,6 +213,7 @@ def fafm_grasp(client: InspireClient, gesture: Mapping[str, int], functional_fin
                             opened=was_opened)
 
     t1: float | None = None  # when the close began
+    deadline = t_start + cfg.timeout_s  # the whole grasp's, pre-shape included
 
     def opened(result: str, why: str) -> GraspOutcome:
         """Open the hand, then the outcome: why it ended, and whether the open arrived."""
@@ -225,14 +226,13 @@ def fafm_grasp(client: InspireClient, gesture: Mapping[str, int], functional_fin
         return outcome(result, f"{why}; {said}", ok)
 
     try:
-        s, contact = _preshape(client, plan, cfg, sample, t_start + cfg.timeout_s)
+        s, contact = _preshape(client, plan, cfg, sample, deadline)
         preshape_s = time.monotonic() - t_start
         target = plan[3][1]
         cmd = {ch: float(s.angle[ch]) for ch in BENDING}
         phase = dict.fromkeys(BENDING, "closing")
         hist = {ch: deque[tuple[float, float]]() for ch in BENDING}
         t1 = next_t = time.monotonic()
-        deadline = t_start + cfg.timeout_s
         while len(fingers) < len(BENDING):
             now = time.monotonic()
             if now >= deadline:
@@ -278,9 +278,7 @@ def fafm_grasp(client: InspireClient, gesture: Mapping[str, int], functional_fin
         if all(f.reason == "no contact" for f in fingers.values()):
             return opened("no contact", "no finger touched the object: nothing is held")
         return outcome("stable")
-    except HandFaultError as err:
-        return opened("fault", str(err))
-    except HandDataError as err:
+    except (HandFaultError, HandDataError) as err:  # an error bit, or a reading no hand sends
         return opened("fault", str(err))
     except StoppedError as err:
         return opened("stopped", str(err))
