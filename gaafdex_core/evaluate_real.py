@@ -18,7 +18,9 @@ docs/objects.md). Images with depth are also run as ``gaafdex predict --tool`` r
 candidates of ``gaafdex objects`` (is the tool among them: candidate recall, box IoU ≥
 :data:`RECALL_IOU`), the one chosen, and the post-processing's contact. The images are
 real_adapt's: they may be trained, tuned and chosen on; a source trained on is scored with
-the others held out (``leave_one_source_out``).
+the others held out (``leave_one_source_out``). With a part memory
+(:mod:`gaafdex_core.model.part_memory`) the box and tool-named maps are the memory's where it
+holds the tool and task, as prediction's are.
 """
 
 from __future__ import annotations
@@ -130,10 +132,11 @@ def evaluate_images(predictor: Predictor, images: Sequence[RealImage], shared: s
                                 cand_contact=[cu, cv], cand_hit=ok and hit)
                 mask = region_mask(region, im.size)
                 mine = maps[k]
-                u, v = peak(mine["fine"])
+                fine = _fine(predictor, cap, targets[k], obj.tool, task, mine)
+                u, v = peak(fine)
                 crop = predictor.crop(targets[k])
                 gt = dense_gt(region, im.size)
-                score = score_maps([crop_map(mine["fine"], crop)], [crop_map(gt, crop)],
+                score = score_maps([crop_map(fine, crop)], [crop_map(gt, crop)],
                                    protocol="gt-size")
                 chosen = int(np.argmax([float(m["task_score"]) for m in maps]))
                 au, av = peak(maps[chosen]["fine"])
@@ -141,7 +144,8 @@ def evaluate_images(predictor: Predictor, images: Sequence[RealImage], shared: s
                 if classifier is not None and emb is not None:
                     named = int(np.argmax(classifier.tool_scores(emb, obj.tool) * np.array(
                         [float(m["task_score"]) for m in maps])))
-                nu, nv = peak(maps[named]["fine"])
+                nu, nv = peak(_fine(predictor, cap, targets[named], obj.tool, task,
+                                    maps[named]))
                 auto_ok, auto_hit = _same_tool(im, obj.tool, task, chosen, (au, av))
                 named_ok, named_hit = _same_tool(im, obj.tool, task, named, (nu, nv))
                 rows.append({
@@ -157,6 +161,14 @@ def evaluate_images(predictor: Predictor, images: Sequence[RealImage], shared: s
                     "named_chosen": named, "named_choice_ok": named_ok,
                     "named_hit": named_hit, **cand})
     return rows
+
+
+def _fine(predictor: Predictor, cap: RGBDCapture, target: Target, tool: str, task: str,
+          maps: dict[str, Any]) -> np.ndarray:
+    """The fine map prediction would show for a target with the tool named: the part
+    memory's where it holds the tool and task, else the heads'."""
+    remembered = predictor.memory_map(cap, target, tool, task)
+    return maps["fine"] if remembered is None else remembered
 
 
 def _same_tool(im: RealImage, tool: str, task: str, j: int, contact: tuple[int, int]
@@ -204,9 +216,11 @@ def summarise(rows: Sequence[dict[str, Any]], by: str | None = None) -> dict[str
 def evaluate_real(annotations: str | Path, shared: str | Path,
                   checkpoint: str | Path | None = None, *, device: str = "cpu",
                   predictor: Predictor | None = None,
-                  sources: Sequence[str] | None = None) -> dict[str, Any]:
-    """The real validation of a checkpoint (default: the demo one) on the annotations (only
-    ``sources``, when given): the rows, and summaries overall, per source and per tool."""
+                  sources: Sequence[str] | None = None,
+                  part_memory: str | Path | None = None) -> dict[str, Any]:
+    """The real validation of a checkpoint (default: the demo one; with ``part_memory``,
+    that memory's maps where it holds the pair) on the annotations (only ``sources``, when
+    given): the rows, and summaries overall, per source and per tool."""
     from gaafdex_core.errors import InputError
 
     images = load_real_annotations(annotations, shared)
@@ -220,12 +234,15 @@ def evaluate_real(annotations: str | Path, shared: str | Path,
     if predictor is None:
         from gaafdex_core.predict import Predictor
 
-        predictor = Predictor(checkpoint, device=device)
+        predictor = Predictor(checkpoint, device=device, part_memory=part_memory)
     rows = evaluate_images(predictor, images, shared)
     classifier = predictor.tool_classifier if predictor.choose_by == "tool" else None
-    seen = sorted({im.source for im in images} & set(classifier.sources if classifier else ()))
+    here = {im.source for im in images}
+    seen = sorted(here & set(classifier.sources if classifier else ()))
+    memory = predictor.part_memory
     return {"annotations": str(annotations), "checkpoint": predictor.version,
             "tool_classifier_in_sample": seen,
+            "part_memory_in_sample": sorted(here & set(memory.sources if memory else ())),
             "images": len(images), "rows": rows, "overall": summarise(rows)["all"],
             "per_source": summarise(rows, "source"), "per_tool": summarise(rows, "tool")}
 
@@ -243,6 +260,10 @@ def format_real(result: dict[str, Any]) -> str:
         lines += [f"note: the tool classifier was fitted on crops of "
                   f"{', '.join(result['tool_classifier_in_sample'])}: its 'tool named' "
                   "columns are in-sample there (held-out figures: benchmarks/tool_id.py)", ""]
+    if result.get("part_memory_in_sample"):
+        lines += [f"note: the part memory holds exemplars of "
+                  f"{', '.join(result['part_memory_in_sample'])}: its maps are in-sample there "
+                  "(held-out figures: benchmarks/real_loop.py)", ""]
     head = ("| {} | cases | contact on region (box) | KLD | SIM | NSS | gesture | object chosen, "
             "task only (multi-object) | … tool named | contact on region, task only | … tool "
             "named |")

@@ -1,16 +1,22 @@
 """The export of a review folder for retraining: one Parquet row per final record (flat
 columns), the images and heatmaps in the AGD20K layout (an object's crop where the record was
 made on one), COCO keypoints (the functional fingertip), and every record it could not read
-named in ``skipped.json`` (see :mod:`gaafdex_core.records` for the layout)."""
+named in ``skipped.json`` (see :mod:`gaafdex_core.records` for the layout); and crops
+labelled without a review (:func:`export_labelled`) in the same layout, for training."""
 
 from __future__ import annotations
 
 import json
 import shutil
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from gaafdex_core.capture.folder import find_color
+from gaafdex_core.capture.rgbd import check_capture_id
 from gaafdex_core.errors import InputError
 from gaafdex_core.io import (
     atomic_write,
@@ -28,8 +34,10 @@ from gaafdex_core.records import (
     CorrectionRecord,
     ReviewStore,
     arm_of,
+    record_id,
     utc_now,
 )
+from gaafdex_core.taxonomy import check_task, check_tool
 
 COCO_KEYPOINTS = ["functional_fingertip"]
 
@@ -141,3 +149,72 @@ def export(store: ReviewStore, *, out: Path | None = None) -> dict[str, Any]:
                 "in records/ (or records/set_aside/) as they were"})
     return {"parquet": parquet, "coco": coco_path, "root": out, "rows": len(rows),
             "skipped": skipped, "skipped_path": skipped_path}
+
+
+@dataclass(frozen=True)
+class LabelledCrop:
+    """An image labelled without a review (the real annotations, a registered known tool):
+    what the model should say of it for a task, as an exported record says it."""
+
+    capture_id: str
+    task: str
+    tool: str
+    gesture_id: int
+    image: np.ndarray  # H×W×3 uint8 RGB: what the model sees (an object's crop)
+    heatmap: np.ndarray  # H×W in [0, 1]: where the functional finger goes
+    crop: tuple[int, int, int, int] | None = None  # the crop in the source image's pixels
+    object_box: tuple[int, int, int, int] | None = None  # the object's box, crop pixels
+    source: str = ""  # where the image comes from (a file, a provenance line)
+    labelled_by: str = "annotation"
+
+
+def _source_box(it: LabelledCrop) -> list[int] | None:
+    """The object's box in the source image's pixels (the review export's ``object_box``)."""
+    if it.object_box is None:
+        return None
+    du, dv = (it.crop or (0, 0))[:2]
+    u0, v0, u1, v1 = it.object_box
+    return [u0 + du, v0 + dv, u1 + du, v1 + dv]
+
+
+def export_labelled(items: Sequence[LabelledCrop], out: str | Path) -> dict[str, Any]:
+    """Write labelled crops in the export layout that :class:`~gaafdex_core.data.corrections.
+    CorrectionSet` (so ``gaafdex train --corrections`` and ``gaafdex evaluate --corrections``)
+    reads: one Parquet row each (status ``corrected``, the operator ``labelled_by``), the
+    image under ``egocentric/`` and the heatmap under ``GT/``. Returns the paths and rows."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    seen: set[str] = set()
+    for it in items:
+        check_capture_id(it.capture_id)
+        check_task(it.task)
+        check_tool(it.tool, field="tool")
+        rid = record_id(it.capture_id, it.task)
+        if rid in seen:
+            raise InputError(out, rid, "one labelled crop per capture and task", "two")
+        seen.add(rid)
+        if it.heatmap.shape != it.image.shape[:2]:
+            raise InputError(it.source or None, f"{rid}.heatmap",
+                             f"the image's size {it.image.shape[1]}×{it.image.shape[0]}",
+                             f"{it.heatmap.shape[1]}×{it.heatmap.shape[0]}")
+        sub = Path(it.task) / it.tool
+        image, heat = (out / d / sub / f"{it.capture_id}.png" for d in ("egocentric", "GT"))
+        write_image(image, it.image)
+        write_heatmap(heat, it.heatmap)
+        rows.append({"record_id": rid, "schema_version": SCHEMA_VERSION,
+                     "capture_id": it.capture_id, "task": it.task, "tool": it.tool,
+                     "status": "corrected", "operator": it.labelled_by,
+                     "gesture_id": int(it.gesture_id), "capture_source": it.source,
+                     "export_crop": list(it.crop) if it.crop else None,
+                     "object_box": _source_box(it),
+                     "export_image": str(image.relative_to(out)),
+                     "export_heatmap": str(heat.relative_to(out)), "updated": utc_now()})
+    table = pa.Table.from_pylist(rows) if rows else pa.table(
+        {"record_id": pa.array([], pa.string()), "schema_version": pa.array([], pa.int64())})
+    table = table.replace_schema_metadata({"gaafdex_schema_version": str(SCHEMA_VERSION)})
+    parquet = atomic_write(out / "corrections.parquet", lambda tmp: pq.write_table(table, tmp))
+    return {"parquet": parquet, "root": out, "rows": len(rows)}

@@ -13,6 +13,10 @@ candidate is scored for the task (the model's task score on its crop,
 tool classifier (``<stem>.tools.json``, :mod:`gaafdex_core.model.tool_id`) and a tool is
 named, by P(tool) × the task score; the best one is chosen (``choose_by="task"``: by the
 task score alone, as before).
+
+With a part memory (``part_memory``, ours: :mod:`gaafdex_core.model.part_memory`) that holds
+the tool (named, or the capture's) and the task, the fine map is the memory's, and the
+proposal's ``model`` says so; the gesture and the object choice stay the heads'.
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ from gaafdex_core.hand.model import InspireHand
 from gaafdex_core.model.backbone import backbone_id, cache_dir, load_backbone, native_bf16
 from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT, load_checkpoint
 from gaafdex_core.model.inference import image_maps, images_keys, task_maps
+from gaafdex_core.model.part_memory import PartMemory, crop_tokens, load_part_memory
 from gaafdex_core.model.tool_id import (
     IMAGE_SIZE,
     ToolClassifier,
@@ -72,7 +77,8 @@ class Predictor:
                  backbone_weights: str | Path | None = None,
                  autocast: bool | None = None, feature_cache: int = 64,
                  batch_size: int = 8, crop_margin: float = CROP_MARGIN,
-                 crop_aspect: float = CROP_ASPECT, choose_by: str = "tool") -> None:
+                 crop_aspect: float = CROP_ASPECT, choose_by: str = "tool",
+                 part_memory: str | Path | None = None) -> None:
         crop_box((0, 0, 1, 1), crop_margin, crop_aspect)  # refuses a bad margin or aspect
         self.checkpoint = load_checkpoint(checkpoint or DEMO_CHECKPOINT, device=device)
         self.heads = self.checkpoint.heads
@@ -100,6 +106,16 @@ class Predictor:
         tools = classifier_path(self.checkpoint.path) if self.checkpoint.path else None
         self.tool_classifier: ToolClassifier | None = (
             load_classifier(tools) if tools is not None and tools.exists() else None)
+        #: ours, a named option: where it holds the tool and task, the fine map is the
+        #: memory's (:mod:`gaafdex_core.model.part_memory`) instead of the heads'
+        self.part_memory: PartMemory | None = None
+        self._part_tokens: OrderedDict[bytes, np.ndarray] = OrderedDict()
+        if part_memory is not None:
+            memory = load_part_memory(part_memory)
+            if memory.backbone != self.checkpoint.backbone:
+                raise InputError(part_memory, "backbone", f"a memory of the checkpoint's "
+                                 f"backbone {self.checkpoint.backbone}", memory.backbone)
+            self.part_memory = memory
         if self.heads.config.dim != self.backbone.dim:
             raise InputError(self.checkpoint.path, "heads.dim",
                              f"the backbone's width {self.backbone.dim}", self.heads.config.dim)
@@ -108,6 +124,25 @@ class Predictor:
     def name(self) -> str:
         """Model name and version, for people and correction records."""
         return f"GAAF-Dex {self.checkpoint.backbone} · {self.checkpoint.name}"
+
+    def memory_map(self, capture: RGBDCapture, target: Target, tool: str | None, task: str
+                   ) -> np.ndarray | None:
+        """The part memory's fine map of a target at the capture's size (pasted back and
+        masked to the object, as :meth:`target_maps`), or None where the memory does not
+        hold the tool and task (or there is no memory)."""
+        memory = self.part_memory
+        if memory is None or not memory.has(tool, task):
+            return None
+        assert tool is not None
+        image = self.target_images(capture, [target])[0]
+        tokens = self._cached(self._part_tokens, [image], lambda todo: list(crop_tokens(
+            self.backbone, todo, block=memory.block, image_size=memory.image_size,
+            device=self.device, batch=self.batch_size)))[0]
+        heat = memory.crop_map(tokens, tool, task, image.shape[:2])
+        if target.box is None:
+            return heat
+        heat = paste_map(heat, self.crop(target), (capture.height, capture.width))
+        return heat if target.mask is None else masked_heat(heat, target.mask)
 
     @property
     def version(self) -> str:
@@ -176,6 +211,7 @@ class Predictor:
         with self._features_lock:
             self._features.clear()
             self._embeddings.clear()
+            self._part_tokens.clear()
 
     def target_images(self, capture: RGBDCapture, targets: list[Target]) -> list[np.ndarray]:
         """What the model sees of each target: the whole image, or the object's crop."""
@@ -245,10 +281,16 @@ class Predictor:
             m = self.target_maps(capture, task, [target])[0]
         if gid is None:
             gid = int(np.argmax(m["gesture_scores"]))
+        model = self.name
+        remembered = self.memory_map(capture, target, tool or capture.tool, task)
+        if remembered is not None:
+            assert self.part_memory is not None
+            m = dict(m, fine=remembered, heads_fine=m["fine"])
+            model += f" + part memory ({self.part_memory.exemplars} exemplars)"
         proposal = propose_grasp(replace(capture, tool=tool or capture.tool), m["fine"], task,
                                  gesture_id=gid, hand=hand, contact_mask=target.mask,
                                  gesture_scores=[float(x) for x in m["gesture_scores"]],
-                                 model=self.name, source=capture.source)
+                                 model=model, source=capture.source)
         proposal.object = target.to_json()
         if proposal.object is not None:
             proposal.object["score"] = float(m["task_score"])

@@ -62,7 +62,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         from gaafdex_core.evaluate_real import evaluate_real, format_real
 
         real = evaluate_real(Path(args.real), shared_dir(args.shared), args.checkpoint,
-                             device=args.device, sources=args.sources)
+                             device=args.device, sources=args.sources,
+                             part_memory=args.part_memory)
         if args.json:
             write_json(Path(args.json), real)
         print(format_real(real))
@@ -124,7 +125,7 @@ def cmd_predict_batch(args: argparse.Namespace) -> int:
 
         device = f"cuda:{int(os.environ.get('LOCAL_RANK', '0'))}"
     predictor = Predictor(args.checkpoint, device=device, backbone_weights=args.backbone_weights,
-                          batch_size=8)
+                          batch_size=8, part_memory=args.part_memory)
     summary = predict_folder(predictor, captures, tasks, Path(args.out),
                              batch_size=args.batch_size, workers=args.workers,
                              shard=(rank, world), progress=not args.quiet)
@@ -165,6 +166,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     ev.add_argument("--shared", help="--real: the folder its images are under (default "
                     "$GAAFDEX_SHARED)")
     ev.add_argument("--sources", nargs="*", help="--real: only these sources")
+    ev.add_argument("--part-memory", metavar="FILE", help="--real: with this part memory "
+                    "(gaafdex real memory; ours, docs/real.md)")
     ev.add_argument("--holdout-every", type=int, default=DEFAULT_HOLDOUT_EVERY)
     ev.add_argument("--part", default="held-out", help="held-out | train | all")
     ev.add_argument("--checkpoint", help="default: the demo checkpoint")

@@ -1,5 +1,7 @@
-"""``gaafdex real check`` and ``gaafdex real sheet``: the real images annotated by looking
-(``data/real/annotations.json``), checked field by field and drawn as a contact sheet."""
+"""``gaafdex real check | sheet | corrections | memory``: the real images annotated by
+looking (``data/real/annotations.json``), checked field by field, drawn as a contact sheet,
+written as corrections for ``gaafdex train --corrections``, and remembered as a part memory
+for ``gaafdex predict --part-memory``."""
 
 from __future__ import annotations
 
@@ -51,9 +53,54 @@ def cmd_real_sheet(args: argparse.Namespace) -> int:
     return 0
 
 
+def select_images(images: list, annotations: Path, sources: list[str] | None,
+                  ids: list[str] | None) -> list:
+    """The images of ``sources`` (all when None) and, when given, of ``ids`` (each one known)."""
+    for field, wanted, have in (("--sources", sources, {im.source for im in images}),
+                                ("--images", ids, {im.id for im in images})):
+        unknown = sorted(set(wanted or ()) - have)
+        if unknown:
+            raise InputError(annotations, field, f"values among {', '.join(sorted(have))}",
+                             ", ".join(unknown))
+    return [im for im in images if (not sources or im.source in sources)
+            and (not ids or im.id in ids)]
+
+
+def cmd_real_corrections(args: argparse.Namespace) -> int:
+    from gaafdex_core.data.real import labelled_crops, load_real_annotations
+    from gaafdex_core.export import export_labelled
+
+    shared = shared_dir(args.shared)
+    images = select_images(load_real_annotations(Path(args.annotations), shared),
+                           Path(args.annotations), args.sources, args.images)
+    out = export_labelled(labelled_crops(images, shared), Path(args.out))
+    print(f"{out['parquet']}: {out['rows']} corrections from {len(images)} images "
+          f"(gaafdex train --corrections {args.out} --init CKPT …)")
+    return 0
+
+
+def cmd_real_memory(args: argparse.Namespace) -> int:
+    from gaafdex_core.data.real import labelled_crops, load_real_annotations
+    from gaafdex_core.model.backbone import load_backbone
+    from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT, load_checkpoint
+    from gaafdex_core.model.part_memory import build_part_memory
+
+    shared = shared_dir(args.shared)
+    images = select_images(load_real_annotations(Path(args.annotations), shared),
+                           Path(args.annotations), args.sources, args.images)
+    name = load_checkpoint(args.checkpoint or DEMO_CHECKPOINT).backbone
+    memory = build_part_memory(load_backbone(name, args.backbone_weights), name,
+                               labelled_crops(images, shared),
+                               sources=[im.source for im in images], device=args.device)
+    path = memory.save(Path(args.out))
+    print(f"{path}: {memory.exemplars} exemplars of {len(memory.parts)} tool × task pairs "
+          f"from {len(images)} images (gaafdex predict … --part-memory {args.out})")
+    return 0
+
+
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     """The subcommands of this module."""
-    from gaafdex_core.cli.common import positive_int
+    from gaafdex_core.cli.common import device, positive_int
 
     real = sub.add_parser("real", help="the real images annotated by looking: check, draw")
     real_sub = real.add_subparsers(dest="real_command", required=True)
@@ -61,7 +108,21 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                                 "$GAAFDEX_SHARED, that every image is there at its size)")
     sheet = real_sub.add_parser("sheet", help="a contact sheet of the annotations, to check "
                                 "them by eye")
-    for p in (check, sheet):
+    corr = real_sub.add_parser("corrections", help="every annotated tool × task as a corrected "
+                               "record (the tool's crop, the region's dense GT, the pair's "
+                               "gesture) in the export layout that gaafdex train "
+                               "--corrections reads")
+    corr.add_argument("--out", required=True, metavar="DIR", help="the export folder to write")
+    memory = real_sub.add_parser("memory", help="a part memory of the annotated tools (ours: "
+                                 "gaafdex predict --part-memory; docs/real.md)")
+    memory.add_argument("--out", required=True, metavar="FILE.safetensors")
+    memory.add_argument("--checkpoint", help="whose backbone (default: the demo checkpoint)")
+    memory.add_argument("--backbone-weights", help="for a checkpoint trained on dino_vits16")
+    memory.add_argument("--device", default="cpu", type=device, help="cpu | cuda | cuda:N")
+    for p in (corr, memory):
+        p.add_argument("--sources", nargs="+", help="only these sources")
+        p.add_argument("--images", nargs="+", metavar="ID", help="only these images")
+    for p in (check, sheet, corr, memory):
         p.add_argument("annotations", help="e.g. data/real/annotations.json")
         p.add_argument("--shared", help="the shared folder (default $GAAFDEX_SHARED)")
     sheet.add_argument("--out", required=True, metavar="FILE.jpg")
@@ -69,3 +130,5 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     sheet.add_argument("--tile", type=positive_int, default=320, help="tile width, px")
     check.set_defaults(func=cmd_real_check)
     sheet.set_defaults(func=cmd_real_sheet)
+    corr.set_defaults(func=cmd_real_corrections)
+    memory.set_defaults(func=cmd_real_memory)

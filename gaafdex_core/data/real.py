@@ -317,3 +317,32 @@ def contact_sheet(images: Sequence[RealImage], shared: str | Path, *, columns: i
     while len(tiles) % columns:
         tiles.append(np.zeros_like(tiles[0]))
     return np.vstack([np.hstack(tiles[i:i + columns]) for i in range(0, len(tiles), columns)])
+
+
+def labelled_crops(images: Sequence[RealImage], shared: str | Path) -> list[Any]:
+    """Every annotated tool × task as a :class:`~gaafdex_core.export.LabelledCrop`: the tool's
+    crop as the model sees it (:func:`~gaafdex_core.objects.crop_box` of its box), the dense GT
+    of the task's region cut to it, and the pair's gesture — what an operator correcting the
+    model on this image would have exported (``gaafdex real corrections``)."""
+    from gaafdex_core.capture.rgbd import safe_capture_id
+    from gaafdex_core.export import LabelledCrop
+    from gaafdex_core.io import read_color
+    from gaafdex_core.objects import crop_box, crop_image, crop_map
+    from gaafdex_core.taxonomy import gesture_for
+
+    out = []
+    for im in images:
+        rgb = read_color(im.path(shared), expect_size=im.size)
+        for k, obj in enumerate(im.objects):
+            crop = crop_box(obj.box)
+            image = crop_image(rgb, crop)
+            u0, v0, u1, v1 = obj.box
+            inside = (u0 - crop[0], v0 - crop[1], u1 - crop[0], v1 - crop[1])
+            for task, region in obj.regions.items():
+                gesture = gesture_for(task, obj.tool)
+                assert gesture is not None  # the reader checked the pair
+                out.append(LabelledCrop(
+                    safe_capture_id(f"{im.id}_{k}"), task, obj.tool, gesture, image,
+                    crop_map(dense_gt(region, im.size), crop), crop, inside,
+                    source=f"{im.file} ({im.source})", labelled_by="real annotation"))
+    return out

@@ -162,6 +162,20 @@ class ViT(nn.Module):
         return out
 
 
+    @torch.no_grad()
+    def keys_at(self, images: torch.Tensor, block: int) -> torch.Tensor:
+        """Images as :meth:`forward` → the keys (B×C×h×w) of block ``block`` (1 … depth)
+        alone: the blocks after it are not run."""
+        B, _, H, W = images.shape
+        h, w = H // self.patch_size, W // self.patch_size
+        x = self.patch_embed(images).flatten(2).transpose(1, 2)
+        x = torch.cat([self.cls_token.expand(B, -1, -1), x], dim=1) + self._pos(h, w)
+        for blk in self.blocks[:block - 1]:
+            x = blk(x)[0]
+        keys = cast(Block, self.blocks[block - 1]).keys(x)
+        return keys[:, 1:].transpose(1, 2).reshape(B, self.dim, h, w)
+
+
 def native_bf16(device: str) -> bool:
     """Whether ``device`` computes bf16 natively (CUDA; a CPU with AVX512-BF16 or AMX), so
     that bf16 autocast speeds the backbone up; elsewhere bf16 is emulated and slower than

@@ -152,3 +152,30 @@ def test_the_real_validation_scores_the_model(real_predictor, shared):
     assert "| ycbv |" in format_real(result)
     with pytest.raises(InputError, match="--sources"):
         evaluate_real(ANNOTATIONS, shared, predictor=real_predictor, sources=["nope"])
+
+
+def test_real_corrections_are_an_export_the_training_loop_reads(shared, tmp_path, capfd):
+    from gaafdex_core.data.corrections import CorrectionSet
+    from gaafdex_core.objects import crop_box
+    from gaafdex_core.taxonomy import gesture_for
+
+    out = tmp_path / "real_corr"
+    assert main(["real", "corrections", str(ANNOTATIONS), "--shared", str(shared), "--out",
+                 str(out), "--images", "umd_knife_01", "gqcnn_clutter_1"]) == 0
+    images = {im.id: im for im in load_real_annotations(ANNOTATIONS, shared)}
+    wanted = [(im, obj, task) for im, obj, task in cases(images.values())
+              if im.id in ("umd_knife_01", "gqcnn_clutter_1")]
+    corr = CorrectionSet.load(out, quiet=True)
+    assert len(corr) == len(wanted) == 2 + 4 * 2  # the knife's hold and clamp, 4 bottles × 2
+    for i, s in enumerate(corr.samples):
+        im = images[s.capture_id.rsplit("_", 1)[0]]
+        obj = im.objects[int(s.capture_id.rsplit("_", 1)[1])]
+        assert s.status == "corrected" and s.gesture_id == gesture_for(s.task, obj.tool)
+        u0, v0, u1, v1 = crop_box(obj.box)  # the tool's crop, as the model sees it
+        image, heat = corr.image(i), corr.heatmap(i)
+        assert image.shape[:2] == heat.shape == (v1 - v0, u1 - u0)
+        v, u = np.unravel_index(int(np.argmax(heat)), heat.shape)  # the peak on the region
+        assert region_mask(obj.regions[s.task], im.size)[v + v0, u + u0]
+    assert main(["real", "corrections", str(ANNOTATIONS), "--shared", str(shared), "--out",
+                 str(tmp_path / "x"), "--images", "nope"]) == 2
+    assert "--images" in capfd.readouterr().err

@@ -1,0 +1,238 @@
+"""Benchmark: learning from the real images — a part memory of annotated real crops
+(:mod:`gaafdex_core.model.part_memory`, ``gaafdex real memory``) and the demo checkpoint
+fine-tuned on them through the corrections path (``gaafdex real corrections`` → ``gaafdex
+train --corrections``), scored on real images they did not see.
+
+``python benchmarks/real_loop.py [--shared ../shared] [--work DIR] [--mode loso curve]
+[--arms demo memory fine-tuned …] [--ks 0 5 10 20 all] [--seeds 0 1 2] [--epochs 3]
+[--lr 2e-4] [--weight 4] [--synthetic] [--json OUT]``
+
+- ``loso``: per source, the memory of (and the fine-tune on) the annotations of every other
+  source, scored on the source's images (leave one source out), against the demo;
+- ``curve``: the correction loop as a lab would run it — a scripted operator corrects K real
+  captures (their annotations written as corrected records, as the app's export holds them:
+  the tool's crop, the region as the heatmap, the pair's gesture), the memory is built of
+  them (and the demo fine-tuned on them), scored on held-out images: a third of each
+  source's images per seed, K of the rest corrected, K = 0 the demo itself. Mean and spread
+  over ``--seeds``.
+
+Each fine-tune starts from the demo, with its own recipe (its ``train_config``), a weak
+synthetic set beside the corrections (``--weak-per-pair`` per pair, cluttered real-look with
+the scanned YCB drill, seed 0; kept in ``--work``), ``--epochs`` epochs, the last epoch kept
+(no selection on the scored images); ``--synthetic`` also scores it on the synthetic test
+split of docs/model_eval.md (the ship rule's bounds). Scores: contact on the region with the
+tool's box (the fine map's peak), KLD / SIM / NSS against the dense GT, the gesture (the real
+validation's "box" columns, :func:`gaafdex_core.evaluate_real.evaluate_images`). real_adapt's
+images only; the reference captures are not used.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gaafdex_core.data.real import (
+    RealImage,
+    labelled_crops,
+    leave_one_source_out,
+    load_real_annotations,
+)
+from gaafdex_core.data.synth.dataset import generate_dataset
+from gaafdex_core.evaluate import evaluate
+from gaafdex_core.evaluate_real import evaluate_images, summarise
+from gaafdex_core.export import export_labelled
+from gaafdex_core.io import read_json
+from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT, load_checkpoint
+from gaafdex_core.model.config import TrainConfig
+from gaafdex_core.model.part_memory import build_part_memory
+from gaafdex_core.predict import Predictor
+from gaafdex_core.train import train
+
+#: what is compared: the demo as shipped, with a part memory of the training images, the
+#: demo fine-tuned on their annotations, and that with the memory
+ARMS = ("demo", "memory", "fine-tuned", "fine-tuned + memory")
+SCAN = str(Path(__file__).with_name("scans") / "ycb_035_power_drill.yaml")
+ANNOTATIONS = Path(__file__).parents[1] / "data" / "real" / "annotations.json"
+
+
+def weak_data(work: Path, per_pair: int) -> Path:
+    """The weak synthetic set every fine-tune trains beside the corrections (made once)."""
+    out = work / f"weak_{per_pair}"
+    if not (out / "Seen").is_dir():
+        generate_dataset(out, per_pair=per_pair, seed=0, clutter=(2, 6), look="real",
+                         scans=(SCAN,), progress=False)
+    return out
+
+
+def fine_tune(images: Sequence[RealImage], shared: Path, work: Path, weak: Path, name: str, *,
+              epochs: int, lr: float, weight: float) -> Path:
+    """The demo fine-tuned on the images' annotations as corrections: its last checkpoint."""
+    corrections = work / name / "corrections"
+    export_labelled(labelled_crops(images, shared), corrections)
+    demo = load_checkpoint(DEMO_CHECKPOINT)
+    recipe = {k: v for k, v in demo.meta["train_config"].items()
+              if k in TrainConfig.__dataclass_fields__}
+    recipe.update(data=str(weak), out=str(work / name / "run"), epochs=epochs, lr=lr,
+                  corrections=str(corrections), correction_weight=weight, holdout_every=0,
+                  negatives=None, cache=None, progress=False, device="cpu", bf16=False,
+                  val_every=min(10, int(weak.name.rsplit("_", 1)[1])))
+    train(TrainConfig(**recipe), init=str(DEMO_CHECKPOINT))
+    run = work / name / "run"
+    return run / read_json(run / "last.json")["last"]
+
+
+_DEMO: list[Predictor] = []  # one demo predictor for every memory run (its caches kept)
+
+
+def score(checkpoint: Path | None, images: Sequence[RealImage], shared: Path,
+          memory: Sequence[RealImage] = ()) -> dict[str, Any]:
+    """The box columns of the real validation on ``images``: the demo when ``checkpoint`` is
+    None, with a part memory of ``memory``'s annotations when given."""
+    if checkpoint is None:
+        if not _DEMO:
+            _DEMO.append(Predictor(DEMO_CHECKPOINT, choose_by="task"))
+        pred = _DEMO[0]
+    else:
+        pred = Predictor(checkpoint, choose_by="task")
+    pred.part_memory = build_part_memory(
+        pred.backbone, pred.checkpoint.backbone, labelled_crops(memory, shared),
+        sources=[im.source for im in memory]) if memory else None
+    rows = evaluate_images(pred, images, shared)
+    return {"rows": rows, **summarise(rows)["all"]}
+
+
+def synthetic(checkpoint: Path | None, work: Path) -> dict[str, float]:
+    """Fine KLD and gesture AA on the synthetic test split of docs/model_eval.md (12 per pair,
+    seed 777, protocol crop 224: the demo's 2.599 and 97.1 %)."""
+    test = work / "test_777"
+    if not (test / "Seen").is_dir():
+        generate_dataset(test, per_pair=12, seed=777, splits=("test",), progress=False)
+    r = evaluate(test, checkpoint or DEMO_CHECKPOINT, latency_runs=1)
+    return {"KLD": r["fine"]["KLD"], "AA": r["gesture_accuracy"]["aa"]}
+
+
+def stratified_split(images: Sequence[RealImage], seed: int) -> tuple[list[RealImage],
+                                                                      list[RealImage]]:
+    """(pool, held out): a third of each source's images held out, chosen by ``seed``; the
+    pool shuffled by the same seed (its first K are the K corrected)."""
+    rng = np.random.default_rng(seed)
+    pool, held = [], []
+    for source in sorted({im.source for im in images}):
+        mine = [im for im in images if im.source == source]
+        order = rng.permutation(len(mine))
+        n_held = max(1, round(len(mine) / 3))
+        held += [mine[i] for i in order[:n_held]]
+        pool += [mine[i] for i in order[n_held:]]
+    return [pool[i] for i in rng.permutation(len(pool))], held
+
+
+def run_loso(images: list[RealImage], shared: Path, work: Path, weak: Path,
+             args: argparse.Namespace) -> dict[str, Any]:
+    out: dict[str, Any] = {arm: [] for arm in ARMS}
+    for source, (train_images, held) in leave_one_source_out(images).items():
+        out["demo"] += score(None, held, shared)["rows"]
+        out["memory"] += score(None, held, shared, memory=train_images)["rows"]
+        if "fine-tuned" in args.arms:
+            ck = fine_tune(train_images, shared, work, weak, f"loso_{source}",
+                           epochs=args.epochs, lr=args.lr, weight=args.weight)
+            out["fine-tuned"] += score(ck, held, shared)["rows"]
+            out["fine-tuned + memory"] += score(ck, held, shared, memory=train_images)["rows"]
+        print(f"held out {source}: done", flush=True)
+    return out
+
+
+def run_curve(images: list[RealImage], shared: Path, work: Path, weak: Path,
+              args: argparse.Namespace) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for seed in args.seeds:
+        pool, held = stratified_split(images, seed)
+        for k in args.ks:
+            n = len(pool) if k == "all" else int(k)
+            arms: dict[str, Any] = {"memory": score(None, held, shared, memory=pool[:n])}
+            if "fine-tuned" in args.arms:
+                ck = None if n == 0 else fine_tune(pool[:n], shared, work, weak,
+                                                   f"curve_s{seed}_k{n}", epochs=args.epochs,
+                                                   lr=args.lr, weight=args.weight)
+                arms["fine-tuned"] = score(ck, held, shared)
+                arms["synthetic"] = synthetic(ck, work) if args.synthetic else None
+            for arm, s in arms.items():
+                if arm == "synthetic":
+                    continue
+                out.setdefault(arm, {}).setdefault(str(k), []).append(
+                    {"seed": seed, "K": n, "held": len(held), "cases": s["cases"],
+                     "box_hit": s["box_hit"], "KLD": s["KLD"], "gesture_ok": s["gesture_ok"],
+                     "synthetic": arms.get("synthetic") if arm == "fine-tuned" else None})
+                print(f"seed {seed} K={n} {arm}: contact on region {100 * s['box_hit']:.0f} % "
+                      f"of {s['cases']}, KLD {s['KLD']:.3f}, gesture "
+                      f"{100 * s['gesture_ok']:.0f} %", flush=True)
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--shared", default=os.environ.get("GAAFDEX_SHARED", "../shared"))
+    ap.add_argument("--work", help="keep the weak set and the runs here (default: a temporary "
+                    "folder)")
+    ap.add_argument("--mode", nargs="+", default=["loso", "curve"], choices=["loso", "curve"])
+    ap.add_argument("--ks", nargs="+", default=["0", "5", "10", "20", "all"])
+    ap.add_argument("--arms", nargs="+", default=list(ARMS), choices=ARMS,
+                    help="loso: what to compare (memory runs are cheap, fine-tunes minutes)")
+    ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    ap.add_argument("--epochs", type=int, default=3)
+    ap.add_argument("--lr", type=float, default=2e-4)
+    ap.add_argument("--weight", type=float, default=4.0, help="the corrections' loss weight")
+    ap.add_argument("--weak-per-pair", type=int, default=8)
+    ap.add_argument("--synthetic", action="store_true",
+                    help="curve: also score each run on the synthetic test split")
+    ap.add_argument("--json", help="also write the results here")
+    args = ap.parse_args()
+    shared = Path(args.shared)
+    work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="gaafdex_real_loop_"))
+    images = load_real_annotations(ANNOTATIONS, shared)
+    t0 = time.perf_counter()
+    weak = weak_data(work, args.weak_per_pair)
+    result: dict[str, Any] = {"epochs": args.epochs, "lr": args.lr, "weight": args.weight}
+    if "loso" in args.mode:
+        r = run_loso(images, shared, work, weak, args)
+        result["loso"] = r
+        arms = [a for a in ARMS if r[a]]
+        print("\n| held out | cases | " + " | ".join(
+            f"{a}: contact on region (box) / KLD / gesture" for a in arms) + " |")
+        print("| --- " * (2 + len(arms)) + "|")
+        for source in [*sorted({row["source"] for row in r["demo"]}), "all"]:
+            cells = []
+            for a in arms:
+                m = summarise([x for x in r[a] if source in ("all", x["source"])])["all"]
+                cells.append(f"{100 * m['box_hit']:.0f} % / {m['KLD']:.3f} / "
+                             f"{100 * m['gesture_ok']:.0f} %")
+            n = sum(1 for x in r["demo"] if source in ("all", x["source"]))
+            print(f"| {source} | {n} | " + " | ".join(cells) + " |")
+    if "curve" in args.mode:
+        r = run_curve(images, shared, work, weak, args)
+        result["curve"] = r
+        print("\n| arm | K corrected captures | held-out cases | contact on region (box), "
+              "mean ± sd | KLD | gesture |")
+        print("| --- " * 6 + "|")
+        for arm, curve in r.items():
+            for k, runs in curve.items():
+                hits = [x["box_hit"] for x in runs]
+                print(f"| {arm} | {k} ({', '.join(str(x['K']) for x in runs)}) | "
+                      f"{', '.join(str(x['cases']) for x in runs)} | "
+                      f"{100 * np.mean(hits):.0f} ± {100 * np.std(hits):.0f} % | "
+                      f"{np.mean([x['KLD'] for x in runs]):.3f} | "
+                      f"{100 * np.mean([x['gesture_ok'] for x in runs]):.0f} % |")
+    print(f"\n{(time.perf_counter() - t0) / 60:.1f} min; work folder {work}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=1, default=str) + "\n")
+
+
+if __name__ == "__main__":
+    main()
