@@ -49,7 +49,7 @@ class ReviewApp:
                  allow_origins: Sequence[str] = (), token: str | None = None,
                  execute_config: ExecuteConfig | None = None, hand_url: str = "",
                  bag_every: int = 30, proposals: str | Path | None = None,
-                 verbose: bool = True) -> None:
+                 part_memory: str | Path | None = None, verbose: bool = True) -> None:
         self.messages: list[str] = []
         self.extra_origins = tuple(o.rstrip("/") for o in allow_origins)
         self.token = token
@@ -85,6 +85,7 @@ class ReviewApp:
         self._guard_handshake()
         # the page is served at once; the records are checked and the model loads meanwhile
         # (tabs wait for both)
+        self.part_memory = part_memory
         threading.Thread(target=self._prepare, args=(predictor, checkpoint, prefetch),
                          daemon=True).start()
 
@@ -108,7 +109,7 @@ class ReviewApp:
             from gaafdex_core.predict import Predictor
 
             try:
-                predictor = Predictor(checkpoint)
+                predictor = Predictor(checkpoint, part_memory=self.part_memory)
             except Exception as err:  # tabs wait for the model: they must hear why not
                 if not isinstance(err, InputError):
                     traceback.print_exc()
@@ -288,6 +289,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="bags: review every N-th colour frame (default 30), cached under "
                    "OUT/bag_frames")
     p.add_argument("--checkpoint", help="model checkpoint (default: the demo checkpoint)")
+    p.add_argument("--part-memory", metavar="FILE", help="ours: a part memory (gaafdex real "
+                   "memory); where it holds the tool and task, its map instead of the heads'")
     p.add_argument("--out", default="reviews", help="where records and exports go")
     p.add_argument("--hand-urdf", help="another URDF with the Inspire joint names")
     p.add_argument("--host", default="127.0.0.1")
@@ -337,7 +340,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                         allow_origins=args.allow_origin, token=token,
                         max_points=args.max_points, operator=args.operator,
                         execute_config=load_execute_config(args.execute_config),
-                        hand_url=args.hand, bag_every=args.every, proposals=args.proposals)
+                        hand_url=args.hand, bag_every=args.every, proposals=args.proposals,
+                        part_memory=args.part_memory)
     except InputError as err:
         print(f"gaafdex-review: error: {err}", file=sys.stderr)
         return 2
