@@ -1,12 +1,15 @@
 """Benchmark: grasp proposals on the real captures, against annotations made by looking.
 
-``python benchmarks/real.py [--shared ../shared] [--checkpoint CK] [--sheet OUT.jpg]`` runs
+``python benchmarks/real.py [--shared ../shared] [--checkpoint CK] [--part-memory FILE]
+[--sheet OUT.jpg]`` runs
 every case of ``benchmarks/real_annotations.json`` (a capture, a task, the tool, the region
 where the functional finger should go) with the checkpoint (default: the demo one) in
 three modes:
 
 - ``whole image``: the model on the whole image, as before objects existed;
 - ``auto object``: ``gaafdex objects``' candidates, each scored for the task, the best chosen;
+- ``tool named``: the same candidates with the case's tool named and no object, as
+  ``gaafdex predict --tool T`` (P(tool) × the task score, docs/real.md);
 - ``chosen object``: the candidate an operator would pick (the one whose box overlaps the
   annotated object's box most) with the case's tool, as ``--object ID --tool T``.
 
@@ -40,7 +43,7 @@ from gaafdex_core.predict import Predictor
 from gaafdex_core.render import blend_heat
 
 ANNOTATIONS = Path(__file__).with_name("real_annotations.json")
-MODES = ("whole image", "auto object", "chosen object")
+MODES = ("whole image", "auto object", "tool named", "chosen object")
 #: the annotated objects whose instance the demo checkpoint was trained on (``--seen``: those
 #: of another checkpoint)
 DEMO_SEEN: tuple[str, ...] = ("drill",)  # the YCB drill scan, in its fine-tuning set
@@ -76,11 +79,11 @@ def tile(capture: Any, heat: np.ndarray, pixel: tuple[int, int], case: dict, obj
     return crop
 
 
-def run(shared: Path, checkpoint: str | None, sheet: Path | None, seen: set[str]
-        ) -> list[dict]:
+def run(shared: Path, checkpoint: str | None, sheet: Path | None, seen: set[str],
+        part_memory: str | None = None) -> list[dict]:
     """Every case in every mode; returns the rows (and writes the sheet)."""
     notes = json.loads(ANNOTATIONS.read_text())
-    predictor = Predictor(checkpoint)
+    predictor = Predictor(checkpoint, part_memory=part_memory)
     rows, tiles = [], []
     for name, cap_notes in notes["captures"].items():
         capture = import_capture(shared / "reference" / "rgbd" / cap_notes["source"])
@@ -94,6 +97,9 @@ def run(shared: Path, checkpoint: str | None, sheet: Path | None, seen: set[str]
                     prop, m = predictor.predict(capture, case["task"], target=Target())
                 elif mode == "auto object":
                     prop, m = predictor.predict(capture, case["task"], objects=scene)
+                elif mode == "tool named":
+                    prop, m = predictor.predict(capture, case["task"], objects=scene,
+                                                tool=case["tool"])
                 else:
                     target = Target() if best is None else Target.of(best)
                     prop, m = predictor.predict(capture, case["task"], target=target,
@@ -143,6 +149,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--shared", default=os.environ.get("GAAFDEX_SHARED", "../shared"))
     p.add_argument("--checkpoint")
+    p.add_argument("--part-memory", help="with this part memory (gaafdex real memory)")
     p.add_argument("--sheet", default="docs/real_captures.jpg")
     p.add_argument("--json", help="also write the rows here")
     p.add_argument("--objects", action="store_true", help="also measure the object methods")
@@ -155,7 +162,7 @@ def main() -> None:
     if args.objects:
         objects_table(Path(args.shared))
     rows = run(Path(args.shared), args.checkpoint, Path(args.sheet) if args.sheet else None,
-               set(args.seen))
+               set(args.seen), args.part_memory)
     print("| capture | task | mode | object (IoU) | contact | hit | gesture |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
     for r in rows:

@@ -3,12 +3,14 @@
 fine-tuned on them through the corrections path (``gaafdex real corrections`` → ``gaafdex
 train --corrections``), scored on real images they did not see.
 
-``python benchmarks/real_loop.py [--shared ../shared] [--work DIR] [--mode loso curve]
+``python benchmarks/real_loop.py [--shared ../shared] [--work DIR] [--mode loso curve ship]
 [--arms demo memory fine-tuned …] [--ks 0 5 10 20 all] [--seeds 0 1 2] [--epochs 3]
 [--lr 2e-4] [--weight 4] [--synthetic] [--json OUT]``
 
 - ``loso``: per source, the memory of (and the fine-tune on) the annotations of every other
   source, scored on the source's images (leave one source out), against the demo;
+- ``ship``: the ship rule's synthetic bounds (docs/real.md) for the demo and the demo
+  fine-tuned on every annotation, each with and without the memory of every annotation;
 - ``curve``: the correction loop as a lab would run it — a scripted operator corrects K real
   captures (their annotations written as corrected records, as the app's export holds them:
   the tool's crop, the region as the heatmap, the pair's gesture), the memory is built of
@@ -39,6 +41,8 @@ from typing import Any
 
 import numpy as np
 
+from gaafdex_core.capture import CameraIntrinsics, RGBDCapture
+from gaafdex_core.data.fah import FAHDataset, read_gt
 from gaafdex_core.data.real import (
     RealImage,
     labelled_crops,
@@ -49,16 +53,20 @@ from gaafdex_core.data.synth.dataset import generate_dataset
 from gaafdex_core.evaluate import evaluate
 from gaafdex_core.evaluate_real import evaluate_images, summarise
 from gaafdex_core.export import export_labelled
-from gaafdex_core.io import read_json
+from gaafdex_core.io import read_color, read_json
+from gaafdex_core.metrics import score_maps
 from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT, load_checkpoint
 from gaafdex_core.model.config import TrainConfig
 from gaafdex_core.model.part_memory import build_part_memory
+from gaafdex_core.objects import Target
 from gaafdex_core.predict import Predictor
 from gaafdex_core.train import train
 
 #: what is compared: the demo as shipped, with a part memory of the training images, the
 #: demo fine-tuned on their annotations, and that with the memory
 ARMS = ("demo", "memory", "fine-tuned", "fine-tuned + memory")
+#: the ship rule's synthetic bounds (docs/real.md): the demo's 2.599 + 0.2 and 97.1 % − 5
+SHIP_KLD, SHIP_AA = 2.599 + 0.2, 0.971 - 0.05
 SCAN = str(Path(__file__).with_name("scans") / "ycb_035_power_drill.yaml")
 ANNOTATIONS = Path(__file__).parents[1] / "data" / "real" / "annotations.json"
 
@@ -109,14 +117,35 @@ def score(checkpoint: Path | None, images: Sequence[RealImage], shared: Path,
     return {"rows": rows, **summarise(rows)["all"]}
 
 
-def synthetic(checkpoint: Path | None, work: Path) -> dict[str, float]:
+def synthetic(checkpoint: Path | None, work: Path, memory: Sequence[RealImage] = (),
+              shared: Path | None = None) -> dict[str, float]:
     """Fine KLD and gesture AA on the synthetic test split of docs/model_eval.md (12 per pair,
-    seed 777, protocol crop 224: the demo's 2.599 and 97.1 %)."""
+    seed 777, protocol crop 224: the demo's 2.599 and 97.1 %); with ``memory``, the maps as
+    prediction would show them with the tool named: the part memory's of those images'
+    annotations where it holds the test image's tool and task, else the heads'."""
     test = work / "test_777"
     if not (test / "Seen").is_dir():
         generate_dataset(test, per_pair=12, seed=777, splits=("test",), progress=False)
     r = evaluate(test, checkpoint or DEMO_CHECKPOINT, latency_runs=1)
-    return {"KLD": r["fine"]["KLD"], "AA": r["gesture_accuracy"]["aa"]}
+    out = {"KLD": r["fine"]["KLD"], "AA": r["gesture_accuracy"]["aa"]}
+    if memory:
+        assert shared is not None
+        pred = Predictor(checkpoint or DEMO_CHECKPOINT)
+        pred.part_memory = build_part_memory(pred.backbone, pred.checkpoint.backbone,
+                                             labelled_crops(memory, shared))
+        maps, gts, held = [], [], 0
+        for im in FAHDataset.load(test, need_train=False).test:
+            rgb = read_color(im.path)
+            h, w = rgb.shape[:2]
+            cap = RGBDCapture(rgb, np.full((h, w), np.nan, np.float32),
+                              CameraIntrinsics(w, h, float(w), float(w), w / 2, h / 2))
+            heat = pred.memory_map(cap, Target(), im.tool, im.task)
+            held += heat is not None
+            maps.append(pred.maps(cap.color, im.task)["fine"] if heat is None else heat)
+            gts.append(read_gt(im))
+        out["KLD"] = score_maps(maps, gts, protocol="crop", crop_size=pred.image_size)["KLD"]
+        out["memory_images"] = held
+    return out
 
 
 def stratified_split(images: Sequence[RealImage], seed: int) -> tuple[list[RealImage],
@@ -176,12 +205,32 @@ def run_curve(images: list[RealImage], shared: Path, work: Path, weak: Path,
     return out
 
 
+def run_ship(images: list[RealImage], shared: Path, work: Path, weak: Path,
+             args: argparse.Namespace) -> dict[str, Any]:
+    """The ship rule's synthetic bounds for each candidate (docs/real.md): the demo and the
+    demo fine-tuned on every annotation, each with and without the memory of every one."""
+    out: dict[str, Any] = {"demo": synthetic(None, work),
+                           "memory": synthetic(None, work, images, shared)}
+    if "fine-tuned" in args.arms:
+        ck = fine_tune(images, shared, work, weak, f"ship_w{args.weight:g}", epochs=args.epochs,
+                       lr=args.lr, weight=args.weight)
+        out["fine-tuned"] = dict(synthetic(ck, work), checkpoint=str(ck))
+        out["fine-tuned + memory"] = synthetic(ck, work, images, shared)
+    for arm, m in out.items():
+        ok = m["KLD"] <= SHIP_KLD and m["AA"] >= SHIP_AA
+        print(f"synthetic split, {arm}: fine KLD {m['KLD']:.3f}, gesture AA "
+              f"{100 * m['AA']:.1f} % — {'within' if ok else 'OUTSIDE'} the ship rule's bounds",
+              flush=True)
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--shared", default=os.environ.get("GAAFDEX_SHARED", "../shared"))
     ap.add_argument("--work", help="keep the weak set and the runs here (default: a temporary "
                     "folder)")
-    ap.add_argument("--mode", nargs="+", default=["loso", "curve"], choices=["loso", "curve"])
+    ap.add_argument("--mode", nargs="+", default=["loso", "curve"],
+                    choices=["loso", "curve", "ship"])
     ap.add_argument("--ks", nargs="+", default=["0", "5", "10", "20", "all"])
     ap.add_argument("--arms", nargs="+", default=list(ARMS), choices=ARMS,
                     help="loso: what to compare (memory runs are cheap, fine-tunes minutes)")
@@ -229,6 +278,8 @@ def main() -> None:
                       f"{100 * np.mean(hits):.0f} ± {100 * np.std(hits):.0f} % | "
                       f"{np.mean([x['KLD'] for x in runs]):.3f} | "
                       f"{100 * np.mean([x['gesture_ok'] for x in runs]):.0f} % |")
+    if "ship" in args.mode:
+        result["ship"] = run_ship(images, shared, work, weak, args)
     print(f"\n{(time.perf_counter() - t0) / 60:.1f} min; work folder {work}")
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=1, default=str) + "\n")

@@ -240,7 +240,9 @@ def evaluate_real(annotations: str | Path, shared: str | Path,
     here = {im.source for im in images}
     seen = sorted(here & set(classifier.sources if classifier else ()))
     memory = predictor.part_memory
+    heads = predictor.checkpoint.meta.get("real_sources") or ()
     return {"annotations": str(annotations), "checkpoint": predictor.version,
+            "heads_in_sample": sorted(here & {str(x) for x in heads}),
             "tool_classifier_in_sample": seen,
             "part_memory_in_sample": sorted(here & set(memory.sources if memory else ())),
             "images": len(images), "rows": rows, "overall": summarise(rows)["all"],
@@ -260,6 +262,10 @@ def format_real(result: dict[str, Any]) -> str:
         lines += [f"note: the tool classifier was fitted on crops of "
                   f"{', '.join(result['tool_classifier_in_sample'])}: its 'tool named' "
                   "columns are in-sample there (held-out figures: benchmarks/tool_id.py)", ""]
+    if result.get("heads_in_sample"):
+        lines += [f"note: the checkpoint's heads were fine-tuned on the annotations of "
+                  f"{', '.join(result['heads_in_sample'])}: every column is in-sample there "
+                  "(held-out figures: benchmarks/real_loop.py --mode loso)", ""]
     if result.get("part_memory_in_sample"):
         lines += [f"note: the part memory holds exemplars of "
                   f"{', '.join(result['part_memory_in_sample'])}: its maps are in-sample there "

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Trains the demo checkpoint in four stages, then exports it (fp16, checkpoints/demo/) and writes
+# Trains the demo checkpoint in five stages, then exports it (fp16, checkpoints/demo/) and writes
 # docs/model_eval.md and docs/model_eval.jpg:
 # 1. our recipe (OUR_RECIPE in gaafdex_core/model/config.py, every departure from the paper as
 #    its named option; P() 256 wide) on plain synthetic data (seed 0, 40 per pair), 18
@@ -20,6 +20,8 @@
 #    same 179, checked), where the shipped demo itself, trained on these scenes, would correct
 #    few (46) and its own stage 3 measured worse (docs/model.md, "Scripted corrections with
 #    the corrected region").
+# 5. fine-tuned from that on the real annotations of real_adapt (data/real/annotations.json,
+#    GAAFDEX_SHARED) as corrections, by issue 33's ship rule (docs/real.md), the last epoch.
 # The paper's defaults (`gaafdex train` without options) measured 3.83 KLD against 2.74 for
 # this checkpoint on the same test split (docs/model.md, "Retraining at full scale"). About
 # 2 hours on the 2-core dev machine (stages 1–2 about 1½ hours; stage 3's negatives 10 min,
@@ -95,7 +97,32 @@ rm -rf "$WORK/scenes" "$WORK/review"
 .venv/bin/gaafdex train --data "$WORK/mix" --out "$WORK/corrections_run" --init "$WORK/stage3_fp16" \
   --epochs 3 --negatives "$WORK/negatives" --corrections "$WORK/review" --correction-weight 4 \
   --concentration all-classes "${RECIPE[@]}"
-export_fp16 "$WORK/corrections_run/best" checkpoints/demo/gaafdex_demo
+export_fp16 "$WORK/corrections_run/best" "$WORK/stage4_fp16"
+# stage 5 (issue 33's ship rule, docs/real.md): fine-tuned on the real annotations of
+# real_adapt as corrections (weight 1, lr 2e-4, 3 epochs, the last kept) beside a small
+# cluttered real-look set, as benchmarks/real_loop.py --mode ship measured it
+SHARED=${GAAFDEX_SHARED:-../shared}
+.venv/bin/gaafdex synth dataset --out "$WORK/weak_8" --per-pair 8 --seed 0 --clutter 2 6 \
+  --look real --scans "$SCAN"
+rm -rf "$WORK/real_corrections"
+.venv/bin/gaafdex real corrections data/real/annotations.json --shared "$SHARED" \
+  --out "$WORK/real_corrections"
+.venv/bin/gaafdex train --data "$WORK/weak_8" --out "$WORK/real_run" --init "$WORK/stage4_fp16" \
+  --epochs 3 --corrections "$WORK/real_corrections" --correction-weight 1 \
+  --holdout-every 0 --val-every 8 --concentration all-classes "${RECIPE[@]}" --lr 2e-4
+export_fp16 "$WORK/real_run/epoch_002" checkpoints/demo/gaafdex_demo
+.venv/bin/python - <<'PY'
+import json
+p = "checkpoints/demo/gaafdex_demo.json"
+d = json.load(open(p))
+d["real_sources"] = ["ego", "gqcnn", "umd", "umd_ood", "ycbv"]
+d["real_annotations"] = ("data/real/annotations.json (59 cases, gaafdex real corrections; "
+                         "issue 33's ship rule, docs/real.md)")
+open(p, "w").write(json.dumps(d, indent=2) + "\n")
+PY
+# the part memory of the same annotations (ours, off by default: docs/real.md)
+.venv/bin/gaafdex real memory data/real/annotations.json --shared "$SHARED" \
+  --out checkpoints/demo/gaafdex_demo.parts.safetensors
 # evaluated on a fresh synthetic test split (another seed than training)
 .venv/bin/gaafdex synth dataset --out "$WORK/eval" --per-pair 12 --seed 777 --splits test
 .venv/bin/gaafdex evaluate --data "$WORK/eval" --json "$WORK/eval.json" \
