@@ -49,7 +49,8 @@ class ReviewApp:
                  allow_origins: Sequence[str] = (), token: str | None = None,
                  execute_config: ExecuteConfig | None = None, hand_url: str = "",
                  bag_every: int = 30, proposals: str | Path | None = None,
-                 part_memory: str | Path | None = None, verbose: bool = True) -> None:
+                 part_memory: str | Path | None = None, tools: str | Path | None = None,
+                 verbose: bool = True) -> None:
         self.messages: list[str] = []
         self.extra_origins = tuple(o.rstrip("/") for o in allow_origins)
         self.token = token
@@ -65,6 +66,10 @@ class ReviewApp:
         if proposals is not None and not Path(proposals).is_dir():
             raise InputError(proposals, "--proposals", "a folder written by gaafdex predict "
                              "--tasks … --out DIR", "no such folder")
+        if tools is not None:  # a bad library stops the start, in one line (not the model)
+            from gaafdex_core.known_tools import load_tool_library
+
+            load_tool_library(tools)
         self.predictions = PredictionCache(None, hand=self.hand, loaded=False,
                                            precomputed=Path(proposals) if proposals else None)
         self.captures = CaptureCache()
@@ -86,6 +91,7 @@ class ReviewApp:
         # the page is served at once; the records are checked and the model loads meanwhile
         # (tabs wait for both)
         self.part_memory = part_memory
+        self.tools = tools
         threading.Thread(target=self._prepare, args=(predictor, checkpoint, prefetch),
                          daemon=True).start()
 
@@ -109,7 +115,8 @@ class ReviewApp:
             from gaafdex_core.predict import Predictor
 
             try:
-                predictor = Predictor(checkpoint, part_memory=self.part_memory)
+                predictor = Predictor(checkpoint, part_memory=self.part_memory,
+                                      tools=self.tools)
             except Exception as err:  # tabs wait for the model: they must hear why not
                 if not isinstance(err, InputError):
                     traceback.print_exc()
@@ -289,6 +296,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="bags: review every N-th colour frame (default 30), cached under "
                    "OUT/bag_frames")
     p.add_argument("--checkpoint", help="model checkpoint (default: the demo checkpoint)")
+    p.add_argument("--tools", metavar="DIR", help="known tools (gaafdex tools check): a trusted "
+                   "fit of one chooses the object and draws its part (docs/registration.md)")
     p.add_argument("--part-memory", metavar="FILE", help="ours: a part memory (gaafdex real "
                    "memory); where it holds the tool and task, its map instead of the heads'")
     p.add_argument("--out", default="reviews", help="where records and exports go")
@@ -341,7 +350,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                         max_points=args.max_points, operator=args.operator,
                         execute_config=load_execute_config(args.execute_config),
                         hand_url=args.hand, bag_every=args.every, proposals=args.proposals,
-                        part_memory=args.part_memory)
+                        part_memory=args.part_memory, tools=args.tools)
     except InputError as err:
         print(f"gaafdex-review: error: {err}", file=sys.stderr)
         return 2

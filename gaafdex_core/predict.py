@@ -36,6 +36,7 @@ from gaafdex_core.capture import RGBDCapture
 from gaafdex_core.errors import InputError
 from gaafdex_core.grasp import propose_grasp
 from gaafdex_core.hand.model import InspireHand
+from gaafdex_core.known_tools import KnownTool, load_tool_library
 from gaafdex_core.model.backbone import backbone_id, cache_dir, load_backbone, native_bf16
 from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT, load_checkpoint
 from gaafdex_core.model.inference import image_maps, images_keys, task_maps
@@ -57,7 +58,9 @@ from gaafdex_core.objects import (
     masked_heat,
     paste_map,
 )
+from gaafdex_core.objects.scene import SupportPlane
 from gaafdex_core.proposal import GraspProposal
+from gaafdex_core.registration import Registration
 from gaafdex_core.taxonomy import check_task, check_tool, gesture_for
 
 CHOOSE_BY = ("tool", "task")
@@ -78,7 +81,8 @@ class Predictor:
                  autocast: bool | None = None, feature_cache: int = 64,
                  batch_size: int = 8, crop_margin: float = CROP_MARGIN,
                  crop_aspect: float = CROP_ASPECT, choose_by: str = "tool",
-                 part_memory: str | Path | None = None) -> None:
+                 part_memory: str | Path | None = None,
+                 tools: str | Path | None = None) -> None:
         crop_box((0, 0, 1, 1), crop_margin, crop_aspect)  # refuses a bad margin or aspect
         self.checkpoint = load_checkpoint(checkpoint or DEMO_CHECKPOINT, device=device)
         self.heads = self.checkpoint.heads
@@ -103,9 +107,10 @@ class Predictor:
         #: of the checkpoint's tool classifier, <stem>.tools.json, × the task score) or
         #: "task" (the heads' task score on each crop alone)
         self.choose_by = choose_by
-        tools = classifier_path(self.checkpoint.path) if self.checkpoint.path else None
+        classifier = classifier_path(self.checkpoint.path) if self.checkpoint.path else None
         self.tool_classifier: ToolClassifier | None = (
-            load_classifier(tools) if tools is not None and tools.exists() else None)
+            load_classifier(classifier) if classifier is not None and classifier.exists()
+            else None)
         #: ours, a named option: where it holds the tool and task, the fine map is the
         #: memory's (:mod:`gaafdex_core.model.part_memory`) instead of the heads'
         self.part_memory: PartMemory | None = None
@@ -116,6 +121,9 @@ class Predictor:
                 raise InputError(part_memory, "backbone", f"a memory of the checkpoint's "
                                  f"backbone {self.checkpoint.backbone}", memory.backbone)
             self.part_memory = memory
+        #: known tools (``--tools DIR``, :mod:`gaafdex_core.known_tools`): fitted to the
+        #: candidates; a trusted fit chooses the object and draws the part (issue 34)
+        self.known_tools: list[KnownTool] = load_tool_library(tools) if tools else []
         if self.heads.config.dim != self.backbone.dim:
             raise InputError(self.checkpoint.path, "heads.dim",
                              f"the backbone's width {self.backbone.dim}", self.heads.config.dim)
@@ -124,6 +132,22 @@ class Predictor:
     def name(self) -> str:
         """Model name and version, for people and correction records."""
         return f"GAAF-Dex {self.checkpoint.backbone} · {self.checkpoint.name}"
+
+    def registrations(self, capture: RGBDCapture, targets: list[Target], tool: str | None,
+                      task: str, plane: SupportPlane | None = None
+                      ) -> list[Registration | None]:
+        """Per target, the best trusted fit of a known tool (the named one, else any that
+        goes with the task) to its mask's points (not sunk into ``plane``), or None."""
+        from gaafdex_core.registration import register_tool
+
+        known = [k for k in self.known_tools if (k.tool == tool if tool else task in k.regions)]
+        out: list[Registration | None] = []
+        for t in targets:
+            fits = [r for k in known if t.mask is not None
+                    and (r := register_tool(capture, t.mask, k, plane=plane)) is not None
+                    and r.trusted]
+            out.append(max(fits, key=lambda r: r.fitness, default=None))
+        return out
 
     def memory_map(self, capture: RGBDCapture, target: Target, tool: str | None, task: str
                    ) -> np.ndarray | None:
@@ -265,6 +289,10 @@ class Predictor:
             candidates = [{"id": t.object_id, "box": list(t.box or ()), "score": s}
                           for t, s in zip(targets, scores, strict=True)]
             best = int(np.argmax(scores))
+            fits = (self.registrations(capture, targets, tool, task, objects.plane)
+                    if self.known_tools else [])
+            for c, f in zip(candidates, fits, strict=False):
+                c["registration"] = None if f is None else f.to_json()
             if self.choose_by == "tool" and self.tool_classifier is not None:
                 emb = self.embeddings(self.target_images(capture, targets))
                 classifier = self.tool_classifier
@@ -275,18 +303,36 @@ class Predictor:
                     for c, p in zip(candidates, p_tool, strict=True):
                         c["tool_score"] = float(p)
                     best = int(np.argmax(p_tool * np.asarray(scores)))
+            if any(f is not None for f in fits):  # a trusted fit names the object
+                best = max((j for j, f in enumerate(fits) if f is not None),
+                           key=lambda j: fits[j].fitness)  # type: ignore[union-attr]
             target, m = targets[best], all_maps[best]
+            registered = fits[best] if fits else None
         else:
             target = target or Target()
             m = self.target_maps(capture, task, [target])[0]
+            registered = (self.registrations(capture, [target], tool, task)[0]
+                          if self.known_tools else None)
         if gid is None:
             gid = int(np.argmax(m["gesture_scores"]))
         model = self.name
         remembered = self.memory_map(capture, target, tool or capture.tool, task)
-        if remembered is not None:
+        if registered is not None:
+            from gaafdex_core.registration import region_heatmap
+
+            known = next(k for k in self.known_tools if k.name == registered.tool)
+            heat = region_heatmap(capture, known, task, registered.T_camera_tool)
+            if heat.any():
+                remembered = heat if target.mask is None else masked_heat(heat, target.mask)
+                model += f" + registered {known.name} (fitness {registered.fitness:.2f})"
+                tool = tool or known.tool
+            else:
+                registered = None  # the part is out of sight: the model's map
+        if remembered is not None and registered is None:
             assert self.part_memory is not None
-            m = dict(m, fine=remembered, heads_fine=m["fine"])
             model += f" + part memory ({self.part_memory.exemplars} exemplars)"
+        if remembered is not None:
+            m = dict(m, fine=remembered, heads_fine=m["fine"])
         proposal = propose_grasp(replace(capture, tool=tool or capture.tool), m["fine"], task,
                                  gesture_id=gid, hand=hand, contact_mask=target.mask,
                                  gesture_scores=[float(x) for x in m["gesture_scores"]],
@@ -294,5 +340,8 @@ class Predictor:
         proposal.object = target.to_json()
         if proposal.object is not None:
             proposal.object["score"] = float(m["task_score"])
+            if registered is not None:
+                proposal.object["registration"] = registered.to_json()
+        proposal.map_source = "registered" if registered is not None else "model"
         proposal.candidates = candidates or None
         return proposal, m

@@ -137,6 +137,10 @@ class Grasp:
         return transform_point(self.T_world_hand, tip)
 
 
+#: where a proposal's fine map came from
+MAP_SOURCES = ("model", "registered")
+
+
 @dataclass
 class GraspProposal:
     """A complete grasp proposal for one capture and task: the :class:`Grasp` and what it
@@ -165,6 +169,10 @@ class GraspProposal:
     arm: dict[str, Any] | None = None
     #: the checkpoint that made it (name and weights hash; a batch run writes it)
     checkpoint: str | None = None
+    #: where the fine map came from: "model" (the heads', or the part memory's: ``model``
+    #: says), "registered" (a known tool's fitted mesh, ``object.registration``); None in
+    #: proposals written before it existed
+    map_source: str | None = None
     schema_version: int = SCHEMA_VERSION
     #: where this copy came from ("model", or "batch DIR"); not written to the JSON
     source: str | None = field(default=None, compare=False)
@@ -179,7 +187,7 @@ class GraspProposal:
                 "top_pixels": [list(p) for p in self.top_pixels],
                 "gesture_scores": self.gesture_scores, "model": self.model,
                 "object": self.object, "candidates": self.candidates, "arm": self.arm,
-                "checkpoint": self.checkpoint}
+                "checkpoint": self.checkpoint, "map_source": self.map_source}
 
     @classmethod
     def from_json(cls, obj: Any, *, source: str | None = None) -> GraspProposal:
@@ -217,12 +225,16 @@ class GraspProposal:
         arm = obj.get("arm")
         if arm is not None:
             check_arm(arm, source, "arm")
+        map_source = obj.get("map_source")
+        if map_source not in (None, *MAP_SOURCES):
+            raise InputError(source, "map_source", " or ".join(MAP_SOURCES), map_source)
         return cls(str(obj["capture_id"]), obj["task"], obj.get("tool"), grasp,
                    str(obj["gesture_name"]), list(obj["normal_camera"]),
                    list(obj["normal_world"]), [list(r) for r in obj["T_camera_hand"]],
                    [list(p) for p in obj["top_pixels"]], obj.get("gesture_scores"),
                    obj.get("model"), target, candidates, arm,
-                   obj.get("checkpoint") if isinstance(obj.get("checkpoint"), str) else None)
+                   obj.get("checkpoint") if isinstance(obj.get("checkpoint"), str) else None,
+                   map_source)
 
     def save(self, path: str | Path) -> None:
         """Write the proposal as JSON (atomically)."""

@@ -12,7 +12,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from gaafdex_core.cli import data, grasp, model, real, robot
+from gaafdex_core.cli import data, grasp, model, real, robot, tools
 from gaafdex_core.cli.common import OneLineParser
 from gaafdex_core.errors import InputError
 from gaafdex_core.robot.inspire import HandError
@@ -23,7 +23,7 @@ def build_parser() -> argparse.ArgumentParser:
     summary = (__doc__ or "").split("\n\n")[0].replace("\n", " ")
     p = OneLineParser(prog="gaafdex", description=summary)
     sub = p.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
-    for module in (data, grasp, model, real, robot):
+    for module in (data, grasp, model, real, robot, tools):
         module.add_parsers(sub)
     return p
 

@@ -159,7 +159,7 @@ def cmd_predict(args: argparse.Namespace) -> int:
             target = Target.of(objects.get(args.object, source=capture.source))
     predictor = Predictor(args.checkpoint, device=args.device,
                           backbone_weights=args.backbone_weights, choose_by=args.choose_by,
-                          part_memory=args.part_memory)
+                          part_memory=args.part_memory, tools=args.tools)
     tool = args.tool  # default: the capture's own, when it goes with the task
     if tool is None and capture.tool and gesture_for(args.task, capture.tool) is not None:
         tool = capture.tool
@@ -220,6 +220,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                     help="with no object named: tool (default, ours: the tool classifier of "
                     "the checkpoint's <stem>.tools.json, when it has one) | task (the heads' "
                     "task score on each candidate's crop)")
+    pr.add_argument("--tools", metavar="DIR", help="known tools (gaafdex tools check): each "
+                    "fitted to the candidates; a trusted fit chooses the object and draws "
+                    "the part (docs/registration.md)")
     pr.add_argument("--part-memory", metavar="FILE", help="ours: where this memory (gaafdex "
                     "real memory) holds the tool and task, its map instead of the heads'")
     pr.add_argument("--checkpoint", help="default: the demo checkpoint")

@@ -93,6 +93,35 @@ def _vector(obj: Any, key: str, source: Path, where: str) -> np.ndarray:
     return v
 
 
+def tool_frame(vertices: np.ndarray) -> np.ndarray:
+    """T_tool_mesh: the mesh (metres) shifted to rest on z = 0, centred on the z axis."""
+    lo, hi = vertices.min(0), vertices.max(0)
+    return pose(None, (-(lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, -lo[2]))
+
+
+def parse_region(r: Any, task: str, source: Path, T_tool_mesh: np.ndarray, scale: float,
+                 part: str) -> FunctionalRegion:
+    """One task's region of a tool YAML (anchor and radius in the mesh's units, the anchor
+    in its frame) as a :class:`FunctionalRegion` of ``part`` in the tool frame, metres."""
+    where = f"regions.{task}"
+    if not isinstance(r, dict):
+        raise InputError(source, where, "a mapping", r)
+    anchor = transform_points(T_tool_mesh, _vector(r, "anchor", source, where)[None] *
+                              scale)[0]
+    normal = _vector(r, "normal", source, where)
+    if not np.linalg.norm(normal) > 0:
+        raise InputError(source, f"{where}.normal", "a non-zero vector", r["normal"])
+    radius = r.get("radius")
+    if isinstance(radius, bool) or not isinstance(radius, int | float) or not radius > 0:
+        raise InputError(source, f"{where}.radius", "a positive number (the mesh's units)",
+                         radius)
+    finger = r.get("finger")
+    if finger not in FINGERS:
+        raise InputError(source, f"{where}.finger", f"one of {', '.join(FINGERS)}", finger)
+    return FunctionalRegion(part, anchor, normal / np.linalg.norm(normal),
+                            float(radius) * scale, str(finger))
+
+
 @lru_cache(maxsize=8)
 def load_scan(yaml_path: str | Path) -> ScanSpec:
     """Read a scanned tool's YAML and its textured OBJ (module docstring)."""
@@ -128,30 +157,13 @@ def load_scan(yaml_path: str | Path) -> ScanSpec:
         raise InputError(mesh_path, "map_Kd", "one texture image and texture coordinates "
                          "for every triangle corner", f"{len(m.textures)} textures")
     v = np.asarray(m.vertices, dtype=np.float64) * scale
-    lo, hi = v.min(0), v.max(0)
-    T_tool_mesh = pose(None, (-(lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, -lo[2]))
+    T_tool_mesh = tool_frame(v)
     mesh = MeshPart("scan", transform_points(T_tool_mesh, v), tri, (1.0, 1.0, 1.0),
                     uv=uv.reshape(-1, 3, 2), image=np.asarray(m.textures[0])[..., :3].copy())
     regions_in = spec.get("regions")
     if not isinstance(regions_in, dict) or sorted(regions_in) != tasks:
         raise InputError(source, "regions", f"one region for each task of the {tool}: "
                          f"{', '.join(tasks)}", sorted(regions_in or {}))
-    regions = {}
-    for task, r in regions_in.items():
-        where = f"regions.{task}"
-        if not isinstance(r, dict):
-            raise InputError(source, where, "a mapping", r)
-        anchor = transform_points(T_tool_mesh, _vector(r, "anchor", source, where)[None] *
-                                  scale)[0]
-        normal = _vector(r, "normal", source, where)
-        if not np.linalg.norm(normal) > 0:
-            raise InputError(source, f"{where}.normal", "a non-zero vector", r["normal"])
-        radius = r.get("radius")
-        if not isinstance(radius, int | float) or not radius > 0:
-            raise InputError(source, f"{where}.radius", "a positive number (metres)", radius)
-        finger = r.get("finger")
-        if finger not in FINGERS:
-            raise InputError(source, f"{where}.finger", f"one of {', '.join(FINGERS)}", finger)
-        regions[task] = FunctionalRegion("scan", anchor, normal / np.linalg.norm(normal),
-                                         float(radius) * scale, str(finger))
+    regions = {task: parse_region(r, task, source, T_tool_mesh, scale, "scan")
+               for task, r in regions_in.items()}
     return ScanSpec(tool, mesh, regions, fraction, source)

@@ -1,0 +1,254 @@
+"""Registering a known tool's mesh to an object candidate's points (issue 34), and the
+task's functional region projected from the registered pose into the image.
+
+The fit (Open3D): the candidate's points (its valid depth, camera frame) and points sampled
+on the mesh, both voxel-downsampled to :data:`VOXEL_M` with normals; FPFH features; a
+global fit by RANSAC over feature matches (:func:`global_fit`) from :data:`STARTS` seeds,
+each refined by point-to-plane ICP, the best kept (fitness minus free-space violation).
+Neither sees all of the tool (the camera sees one side; the sensor has holes), so the fit is
+scored from the candidate's side: ``fitness`` the share of its points within
+:data:`INLIER_M` of the fitted mesh, ``rmse`` their distance. A fit is trusted at
+``fitness ≥ TRUST_FITNESS``, ``rmse ≤ TRUST_RMSE_M`` and, seen from the camera, at most
+``TRUST_FREE_SPACE`` of the mesh's facing surface in front of what the depth sees there
+(:func:`free_space_violation`), and, with the support plane, at most ``TRUST_BELOW_PLANE``
+of it sunk under the plane (measured on synthetic scenes:
+``benchmarks/registration.py``, docs/registration.md).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from gaafdex_core.capture import RGBDCapture
+from gaafdex_core.geometry import transform_points
+from gaafdex_core.objects.scene import SupportPlane
+
+if TYPE_CHECKING:
+    from gaafdex_core.known_tools import KnownTool
+
+VOXEL_M = 0.005
+INLIER_M = 0.008
+TRUST_FITNESS = 0.6
+TRUST_RMSE_M = 0.004
+TRUST_FREE_SPACE = 0.1
+FREE_SPACE_M = 0.015
+#: a fit with more than this share of the mesh under the support plane by PLANE_M …
+TRUST_BELOW_PLANE = 0.05
+PLANE_M = 0.015
+RANSAC_ITERATIONS = 60_000
+#: global fits from this many seeds, each refined, the best (fitness − free space) kept
+STARTS = 3
+MODEL_POINTS = 6000
+
+
+@dataclass(frozen=True)
+class Registration:
+    """A known tool's fitted pose on a candidate and how well it fits."""
+
+    tool: str  # the known tool's name
+    T_camera_tool: np.ndarray  # 4×4
+    fitness: float  # share of the candidate's points within INLIER_M of the mesh
+    rmse_m: float  # their RMS distance
+    free_space: float  # share of the mesh's camera-facing points the depth sees behind them
+    below_plane: float  # share of the mesh's points under the support plane (0: no plane)
+    trusted: bool
+    seconds: float
+
+    def to_json(self) -> dict[str, Any]:
+        return {"tool": self.tool, "T_camera_tool": self.T_camera_tool.tolist(),
+                "fitness": self.fitness, "rmse_m": self.rmse_m,
+                "free_space_violation": self.free_space, "below_plane": self.below_plane,
+                "trusted": self.trusted}
+
+
+def _cloud(points: np.ndarray, normals: np.ndarray | None = None) -> Any:
+    import open3d as o3d
+
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    if normals is not None:
+        pcd.normals = o3d.utility.Vector3dVector(normals)
+    return pcd
+
+
+def _prepared(pcd: Any, voxel: float) -> tuple[Any, Any]:
+    import open3d as o3d
+
+    o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
+    down = pcd.voxel_down_sample(voxel)
+    if not down.has_normals():
+        down.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2.5 * voxel,
+                                                                   max_nn=30))
+        down.orient_normals_towards_camera_location(np.zeros(3))
+    fpfh = o3d.pipelines.registration.compute_fpfh_feature(  # type: ignore[call-arg]
+        down, o3d.geometry.KDTreeSearchParamHybrid(radius=5 * voxel, max_nn=100))
+    return down, fpfh
+
+
+def candidate_points(capture: RGBDCapture, mask: np.ndarray) -> np.ndarray:
+    """The candidate's valid-depth pixels back-projected (camera frame, metres)."""
+    v, u = np.nonzero(mask & capture.valid_depth)
+    z = capture.depth_m[v, u].astype(np.float64)
+    k = capture.intrinsics
+    return np.stack([(u - k.cx) * z / k.fx, (v - k.cy) * z / k.fy, z], axis=1)
+
+
+def global_fit(model: tuple[Any, Any], scene: tuple[Any, Any], voxel: float, seed: int
+               ) -> np.ndarray:
+    """RANSAC over mutual FPFH matches (edge-length and distance checks): T_scene_model."""
+    import open3d as o3d
+
+    reg = o3d.pipelines.registration
+    o3d.utility.random.seed(seed)
+    dist = 1.5 * voxel
+    result = reg.registration_ransac_based_on_feature_matching(
+        model[0], scene[0], model[1], scene[1], True, dist,
+        reg.TransformationEstimationPointToPoint(False), 3,
+        [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
+         reg.CorrespondenceCheckerBasedOnDistance(dist)],
+        reg.RANSACConvergenceCriteria(RANSAC_ITERATIONS, 0.999))
+    return np.asarray(result.transformation)
+
+
+def score_fit(scene_pts: np.ndarray, model_pts: np.ndarray, T: np.ndarray
+              ) -> tuple[float, float]:
+    """(fitness, rmse) of the scene's points against the model moved by T."""
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(transform_points(T, model_pts)).query(scene_pts)
+    inl = d <= INLIER_M
+    return float(inl.mean()), float(np.sqrt((d[inl] ** 2).mean())) if inl.any() else np.inf
+
+
+def _projected(capture: RGBDCapture, p: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Camera-frame points (z > 0) projected: the pixels (u, v) inside the image, the
+    points' depths there and the capture's measured depth (NaN: none)."""
+    k = capture.intrinsics
+    u = np.round(p[:, 0] * k.fx / p[:, 2] + k.cx).astype(int)
+    v = np.round(p[:, 1] * k.fy / p[:, 2] + k.cy).astype(int)
+    ok = (u >= 0) & (u < capture.width) & (v >= 0) & (v < capture.height)
+    u, v = u[ok], v[ok]
+    return u, v, p[ok, 2], capture.depth_m[v, u]
+
+
+def free_space_violation(capture: RGBDCapture, T: np.ndarray, points: np.ndarray,
+                         normals: np.ndarray) -> float:
+    """The share of the moved mesh's camera-facing points (in the image, over valid depth)
+    that lie in front of the measured surface by more than :data:`FREE_SPACE_M`: where the
+    camera sees through the fitted tool, the fit is wrong (a small object matched to a part
+    of the tool leaves the rest of the tool floating over the table)."""
+    p = transform_points(T, points)
+    n = normals @ T[:3, :3].T
+    facing = (np.einsum("ij,ij->i", n, -p) > 0) & (p[:, 2] > 0)
+    _, _, z, d = _projected(capture, p[facing])
+    seen = np.isfinite(d)
+    if not seen.any():
+        return 1.0
+    return float((z[seen] < d[seen] - FREE_SPACE_M).mean())
+
+
+def register_tool(capture: RGBDCapture, mask: np.ndarray, tool: KnownTool, *,
+                  plane: SupportPlane | None = None, seed: int = 0) -> Registration | None:
+    """Fit ``tool``'s mesh to the candidate ``mask``'s points (module docstring; with the
+    support ``plane``, a fit that sinks into it is not trusted); None where the candidate
+    has too few points to fit."""
+    import open3d as o3d
+
+    t0 = time.perf_counter()
+    pts = candidate_points(capture, mask)
+    if len(pts) < 50:
+        return None
+    scene = _prepared(_cloud(pts), VOXEL_M)
+    mp, mn = tool.surface(MODEL_POINTS, seed=seed)
+    model = _prepared(_cloud(mp, mn), VOXEL_M)
+    if len(scene[0].points) < 10:
+        return None
+    scene_pts = np.asarray(scene[0].points)
+    best: tuple[float, np.ndarray, float, float, float, float] | None = None
+    for start in range(STARTS):  # RANSAC from several seeds, ICP each, the best kept
+        T = global_fit(model, scene, VOXEL_M, seed * STARTS + start)
+        icp = o3d.pipelines.registration.registration_icp(
+            model[0], scene[0], 2 * VOXEL_M, T,
+            o3d.pipelines.registration.TransformationEstimationPointToPlane(),
+            o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=40))
+        T = np.asarray(icp.transformation)
+        fitness, rmse = score_fit(scene_pts, mp, T)
+        free = free_space_violation(capture, T, mp, mn)
+        below = 0.0 if plane is None else float(
+            (plane.height(transform_points(T, mp)) < -PLANE_M).mean())
+        if best is None or fitness - free - below > best[0]:
+            best = (fitness - free - below, T, fitness, rmse, free, below)
+    assert best is not None
+    _, T, fitness, rmse, free, below = best
+    trusted = (fitness >= TRUST_FITNESS and rmse <= TRUST_RMSE_M and free <= TRUST_FREE_SPACE
+               and below <= TRUST_BELOW_PLANE)
+    return Registration(tool.name, T, fitness, rmse, free, below, trusted,
+                        time.perf_counter() - t0)
+
+
+def rotation_error_deg(T_a: np.ndarray, T_b: np.ndarray) -> float:
+    """The angle of the rotation between two poses, degrees."""
+    R = T_a[:3, :3].T @ T_b[:3, :3]
+    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))))
+
+
+def region_heatmap(capture: RGBDCapture, tool: KnownTool, task: str, T_camera_tool: np.ndarray,
+                   *, tolerance_m: float = 0.01, seed: int = 0) -> np.ndarray:
+    """The task's functional region of the registered mesh as an H×W heatmap in [0, 1]: the
+    mesh's surface points within the region's radius of its anchor, moved by the pose and
+    projected, kept where the capture's depth does not lie in front of them by more than
+    ``tolerance_m`` (the visible surface), blurred; zeros where none is visible."""
+    import cv2
+
+    r = tool.regions[task]
+    pts, _ = tool.surface(20_000, seed=seed)
+    near = pts[np.linalg.norm(pts - r.anchor, axis=1) <= r.radius]
+    cam = transform_points(T_camera_tool, near)
+    u, v, z, d = _projected(capture, cam[cam[:, 2] > 0])
+    visible = ~np.isfinite(d) | (d >= z - tolerance_m)
+    heat = np.zeros((capture.height, capture.width), np.float32)
+    heat[v[visible], u[visible]] = 1.0
+    if not heat.any():
+        return heat
+    blurred = cv2.GaussianBlur(heat, (0, 0), max(2.0, 0.004 * capture.width))
+    return (blurred / blurred.max()).astype(np.float32)
+
+
+def registered_labels(capture: RGBDCapture, tools: list[KnownTool]) -> list[Any]:
+    """Labels for free: for each candidate of the capture with a trusted fit of a known tool
+    (the best one), each of the tool's tasks as a :class:`~gaafdex_core.export.LabelledCrop`
+    (the candidate's crop, the registered region's heatmap cut to it, the pair's gesture) —
+    what ``gaafdex tools label`` exports for ``gaafdex train --corrections``. Tasks whose
+    region is out of sight are left out."""
+    from gaafdex_core.export import LabelledCrop
+    from gaafdex_core.objects import crop_box, crop_image, crop_map, find_objects
+    from gaafdex_core.taxonomy import gesture_for
+
+    scene = find_objects(capture)
+    out = []
+    for obj in scene.objects:
+        fits = [(k, f) for k in tools
+                if (f := register_tool(capture, obj.mask, k, plane=scene.plane)) is not None
+                and f.trusted]
+        if not fits:
+            continue
+        known, fit = max(fits, key=lambda kf: kf[1].fitness)
+        crop = crop_box(obj.box)
+        image = crop_image(capture.color, crop)
+        u0, v0, u1, v1 = obj.box
+        for task in sorted(known.regions):
+            heat = np.where(obj.mask, region_heatmap(capture, known, task, fit.T_camera_tool), 0)
+            gesture = gesture_for(task, known.tool)
+            if not heat.any() or gesture is None:
+                continue
+            out.append(LabelledCrop(
+                f"{capture.capture_id}_{obj.id}", task, known.tool, gesture, image,
+                crop_map(heat.astype(np.float32), crop), crop,
+                (u0 - crop[0], v0 - crop[1], u1 - crop[0], v1 - crop[1]),
+                source=f"{capture.source} (registered {known.name}, fitness "
+                       f"{fit.fitness:.2f})", labelled_by="registration"))
+    return out

@@ -1,0 +1,158 @@
+"""Known tools (issue 34): a library is read and checked (a bad one is one line, exit 2); the
+known drill's mesh registered to a synthetic scene rendered with it lands at the rendered
+pose, is trusted there and not on the other objects; its press region projected from the
+pose is the heatmap, and ``gaafdex predict --tools`` chooses the drill by it and says so."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gaafdex_core.cli import main
+from gaafdex_core.data.synth.render_samples import render_scene_sample
+from gaafdex_core.data.synth.scanned import ScannedPart
+from gaafdex_core.errors import InputError
+from gaafdex_core.known_tools import load_known_tool, load_tool_library
+from gaafdex_core.objects import find_objects
+from gaafdex_core.proposal import GraspProposal
+from gaafdex_core.registration import region_heatmap, register_tool, rotation_error_deg
+
+SCANS = Path(__file__).parents[2] / "benchmarks" / "scans"
+
+
+@pytest.fixture(scope="module")
+def drill_scene(shared):
+    """A cluttered, real-look scene of the scanned drill (the first such of seed 77)."""
+    for k in range(20):
+        rng = np.random.default_rng([77, k])
+        cap, ego = render_scene_sample("drill", ("press", "hold"), rng, f"d{k}",
+                                       clutter=(3, 5), look="real",
+                                       scans=(str(SCANS / "ycb_035_power_drill.yaml"),))
+        if isinstance(ego.tool.parts[0], ScannedPart):
+            return cap, ego
+    raise AssertionError("no scanned drill drawn")
+
+
+def test_the_library_reads_and_checks(shared, capfd):
+    tools = load_tool_library(SCANS)
+    assert [t.name for t in tools] == ["ycb_035_power_drill"]
+    drill = tools[0]
+    assert drill.tool == "drill" and set(drill.regions) == {"press", "hold"}
+    assert abs(drill.vertices[:, 2].min()) < 1e-9  # the tool frame: resting on z = 0
+    assert main(["tools", "check", str(SCANS)]) == 0
+    assert "1 known tools" in capfd.readouterr().out
+
+
+def _box_tool(folder: Path, yaml_text: str, mesh_scale: float = 1.0) -> Path:
+    import open3d as o3d
+
+    folder.mkdir(parents=True, exist_ok=True)
+    box = o3d.geometry.TriangleMesh.create_box(0.03 * mesh_scale, 0.03 * mesh_scale,
+                                               0.25 * mesh_scale)
+    o3d.io.write_triangle_mesh(str(folder / "hammer.ply"), box)
+    (folder / "hammer.yaml").write_text(yaml_text)
+    return folder
+
+
+GOOD = ("tool: hammer\nmesh: hammer.ply\nunits: {units}\nregions:\n"
+        "  hold: {{anchor: [0.015, 0.0, {z}], normal: [0, -1, 0], radius: {r}, "
+        "finger: index}}\n")
+BAD = {
+    "no mesh": (GOOD.format(units="m", z=0.1, r=0.02).replace("hammer.ply", "gone.ply"),
+                "'mesh'"),
+    "unknown tool": (GOOD.format(units="m", z=0.1, r=0.02).replace("tool: hammer",
+                                                                    "tool: sword"), "sword"),
+    "unknown task": (GOOD.format(units="m", z=0.1, r=0.02).replace("hold:", "stab:"),
+                     "'regions'"),
+    "region outside the mesh": (GOOD.format(units="m", z=0.6, r=0.02), "regions.hold.anchor"),
+    "wrong units": (GOOD.format(units="mm", z=0.1, r=0.02), "'units'"),
+    "unknown units": (GOOD.format(units="inch", z=0.1, r=0.02), "'units'"),
+    "not YAML": ("tool: [hammer\n", "hammer.yaml"),
+}
+
+
+@pytest.mark.parametrize("case", BAD, ids=list(BAD))
+def test_a_bad_library_is_one_line_and_exit_2(case, tmp_path, capfd):
+    text, field = BAD[case]
+    folder = _box_tool(tmp_path / "lib", text)
+    load_known_tool.cache_clear()
+    assert main(["tools", "check", str(folder)]) == 2
+    err = capfd.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and field in err[0] and "hammer.yaml" in err[0], err
+
+
+def test_a_good_box_tool_and_an_empty_folder(tmp_path, capfd):
+    folder = _box_tool(tmp_path / "lib", GOOD.format(units="cm", z=10, r=2), mesh_scale=100)
+    load_known_tool.cache_clear()
+    tool = load_tool_library(folder)[0]
+    assert np.ptp(tool.vertices, axis=0) == pytest.approx([0.03, 0.03, 0.25])  # cm → m
+    (tmp_path / "empty").mkdir()
+    assert main(["tools", "check", str(tmp_path / "empty")]) == 2
+    assert "at least one" in capfd.readouterr().err
+
+
+@pytest.mark.slow
+def test_the_drill_registers_at_its_rendered_pose(drill_scene):
+    cap, ego = drill_scene
+    tool = load_known_tool(SCANS / "ycb_035_power_drill.yaml")
+    scene = find_objects(cap)
+    cand = scene.holding_most(ego.heatmaps["press"] + ego.heatmaps["hold"])
+    assert cand is not None
+    fit = register_tool(cap, cand.mask, tool, plane=scene.plane)
+    T_gt = np.linalg.inv(ego.T_world_camera) @ ego.T_world_tool
+    assert fit is not None and fit.trusted
+    assert rotation_error_deg(fit.T_camera_tool, T_gt) < 5
+    assert np.linalg.norm(fit.T_camera_tool[:3, 3] - T_gt[:3, 3]) < 0.01
+    others = [register_tool(cap, o.mask, tool, plane=scene.plane) for o in scene.objects
+              if (o.mask & ego.tool_mask).sum() < 0.5 * o.mask.sum()]  # no piece of the drill
+    assert others and not any(o.trusted for o in others if o is not None)
+    heat = region_heatmap(cap, tool, "press", fit.T_camera_tool)
+    v, u = np.unravel_index(int(np.argmax(heat)), heat.shape)
+    assert ego.region_masks["press"][v, u]  # the trigger, where it really is
+
+
+@pytest.mark.slow
+def test_predict_with_tools_chooses_the_drill_and_says_registered(drill_scene, real_predictor):
+    from gaafdex_core.predict import Predictor
+
+    cap, ego = drill_scene
+    pred = Predictor(tools=SCANS)
+    scene = find_objects(cap)
+    proposal, _ = pred.predict(cap, "press", objects=scene, tool="drill")
+    assert proposal.map_source == "registered" and "registered ycb_035" in proposal.model
+    assert proposal.object is not None and proposal.object["registration"]["trusted"]
+    chosen = scene.get(proposal.object["id"])
+    assert (chosen.mask & ego.tool_mask).sum() > 0.5 * chosen.mask.sum()  # the drill
+    u, v = proposal.grasp.contact_pixel
+    assert ego.region_masks["press"][v, u]
+    back = GraspProposal.from_json(proposal.to_json())
+    assert back.map_source == "registered"
+    with pytest.raises(InputError, match="map_source"):
+        GraspProposal.from_json(dict(proposal.to_json(), map_source="guessed"))
+    plain, _ = real_predictor.predict(cap, "press", objects=scene, tool="drill")
+    assert plain.map_source == "model"
+
+
+@pytest.mark.slow
+def test_labels_for_free_are_corrections_the_training_loop_reads(drill_scene, tmp_path):
+    from gaafdex_core.capture.folder import save_capture
+    from gaafdex_core.data.corrections import CorrectionSet
+    from gaafdex_core.taxonomy import gesture_for
+
+    cap, ego = drill_scene
+    save_capture(cap, tmp_path / "drill_capture")
+    out = tmp_path / "labels"
+    assert main(["tools", "label", str(tmp_path / "drill_capture"), "--tools", str(SCANS),
+                 "--out", str(out)]) == 0
+    corr = CorrectionSet.load(out, quiet=True)
+    assert sorted(s.task for s in corr.samples) == ["hold", "press"]
+    import pyarrow.parquet as pq
+
+    crops = {r["task"]: r["export_crop"] for r in pq.read_table(out / "corrections.parquet")
+             .to_pylist()}
+    for i, s in enumerate(corr.samples):
+        assert s.tool == "drill" and s.gesture_id == gesture_for(s.task, "drill")
+        heat = corr.heatmap(i)
+        v, u = np.unravel_index(int(np.argmax(heat)), heat.shape)
+        u0, v0 = crops[s.task][:2]
+        assert ego.region_masks[s.task][v + v0, u + u0]  # the registered part, where it is
