@@ -12,6 +12,7 @@ from gaafdex_app.predictions import AUTO, WHOLE
 from gaafdex_app.session import ReviewSession
 from gaafdex_core.hand import ACTUATED_JOINTS, FINGERS, InspireHand, default_gestures
 from gaafdex_core.objects import ObjectCandidate
+from gaafdex_core.proposal import MAP_SOURCES, GraspProposal
 from gaafdex_core.records import FINAL_STATUSES
 from gaafdex_core.render import ColorMode
 from gaafdex_core.taxonomy import tools_for_task
@@ -32,11 +33,22 @@ def object_label(obj: ObjectCandidate) -> str:
     return f"{obj.id} · {u1 - u0}×{v1 - v0} px at ({u0}, {v0})"
 
 
+def fit_text(proposal: GraspProposal | None) -> str:
+    """The panel's line on the proposal's map: the registered tool and its fit, or the
+    model's."""
+    reg = (proposal.object or {}).get("registration") if proposal is not None else None
+    if not reg:
+        return "Map: **the model's** (no trusted fit of a known tool)"
+    return (f"Map: **registered {reg['tool']}** — fitness {reg['fitness']:.2f}, RMSE "
+            f"{1000 * reg['rmse_m']:.1f} mm, free space {reg['free_space_violation']:.2f}")
+
+
 class Panel:
     """The widgets of one tab. ``syncing`` is true while the panel is being set from the
     session, so that callbacks can tell the operator's changes from the panel's own."""
 
-    def __init__(self, gui: viser.GuiApi, hand: InspireHand, *, title: str) -> None:
+    def __init__(self, gui: viser.GuiApi, hand: InspireHand, *, title: str,
+                 known_tools: bool = False) -> None:
         self.syncing = False
         self.gestures = default_gestures()
         self.title = gui.add_markdown(title)
@@ -46,6 +58,10 @@ class Panel:
         self.object = gui.add_dropdown("Object", [OBJECT_LABELS[AUTO], OBJECT_LABELS[WHOLE]])
         self.click_selects = gui.add_checkbox("Click selects object", initial_value=False)
         self.tool = gui.add_dropdown("Tool", [UNKNOWN_TOOL])
+        #: with known tools (--tools): the map from a trusted fit, or the model's; the fit
+        self.map_source = (gui.add_dropdown("Map source", list(MAP_SOURCES)[::-1])
+                           if known_tools else None)
+        self.fit = gui.add_markdown("") if known_tools else None
         self.gesture_labels = [f"{g.id} · {g.name}" for g in self.gestures.values()]
         self.gesture = gui.add_dropdown("Gesture", self.gesture_labels)
         self.finger = gui.add_dropdown("Functional finger", list(FINGERS))
@@ -63,6 +79,9 @@ class Panel:
             self.keep_heat = gui.add_checkbox("Keep model heatmap", initial_value=False)
             self.photo = gui.add_checkbox("Camera photo", initial_value=False,
                                           hint="the capture's photo on its camera frustum")
+            self.registered_mesh = (gui.add_checkbox("Registered mesh", initial_value=True,
+                                                     hint="the known tool's fitted mesh")
+                                    if known_tools else None)
             self.camera_view = gui.add_button("Camera view")
             self.frame_grasp = gui.add_button("Frame grasp")
         self.accept = gui.add_button("Accept", color="green")
@@ -162,6 +181,10 @@ class Panel:
                 if tuple(tools) != tuple(self.tool.options):
                     self.tool.options = tools
                 self.tool.value = s.tool or UNKNOWN_TOOL  # type: ignore[misc]
+            if self.map_source is not None and self.fit is not None:
+                source = "registered" if s.use_tools else "model"
+                self.map_source.value = source  # type: ignore[misc]
+                self.fit.content = fit_text(s.proposal)
             if s.state is not None:
                 g = s.state.grasp
                 label = self.gesture_labels[list(self.gestures).index(g.gesture_id)]

@@ -48,7 +48,8 @@ class ProposalModel(Protocol):
 
     def predict(self, capture: RGBDCapture, task: str, *, hand: InspireHand | None = None,
                 target: Target | None = None, objects: SceneObjects | None = None,
-                tool: str | None = None) -> tuple[GraspProposal, dict[str, np.ndarray]]: ...
+                tool: str | None = None, use_tools: bool = True
+                ) -> tuple[GraspProposal, dict[str, np.ndarray]]: ...
 
 
 class PredictionCache:
@@ -72,7 +73,7 @@ class PredictionCache:
         self._loaded = threading.Event()
         if loaded:
             self._loaded.set()
-        self._cache: OrderedDict[tuple[str, str, str, str | None],
+        self._cache: OrderedDict[tuple[str, str, str, str | None, bool],
                                  tuple[GraspProposal, np.ndarray]] = OrderedDict()
         self._cache_lock = threading.Lock()
         self._objects: OrderedDict[str, SceneObjects] = OrderedDict()
@@ -100,10 +101,10 @@ class PredictionCache:
         """The checkpoint's name and weights hash (None without a model)."""
         return self.model.version if self.model is not None else None
 
-    def cached(self, capture_id: str, task: str, choice: str = AUTO, tool: str | None = None
-               ) -> bool:
+    def cached(self, capture_id: str, task: str, choice: str = AUTO, tool: str | None = None,
+               *, use_tools: bool = True) -> bool:
         """Whether the proposal is in the cache."""
-        return (capture_id, task, choice, tool) in self._cache
+        return (capture_id, task, choice, tool, use_tools) in self._cache
 
     def objects(self, capture: RGBDCapture) -> SceneObjects:
         """The capture's object candidates (:func:`~gaafdex_core.objects.find_objects`,
@@ -122,7 +123,7 @@ class PredictionCache:
     def __len__(self) -> int:
         return len(self._cache)
 
-    def _lookup(self, key: tuple[str, str, str, str | None]
+    def _lookup(self, key: tuple[str, str, str, str | None, bool]
                 ) -> tuple[GraspProposal, np.ndarray] | None:
         with self._cache_lock:
             hit = self._cache.get(key)
@@ -131,14 +132,16 @@ class PredictionCache:
             return hit
 
     def get(self, capture: RGBDCapture, task: str, choice: str = AUTO,
-            tool: str | None = None) -> tuple[GraspProposal, np.ndarray]:
+            tool: str | None = None, *, use_tools: bool = True
+            ) -> tuple[GraspProposal, np.ndarray]:
         """The proposal and its fine heatmap for an object choice and a tool (computed once
-        while cached); an unknown candidate id is an :class:`InputError`."""
-        key = (capture.capture_id, task, choice, tool)
+        while cached; ``use_tools`` false: without fitting the known tools, the model's map);
+        an unknown candidate id is an :class:`InputError`."""
+        key = (capture.capture_id, task, choice, tool, use_tools)
         hit = self._lookup(key)  # a cached answer never waits for a running inference
         if hit is not None:
             return hit
-        if (self.precomputed is not None and choice == AUTO
+        if (self.precomputed is not None and choice == AUTO and use_tools
                 and tool == default_tool(capture, task)):
             found = self._precomputed(capture, task)
             if found is not None:
@@ -165,14 +168,15 @@ class PredictionCache:
                                      choice) from None
                 target = Target.of(self.objects(capture).get(oid))
             proposal, maps = self.model.predict(capture, task, hand=self.hand, target=target,
-                                                objects=objects, tool=tool)
+                                                objects=objects, tool=tool,
+                                                use_tools=use_tools)
             why = self.refused.get((capture.capture_id, task)) if choice == AUTO else None
             proposal.source = "model" if why is None else \
                 f"model (the batch's proposal was refused: {why})"
             self._store(key, (proposal, maps["fine"]))
             return proposal, maps["fine"]
 
-    def _store(self, key: tuple[str, str, str, str | None],
+    def _store(self, key: tuple[str, str, str, str | None, bool],
                value: tuple[GraspProposal, np.ndarray]) -> None:
         """Keep a proposal, dropping the least recently used beyond the count and bytes."""
         with self._cache_lock:

@@ -30,7 +30,7 @@ from gaafdex_core.grasp import corrected_heatmap, grasp_at_pixel
 from gaafdex_core.hand import FINGERS, InspireHand, get_gesture, load_hand
 from gaafdex_core.io import read_heatmap
 from gaafdex_core.objects import SceneObjects
-from gaafdex_core.proposal import Grasp, GraspProposal
+from gaafdex_core.proposal import MAP_SOURCES, Grasp, GraspProposal
 from gaafdex_core.records import CorrectionRecord, ReviewStore, record_id
 from gaafdex_core.taxonomy import check_task, check_tool, gesture_for
 
@@ -76,6 +76,7 @@ class ReviewSession(ReviewQueue):
         self.revision = 0
         self.notices: list[str] = []  # what the operator should be told (the view shows them)
         self.execution: dict | None = None  # the open record's outcome on the hand
+        self.use_tools = True  # the known tools fitted (--tools); False: the model's map
         self._undo: deque[Draft] = deque(maxlen=UNDO_STEPS)
         self._pairs: list[tuple[int, str]] | None = None
         self._opened = time.monotonic()
@@ -138,8 +139,8 @@ class ReviewSession(ReviewQueue):
     def _fetch(self, choice: str, tool: str | None) -> None:
         """The model's proposal for an object choice and a tool."""
         assert self.capture is not None and self.task is not None
-        self.proposal, self.model_heatmap = self.predictions.get(self.capture, self.task,
-                                                                 choice, tool)
+        self.proposal, self.model_heatmap = self.predictions.get(
+            self.capture, self.task, choice, tool, use_tools=self.use_tools)
         source = self.proposal.source or ""
         if source.startswith("model (the batch's") and source not in self.notices:
             self.notices.append(source)
@@ -187,6 +188,16 @@ class ReviewSession(ReviewQueue):
                 raise InputError(None, "tool", f"a tool that goes with {self.task}", tool)
         self._fetch(choice, tool)
         self._apply(self._proposed(choice, tool))
+
+    def set_map_source(self, source: str) -> None:
+        """``registered`` (the known tools fitted: a trusted fit's part is the map) or
+        ``model`` (the heads' map and choice): the proposal again, as the draft (undoable)."""
+        if source not in MAP_SOURCES:
+            raise InputError(None, "map source", " or ".join(MAP_SOURCES), source)
+        self.use_tools = source == "registered"
+        if self.state is not None:
+            self._fetch(self.state.choice, self.state.tool)
+            self._apply(self._proposed())
 
     # ------------------------------------------------------------------ edits
 

@@ -20,6 +20,7 @@ from gaafdex_app.execute_panel import ExecutePanel
 from gaafdex_app.framing import ViewFraming, grasp_points
 from gaafdex_app.hand_view import HandView, pose_matrix, wxyz_position
 from gaafdex_app.panel import Panel
+from gaafdex_app.registered_mesh import RegisteredMesh
 from gaafdex_app.scenes import SceneCloud
 from gaafdex_app.session import ReviewSession
 from gaafdex_core.errors import InputError
@@ -68,9 +69,13 @@ class ClientView:
         self._colour_key: tuple | None = None
         app.predictions.wait_loaded()  # the title names the model; records are checked
         version = app.predictions.checkpoint_version
+        #: the model's known tools (--tools): their fitted meshes are drawn
+        self.registered = RegisteredMesh(client, list(getattr(app.predictions.model,
+                                                              "known_tools", None) or ()))
         self.panel = Panel(client.gui, app.hand, title=(
             f"**GAAF-Dex review** · model: {app.predictions.model_name}"
-            + (f" · `{version.rsplit(' ', 1)[-1]}`" if version else "")))
+            + (f" · `{version.rsplit(' ', 1)[-1]}`" if version else "")),
+            known_tools=bool(self.registered.tools))
         self._connect_panel()
         self._build_scene_nodes()
         self.execute = ExecutePanel(self, app.execute_config, app.hand_url)
@@ -79,26 +84,22 @@ class ClientView:
 
     def _connect_panel(self) -> None:
         p = self.panel
-        p.scene.on_update(lambda _: self.on_scene())
-        p.task.on_update(lambda _: self.on_task())
-        p.object.on_update(lambda _: self.on_target())
-        p.tool.on_update(lambda _: self.on_target())
-        p.gesture.on_update(lambda _: self.on_gesture())
-        p.finger.on_update(lambda _: self.on_finger())
+        updates = [(p.scene, self.on_scene), (p.task, self.on_task), (p.object, self.on_target),
+                   (p.tool, self.on_target), (p.map_source, self.on_target),
+                   (p.registered_mesh, self._draw_registered), (p.gesture, self.on_gesture),
+                   (p.finger, self.on_finger), (p.color, self.on_colours),
+                   (p.photo, self.on_colours), (p.opacity, self.on_colours)]
+        for widget, fn in updates:
+            if widget is not None:  # the known tools' widgets exist only with --tools
+                widget.on_update(lambda _, f=fn: f())
         for name, slider in p.sliders.items():
             slider.on_update(functools.partial(lambda n, _: self.on_joint(n), name))
-        p.color.on_update(lambda _: self.on_colours())
-        p.photo.on_update(lambda _: self.on_colours())
-        p.camera_view.on_click(lambda _: self.on_camera_view())
-        p.frame_grasp.on_click(lambda _: self.on_frame_grasp())
-        p.opacity.on_update(lambda _: self.on_colours())
-        p.accept.on_click(lambda _: self.on_accept())
-        p.reject.on_click(lambda _: self.on_reject())
-        p.skip.on_click(lambda _: self.on_skip())
-        p.undo.on_click(lambda _: self.on_undo())
-        p.reset.on_click(lambda _: self.on_reset())
-        p.next.on_click(lambda _: self.on_next())
-        p.export.on_click(lambda _: self.on_export())
+        clicks = [(p.camera_view, self.on_camera_view), (p.frame_grasp, self.on_frame_grasp),
+                  (p.accept, self.on_accept), (p.reject, self.on_reject), (p.skip, self.on_skip),
+                  (p.undo, self.on_undo), (p.reset, self.on_reset), (p.next, self.on_next),
+                  (p.export, self.on_export)]
+        for button, fn in clicks:
+            button.on_click(lambda _, f=fn: f())
         p.shortcut("Accept", "A", self.on_accept)
         p.shortcut("Reject", "R", self.on_reject)
         p.shortcut("Next unreviewed", "N", self.on_next)
@@ -215,6 +216,11 @@ class ClientView:
         self.fingertip.position = s.fingertip_world()
         top = s.top_points_world()
         self.top_points.points = (top if len(top) else np.zeros((1, 3))).astype(np.float32)
+        self._draw_registered()
+
+    def _draw_registered(self) -> None:
+        on, s = self.panel.registered_mesh, self.session
+        self.registered.draw(s.capture, s.proposal if s.state else None, bool(on and on.value))
 
     def _recolour(self) -> None:
         """Send only the cloud's colours (and the small heat overlay): points stay. In RGB
@@ -270,9 +276,13 @@ class ClientView:
 
     @_guarded
     def on_target(self) -> None:
-        choice, tool = self.panel.object_choice, self.panel.tool_choice
-        s = self.session
-        if s.state is not None and (choice, tool) != (s.choice, s.tool):
+        """Another object, tool or map source (with --tools): the model proposes again."""
+        p, s = self.panel, self.session
+        choice, tool = p.object_choice, p.tool_choice
+        fitted = p.map_source is None or p.map_source.value == "registered"
+        if s.state is not None and (choice, tool, fitted) != (s.choice, s.tool, s.use_tools):
+            if fitted != s.use_tools:
+                s.set_map_source("registered" if fitted else "model")
             s.choose(choice, tool, keep_tool=False)
             self._after_edit(heat_changed=True)
             self._frame_grasp(new_proposal=True)

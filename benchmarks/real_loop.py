@@ -85,15 +85,22 @@ def fine_tune(images: Sequence[RealImage], shared: Path, work: Path, weak: Path,
     """The demo fine-tuned on the images' annotations as corrections: its last checkpoint."""
     corrections = work / name / "corrections"
     export_labelled(labelled_crops(images, shared), corrections)
+    return fine_tune_export(corrections, work / name / "run", weak, epochs=epochs, lr=lr,
+                            weight=weight)
+
+
+def fine_tune_export(corrections: Path, run: Path, weak: Path, *, epochs: int, lr: float,
+                     weight: float) -> Path:
+    """The demo fine-tuned on an export (all of it: nothing held out) beside the weak set,
+    with its own recipe: the last checkpoint of ``run``."""
     demo = load_checkpoint(DEMO_CHECKPOINT)
     recipe = {k: v for k, v in demo.meta["train_config"].items()
               if k in TrainConfig.__dataclass_fields__}
-    recipe.update(data=str(weak), out=str(work / name / "run"), epochs=epochs, lr=lr,
+    recipe.update(data=str(weak), out=str(run), epochs=epochs, lr=lr,
                   corrections=str(corrections), correction_weight=weight, holdout_every=0,
                   negatives=None, cache=None, progress=False, device="cpu", bf16=False,
                   val_every=min(10, int(weak.name.rsplit("_", 1)[1])))
     train(TrainConfig(**recipe), init=str(DEMO_CHECKPOINT))
-    run = work / name / "run"
     return run / read_json(run / "last.json")["last"]
 
 

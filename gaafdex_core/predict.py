@@ -264,7 +264,8 @@ class Predictor:
 
     def predict(self, capture: RGBDCapture, task: str, *, hand: InspireHand | None = None,
                 target: Target | None = None, objects: SceneObjects | None = None,
-                tool: str | None = None) -> tuple[GraspProposal, dict[str, Any]]:
+                tool: str | None = None, use_tools: bool = True
+                ) -> tuple[GraspProposal, dict[str, Any]]:
         """The grasp proposal for a capture and task, and the maps it came from.
 
         ``target``: the object (or box) to work on; else, with ``objects``, the candidate
@@ -272,6 +273,7 @@ class Predictor:
         the whole image. ``tool`` fixes the gesture through FAH's task–tool table (an
         :class:`InputError` when the pair is not one of them); without one, the model's most
         likely gesture (and the proposal names the capture's own tool, if any).
+        ``use_tools`` false: the known tools are not fitted (the model's map and choice).
         """
         check_task(task)
         gid: int | None = None
@@ -290,7 +292,7 @@ class Predictor:
                           for t, s in zip(targets, scores, strict=True)]
             best = int(np.argmax(scores))
             fits = (self.registrations(capture, targets, tool, task, objects.plane)
-                    if self.known_tools else [])
+                    if self.known_tools and use_tools else [])
             for c, f in zip(candidates, fits, strict=False):
                 c["registration"] = None if f is None else f.to_json()
             if self.choose_by == "tool" and self.tool_classifier is not None:
@@ -312,7 +314,7 @@ class Predictor:
             target = target or Target()
             m = self.target_maps(capture, task, [target])[0]
             registered = (self.registrations(capture, [target], tool, task)[0]
-                          if self.known_tools else None)
+                          if self.known_tools and use_tools else None)
         if gid is None:
             gid = int(np.argmax(m["gesture_scores"]))
         model = self.name

@@ -49,7 +49,8 @@ class FakePredictor:
 
     def predict(self, capture: RGBDCapture, task: str, *, hand: InspireHand | None = None,
                 target: Target | None = None, objects: SceneObjects | None = None,
-                tool: str | None = None) -> tuple[GraspProposal, dict[str, np.ndarray]]:
+                tool: str | None = None, use_tools: bool = True
+                ) -> tuple[GraspProposal, dict[str, np.ndarray]]:
         """A proposal and its maps, like :meth:`gaafdex_core.predict.Predictor.predict`: on
         an object (``target``, or with ``objects`` the largest candidate) the heat is masked
         to it; a tool fixes the gesture."""

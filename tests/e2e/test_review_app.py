@@ -564,3 +564,55 @@ def test_a_real_capture_is_framed_with_the_hand_in_sight(browser, contexts, samp
         wait_for_drawing(page, framed, what="the view through the camera")
     finally:
         app.stop()
+
+
+def test_with_known_tools_the_registered_mesh_is_drawn_and_the_source_switches(
+        browser, contexts, tmp_path, real_predictor):
+    """Issue 34: with --tools, the drill's fitted mesh is drawn over its points, the panel
+    names the fit, the proposal says "registered"; Map source "model" gives the model's."""
+    from gaafdex_core.capture.folder import save_capture
+    from gaafdex_core.data.synth.render_samples import render_scene_sample
+    from gaafdex_core.data.synth.scanned import ScannedPart
+    from gaafdex_core.geometry import transform_points
+    from gaafdex_core.predict import Predictor
+
+    scans = Path(__file__).parents[2] / "benchmarks" / "scans"
+    for k in range(20):  # the first cluttered scene of seed 77 drawn with the scan
+        cap, ego = render_scene_sample("drill", ("press", "hold"), np.random.default_rng([77, k]),
+                                       "scan_drill", clutter=(3, 5), look="real",
+                                       scans=(str(scans / "ycb_035_power_drill.yaml"),))
+        if isinstance(ego.tool.parts[0], ScannedPart):
+            break
+    save_capture(cap, tmp_path / "scenes" / "scan_drill")
+    app = start_app(tmp_path / "scenes", tmp_path / "rev", Predictor(tools=scans))
+    try:
+        page = open_page(contexts, browser, app)
+        view = next(iter(app.views.values()))
+        choose(page, "Task", "press")
+        wait_until(lambda: view.session.task == "press" and view.session.proposal is not None
+                   and view.session.proposal.map_source == "registered", what="registered")
+        page.get_by_text("Map: registered ycb_035_power_drill").wait_for()
+        assert view.registered.handle is not None
+        shown = wait_for_drawing(page, what="the scene with the registered mesh")
+        # the mesh covers pixels, and they lie over the drill's own points
+        view.panel.registered_mesh.value = False
+        wait_until(lambda: view.registered.handle is None, what="the mesh hidden")
+        # the mesh's pixels change (it covers a small, dark object: the whole-canvas mean
+        # of wait_for_drawing is too coarse here)
+        changed = wait_until(lambda: (c := np.abs(canvas_pixels(page) - shown).sum(axis=2)
+                                      > 60).mean() > 0.001 and c, what="the mesh's pixels")
+        box = page.locator("canvas").first.bounding_box()
+        ys, xs = np.nonzero(changed)
+        drill_world = transform_points(cap.T_world_camera @ np.linalg.inv(
+            ego.T_world_camera) @ ego.T_world_tool, np.zeros((1, 3)))[0]
+        u, v = on_screen(page, view, drill_world)  # the drill's own origin, from its render
+        scale = box["width"] / changed.shape[1]
+        assert abs(xs.mean() * scale + box["x"] - u) < 0.15 * box["width"]
+        assert abs(ys.mean() * scale + box["y"] - v) < 0.15 * box["height"]
+        # back to the model's map: the proposal says so and the mesh is gone
+        choose(page, "Map source", "model")
+        wait_until(lambda: view.session.proposal.map_source == "model", what="the model's map")
+        page.get_by_text("Map: the model's").wait_for()
+        assert view.registered.handle is None
+    finally:
+        app.stop()

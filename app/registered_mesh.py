@@ -1,0 +1,41 @@
+"""A known tool's fitted mesh in a tab's scene (issue 34, ``gaafdex-review --tools``): drawn
+at its registered pose over the points, so that the operator sees whether the fit is right."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import viser
+
+from gaafdex_core.capture import RGBDCapture
+from gaafdex_core.geometry import transform_points
+from gaafdex_core.known_tools import KnownTool
+from gaafdex_core.proposal import GraspProposal
+
+COLOR = (60, 140, 255)
+OPACITY = 0.55
+
+
+class RegisteredMesh:
+    """The scene node of the proposal's registered tool (one at most)."""
+
+    def __init__(self, client: viser.ClientHandle, tools: list[KnownTool]) -> None:
+        self.client = client
+        self.tools = {k.name: k for k in tools}
+        self.handle: Any = None
+
+    def draw(self, capture: RGBDCapture | None, proposal: GraspProposal | None,
+             visible: bool) -> None:
+        """Draw the proposal's registered tool (world frame), or nothing: no fit, hidden."""
+        if self.handle is not None:
+            self.handle.remove()
+            self.handle = None
+        reg = (proposal.object or {}).get("registration") if proposal is not None else None
+        known = self.tools.get(reg["tool"]) if reg else None
+        if not visible or capture is None or reg is None or known is None:
+            return
+        T = capture.T_world_camera @ np.asarray(reg["T_camera_tool"], dtype=np.float64)
+        self.handle = self.client.scene.add_mesh_simple(
+            "/registered", transform_points(T, known.vertices).astype(np.float32),
+            known.triangles.astype(np.uint32), color=COLOR, opacity=OPACITY)
