@@ -25,10 +25,10 @@ from pathlib import Path
 
 import numpy as np
 from real_loop import fine_tune_export, weak_data  # benchmarks/real_loop.py
+from registration import scan_scenes  # benchmarks/registration.py
 
 from gaafdex_core.capture import RGBDCapture
-from gaafdex_core.data.synth.render_samples import EgoSample, render_scene_sample
-from gaafdex_core.data.synth.scanned import ScannedPart
+from gaafdex_core.data.synth.render_samples import EgoSample
 from gaafdex_core.export import export_labelled
 from gaafdex_core.known_tools import load_known_tool
 from gaafdex_core.objects import Target, find_objects
@@ -37,20 +37,6 @@ from gaafdex_core.registration import registered_labels
 
 SCAN = Path(__file__).with_name("scans") / "ycb_035_power_drill.yaml"
 TASKS = ("press", "hold")
-
-
-def scan_scenes(seed: int, count: int) -> list[tuple[RGBDCapture, EgoSample]]:
-    """``count`` (capture, render) pairs of the drill drawn as the scan."""
-    out: list[tuple[RGBDCapture, EgoSample]] = []
-    k = 0
-    while len(out) < count:
-        rng = np.random.default_rng([seed, k])
-        k += 1
-        cap, ego = render_scene_sample("drill", TASKS, rng, f"scan_{seed}_{k}", clutter=(2, 6),
-                                       look="real", scans=(str(SCAN),))
-        if isinstance(ego.tool.parts[0], ScannedPart):
-            out.append((cap, ego))
-    return out
 
 
 def score(checkpoint: Path | None, test: list[tuple[RGBDCapture, EgoSample]]
@@ -82,8 +68,8 @@ def main() -> None:
     work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="gaafdex_lff_"))
     t0 = time.perf_counter()
     tool = load_known_tool(SCAN)
-    pool = scan_scenes(5151, max(args.ks))
-    test = scan_scenes(5252, args.test)
+    pool = [(cap, ego) for _, cap, ego in scan_scenes(5151, max(args.ks))]
+    test = [(cap, ego) for _, cap, ego in scan_scenes(5252, args.test)]
     labels = [registered_labels(cap, [tool]) for cap, _ in pool]
     print(f"pool {len(pool)} captures, {sum(bool(x) for x in labels)} with a trusted fit, "
           f"{sum(len(x) for x in labels)} labelled crops; test {len(test)}", flush=True)

@@ -27,7 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from gaafdex_core.data.synth.render_samples import render_scene_sample
+from gaafdex_core.capture import RGBDCapture
+from gaafdex_core.data.synth.render_samples import EgoSample, render_scene_sample
 from gaafdex_core.data.synth.scanned import ScannedPart
 from gaafdex_core.known_tools import load_known_tool
 from gaafdex_core.objects import Target, find_objects
@@ -48,18 +49,26 @@ def peak_hit(heat: np.ndarray, region: np.ndarray) -> bool:
     return bool(region[v, u])
 
 
+def scan_scenes(seed: int, count: int) -> list[tuple[int, RGBDCapture, EgoSample]]:
+    """The first ``count`` cluttered real-look drill scenes of ``seed`` drawn with the scan:
+    (their index, the capture, the render)."""
+    out: list[tuple[int, RGBDCapture, EgoSample]] = []
+    k = 0
+    while len(out) < count:
+        rng = np.random.default_rng([seed, k])
+        k += 1
+        cap, ego = render_scene_sample("drill", TASKS, rng, f"drill_{seed}_{k}",
+                                       clutter=(2, 6), look="real", scans=(str(SCAN),))
+        if isinstance(ego.tool.parts[0], ScannedPart):
+            out.append((k, cap, ego))
+    return out
+
+
 def run(scenes: int, seed: int) -> list[dict[str, Any]]:
     tool = load_known_tool(SCAN)
     pred = Predictor(choose_by="task")
     rows = []
-    k = 0
-    while len(rows) < scenes:
-        rng = np.random.default_rng([seed, k])
-        k += 1
-        cap, ego = render_scene_sample("drill", TASKS, rng, f"drill_{k}", clutter=(2, 6),
-                                       look="real", scans=(str(SCAN),))
-        if not isinstance(ego.tool.parts[0], ScannedPart):
-            continue
+    for k, cap, ego in scan_scenes(seed, scenes):
         scene = find_objects(cap)
         cand = scene.holding_most(sum(ego.heatmaps[t] for t in TASKS))
         row: dict[str, Any] = {"scene": k, "candidate": cand is not None}
