@@ -49,7 +49,8 @@ class ReviewApp:
                  allow_origins: Sequence[str] = (), token: str | None = None,
                  execute_config: ExecuteConfig | None = None, hand_url: str = "",
                  bag_every: int = 30, proposals: str | Path | None = None,
-                 part_memory: str | Path | None = None, tools: str | Path | None = None,
+                 part_memory: str | Path | None = None,
+                 tools: str | Path | Sequence[str | Path] | None = None,
                  verbose: bool = True) -> None:
         self.messages: list[str] = []
         self.extra_origins = tuple(o.rstrip("/") for o in allow_origins)
@@ -296,8 +297,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="bags: review every N-th colour frame (default 30), cached under "
                    "OUT/bag_frames")
     p.add_argument("--checkpoint", help="model checkpoint (default: the demo checkpoint)")
-    p.add_argument("--tools", metavar="DIR", help="known tools (gaafdex tools check): a trusted "
-                   "fit of one chooses the object and draws its part (docs/registration.md)")
+    p.add_argument("--tools", metavar="DIR", nargs="+", help="known tools' folders (gaafdex "
+                   "tools check): a trusted fit of one chooses the object and draws its part "
+                   "(docs/registration.md)")
     p.add_argument("--part-memory", metavar="FILE", help="ours: a part memory (gaafdex real "
                    "memory); where it holds the tool and task, its map instead of the heads'")
     p.add_argument("--out", default="reviews", help="where records and exports go")

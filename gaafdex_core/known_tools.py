@@ -1,7 +1,8 @@
 """A library of known tools (issue 34): the lab's own meshes — a scan, a CAD model, the YCB
 models — each with a YAML naming the FAH tool and, per task, where on the mesh the
-functional finger goes; ``--tools DIR`` reads every ``*.yaml`` of a folder, ``gaafdex tools
-check DIR`` checks it.
+functional finger goes; ``--tools DIR [DIR …]`` reads every ``*.yaml`` of the folders,
+``gaafdex tools check DIR [DIR …]`` checks them. ``benchmarks/scans/`` holds the scanned YCB
+drill, ``data/tools/`` the light YCB mustard bottle, mug and scissors.
 
 A tool's YAML (paths relative to it; the format of the scanned tools the generator renders,
 :mod:`gaafdex_core.data.synth.scanned`, with the texture optional and the units named)::
@@ -21,6 +22,7 @@ one are comparable.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -70,6 +72,7 @@ def _read_mesh(path: Path, source: Path) -> tuple[np.ndarray, np.ndarray]:
 
     if path.suffix.lower() not in MESH_SUFFIXES:
         raise InputError(source, "mesh", f"an {', '.join(MESH_SUFFIXES)} file", path.name)
+    o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)  # a missing texture
     m = o3d.io.read_triangle_mesh(str(path))  # type: ignore[arg-type]
     v = np.asarray(m.vertices, dtype=np.float64)
     tri = np.asarray(m.triangles, dtype=np.int64)
@@ -127,13 +130,21 @@ def load_known_tool(yaml_path: str | Path) -> KnownTool:
     return out
 
 
-def load_tool_library(folder: str | Path) -> list[KnownTool]:
-    """Every ``*.yaml`` of a folder as a known tool (sorted by name; none is an error)."""
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise InputError(folder, "--tools", "a folder of known tools (YAML + mesh)",
-                         "no such folder")
-    tools = [load_known_tool(p) for p in sorted(folder.glob("*.yaml"))]
-    if not tools:
-        raise InputError(folder, "--tools", "a folder with at least one <tool>.yaml", "none")
-    return tools
+def load_tool_library(folders: str | Path | Sequence[str | Path]) -> list[KnownTool]:
+    """Every ``*.yaml`` of one or more folders as a known tool (sorted by name within each
+    folder; a folder without one, or two tools of one name, is an error)."""
+    out: list[KnownTool] = []
+    for folder in [folders] if isinstance(folders, str | Path) else list(folders):
+        folder = Path(folder)
+        if not folder.is_dir():
+            raise InputError(folder, "--tools", "a folder of known tools (YAML + mesh)",
+                             "no such folder")
+        tools = [load_known_tool(p) for p in sorted(folder.glob("*.yaml"))]
+        if not tools:
+            raise InputError(folder, "--tools", "a folder with at least one <tool>.yaml",
+                             "none")
+        for t in tools:
+            if any(o.name == t.name for o in out):
+                raise InputError(t.source, "--tools", "one known tool of each name", t.name)
+        out += tools
+    return out

@@ -24,7 +24,7 @@ from __future__ import annotations
 import hashlib
 import threading
 from collections import OrderedDict
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -82,7 +82,7 @@ class Predictor:
                  batch_size: int = 8, crop_margin: float = CROP_MARGIN,
                  crop_aspect: float = CROP_ASPECT, choose_by: str = "tool",
                  part_memory: str | Path | None = None,
-                 tools: str | Path | None = None) -> None:
+                 tools: str | Path | Sequence[str | Path] | None = None) -> None:
         crop_box((0, 0, 1, 1), crop_margin, crop_aspect)  # refuses a bad margin or aspect
         self.checkpoint = load_checkpoint(checkpoint or DEMO_CHECKPOINT, device=device)
         self.heads = self.checkpoint.heads

@@ -220,9 +220,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                     help="with no object named: tool (default, ours: the tool classifier of "
                     "the checkpoint's <stem>.tools.json, when it has one) | task (the heads' "
                     "task score on each candidate's crop)")
-    pr.add_argument("--tools", metavar="DIR", help="known tools (gaafdex tools check): each "
-                    "fitted to the candidates; a trusted fit chooses the object and draws "
-                    "the part (docs/registration.md)")
+    pr.add_argument("--tools", metavar="DIR", nargs="+", help="known tools' folders (gaafdex "
+                    "tools check): each fitted to the candidates; a trusted fit chooses the "
+                    "object and draws the part (docs/registration.md)")
     pr.add_argument("--part-memory", metavar="FILE", help="ours: where this memory (gaafdex "
                     "real memory) holds the tool and task, its map instead of the heads'")
     pr.add_argument("--checkpoint", help="default: the demo checkpoint")

@@ -11,12 +11,12 @@ from pathlib import Path
 def cmd_tools_check(args: argparse.Namespace) -> int:
     from gaafdex_core.known_tools import load_tool_library
 
-    tools = load_tool_library(Path(args.folder))
+    tools = load_tool_library([Path(f) for f in args.folders])
     for t in tools:
         side = float((t.vertices.max(0) - t.vertices.min(0)).max())
         print(f"{t.source}: {t.name} — the {t.tool}, {len(t.triangles)} triangles, "
               f"{100 * side:.1f} cm long; regions {', '.join(sorted(t.regions))}")
-    print(f"{args.folder}: {len(tools)} known tools, every one read")
+    print(f"{' '.join(args.folders)}: {len(tools)} known tools, every one read")
     return 0
 
 
@@ -26,7 +26,7 @@ def cmd_tools_label(args: argparse.Namespace) -> int:
     from gaafdex_core.known_tools import load_tool_library
     from gaafdex_core.registration import registered_labels
 
-    tools = load_tool_library(Path(args.tools))
+    tools = load_tool_library([Path(f) for f in args.tools])
     items = []
     for c in args.captures:
         found = registered_labels(import_capture(Path(c)), tools)
@@ -43,11 +43,12 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     tools = sub.add_parser("tools", help="known tools (meshes with their functional regions)")
     tools_sub = tools.add_subparsers(dest="tools_command", required=True)
     check = tools_sub.add_parser("check", help="read and check every <tool>.yaml of a folder")
-    check.add_argument("folder", help="e.g. benchmarks/scans")
+    check.add_argument("folders", nargs="+", help="e.g. benchmarks/scans data/tools")
     check.set_defaults(func=cmd_tools_check)
     label = tools_sub.add_parser("label", help="labels for free: captures of known tools, "
                                  "registered, written as corrections (the export layout)")
     label.add_argument("captures", nargs="+", help="capture folders (or any importable source)")
-    label.add_argument("--tools", required=True, metavar="DIR", help="the known tools")
+    label.add_argument("--tools", required=True, nargs="+", metavar="DIR",
+                       help="the known tools' folders")
     label.add_argument("--out", required=True, metavar="DIR", help="the export folder to write")
     label.set_defaults(func=cmd_tools_label)

@@ -41,6 +41,10 @@ def test_the_library_reads_and_checks(shared, capfd):
     assert abs(drill.vertices[:, 2].min()) < 1e-9  # the tool frame: resting on z = 0
     assert main(["tools", "check", str(SCANS)]) == 0
     assert "1 known tools" in capfd.readouterr().out
+    light = load_tool_library([SCANS, SCANS.parents[1] / "data" / "tools"])  # + the YCB light
+    assert {t.tool for t in light} == {"drill", "bottle", "cup", "scissors"}
+    assert main(["tools", "check", str(SCANS), str(SCANS)]) == 2  # one tool, two folders
+    assert "one known tool of each name" in capfd.readouterr().err
 
 
 def _box_tool(folder: Path, yaml_text: str, mesh_scale: float = 1.0) -> Path:
