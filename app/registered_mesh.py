@@ -24,16 +24,24 @@ class RegisteredMesh:
         self.client = client
         self.tools = {k.name: k for k in tools}
         self.handle: Any = None
+        self._drawn: tuple | None = None  # what the handle shows (redrawn only on a change)
 
     def draw(self, capture: RGBDCapture | None, proposal: GraspProposal | None,
              visible: bool) -> None:
-        """Draw the proposal's registered tool (world frame), or nothing: no fit, hidden."""
+        """Draw the proposal's registered tool (world frame), or nothing: no fit, hidden. The
+        mesh is sent again only when the fit or the capture changes (not on every edit)."""
+        reg = (proposal.object or {}).get("registration") if proposal is not None else None
+        known = self.tools.get(reg["tool"]) if reg else None
+        key = None
+        if visible and capture is not None and reg is not None and known is not None:
+            key = (capture.capture_id, reg["tool"], str(reg["T_camera_tool"]))
+        if key == self._drawn:
+            return
         if self.handle is not None:
             self.handle.remove()
             self.handle = None
-        reg = (proposal.object or {}).get("registration") if proposal is not None else None
-        known = self.tools.get(reg["tool"]) if reg else None
-        if not visible or capture is None or reg is None or known is None:
+        self._drawn = key
+        if key is None or capture is None or reg is None or known is None:
             return
         T = capture.T_world_camera @ np.asarray(reg["T_camera_tool"], dtype=np.float64)
         self.handle = self.client.scene.add_mesh_simple(
