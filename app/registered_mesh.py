@@ -13,8 +13,11 @@ from gaafdex_core.geometry import transform_points
 from gaafdex_core.known_tools import KnownTool
 from gaafdex_core.proposal import GraspProposal
 
-COLOR = (60, 140, 255)
-OPACITY = 0.55
+COLOR = (40, 150, 255)
+OPACITY = 0.6
+#: the mesh is drawn this share of its distance nearer the capture's camera (1 cm at 1 m):
+#: exactly on the surface, the points over it would hide it
+PULL = 0.01
 
 
 class RegisteredMesh:
@@ -44,6 +47,9 @@ class RegisteredMesh:
         if key is None or capture is None or reg is None or known is None:
             return
         T = capture.T_world_camera @ np.asarray(reg["T_camera_tool"], dtype=np.float64)
+        eye = capture.T_world_camera[:3, 3]
+        world = eye + (transform_points(T, known.vertices) - eye) * (1.0 - PULL)
         self.handle = self.client.scene.add_mesh_simple(
-            "/registered", transform_points(T, known.vertices).astype(np.float32),
-            known.triangles.astype(np.uint32), color=COLOR, opacity=OPACITY)
+            "/registered", world.astype(np.float32),
+            known.triangles.astype(np.uint32), color=COLOR, opacity=OPACITY,
+            cast_shadow=False, receive_shadow=False)

@@ -607,8 +607,8 @@ def test_with_known_tools_the_registered_mesh_is_drawn_and_the_source_switches(
             ego.T_world_camera) @ ego.T_world_tool, np.zeros((1, 3)))[0]
         u, v = on_screen(page, view, drill_world)  # the drill's own origin, from its render
         scale = box["width"] / changed.shape[1]
-        assert abs(xs.mean() * scale + box["x"] - u) < 0.15 * box["width"]
-        assert abs(ys.mean() * scale + box["y"] - v) < 0.15 * box["height"]
+        assert abs(np.median(xs) * scale + box["x"] - u) < 0.15 * box["width"]
+        assert abs(np.median(ys) * scale + box["y"] - v) < 0.15 * box["height"]
         # back to the model's map: the proposal says so and the mesh is gone
         choose(page, "Map source", "model")
         wait_until(lambda: view.session.proposal.map_source == "model", what="the model's map")
