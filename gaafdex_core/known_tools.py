@@ -22,6 +22,7 @@ one are comparable.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
@@ -55,8 +56,10 @@ class KnownTool:
     regions: dict[str, FunctionalRegion]
     source: Path
 
+    @functools.lru_cache(maxsize=8)  # noqa: B019 (a tool lives as long as its library)
     def surface(self, count: int, *, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-        """``count`` points uniformly on the surface and their outward normals (tool frame)."""
+        """``count`` points uniformly on the surface and their outward normals (tool frame;
+        computed once per count and seed: every candidate's fit reads the same)."""
         import open3d as o3d
 
         m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(self.vertices),

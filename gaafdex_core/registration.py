@@ -17,6 +17,7 @@ of it sunk under the plane (measured on synthetic scenes:
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -86,6 +87,14 @@ def _prepared(pcd: Any, voxel: float) -> tuple[Any, Any]:
     fpfh = o3d.pipelines.registration.compute_fpfh_feature(  # type: ignore[call-arg]
         down, o3d.geometry.KDTreeSearchParamHybrid(radius=5 * voxel, max_nn=100))
     return down, fpfh
+
+
+@functools.lru_cache(maxsize=16)
+def _prepared_model(tool: KnownTool, seed: int) -> tuple[Any, Any]:
+    """The mesh's sampled, downsampled cloud and its FPFH features, once per tool and seed
+    (every candidate of every capture is fitted against the same)."""
+    mp, mn = tool.surface(MODEL_POINTS, seed=seed)
+    return _prepared(_cloud(mp, mn), VOXEL_M)
 
 
 def candidate_points(capture: RGBDCapture, mask: np.ndarray) -> np.ndarray:
@@ -164,7 +173,7 @@ def register_tool(capture: RGBDCapture, mask: np.ndarray, tool: KnownTool, *,
         return None
     scene = _prepared(_cloud(pts), VOXEL_M)
     mp, mn = tool.surface(MODEL_POINTS, seed=seed)
-    model = _prepared(_cloud(mp, mn), VOXEL_M)
+    model = _prepared_model(tool, seed)
     if len(scene[0].points) < 10:
         return None
     scene_pts = np.asarray(scene[0].points)
