@@ -43,6 +43,22 @@ def fit_text(proposal: GraspProposal | None) -> str:
             f"{1000 * reg['rmse_m']:.1f} mm, free space {reg['free_space_violation']:.2f}")
 
 
+#: the queue orders (:data:`~gaafdex_app.queue.QUEUE_ORDERS`) as the panel names them
+ORDER_LABELS = {"folder": "folder order", "doubtful": "most doubtful first",
+                "sure": "least doubtful first"}
+
+
+def confidence_text(proposal: GraspProposal | None) -> str:
+    """The panel's line on the proposal's confidence and its weakest part."""
+    conf = proposal.confidence if proposal is not None else None
+    if not conf:
+        return "Confidence: not computed (a proposal written before it existed)"
+    if conf.get("probability") is None:
+        return "Confidence: no calibration for this checkpoint (the parts are in the proposal)"
+    weakest = f" · weakest: **{conf['why']}**" if conf.get("why") else ""
+    return f"Confidence **{conf['probability']:.2f}**{weakest}"
+
+
 class Panel:
     """The widgets of one tab. ``syncing`` is true while the panel is being set from the
     session, so that callbacks can tell the operator's changes from the panel's own."""
@@ -53,6 +69,7 @@ class Panel:
         self.gestures = default_gestures()
         self.title = gui.add_markdown(title)
         self.message = gui.add_markdown("")
+        self.confidence = gui.add_markdown("")
         self.scene = gui.add_dropdown("Scene", ["…"])
         self.task = gui.add_dropdown("Task", ["hold"])
         self.object = gui.add_dropdown("Object", [OBJECT_LABELS[AUTO], OBJECT_LABELS[WHOLE]])
@@ -91,6 +108,11 @@ class Panel:
         self.undo = gui.add_button("Undo")
         self.reset = gui.add_button("Reset to prediction")
         self.next = gui.add_button("Next unreviewed")
+        self.queue_order = gui.add_dropdown("Queue order", list(ORDER_LABELS.values()),
+                                            hint="the order Next unreviewed follows")
+        self.below = gui.add_slider("Only below", min=0.0, max=1.0, step=0.05,
+                                    initial_value=1.0,
+                                    hint="Next visits only proposals less sure than this")
         self.export = gui.add_button("Export")
         self.progress = gui.add_markdown("")
         self._label_to_index: dict[str, int] = {}
@@ -106,6 +128,11 @@ class Panel:
     def color_mode(self) -> ColorMode:
         """The chosen colour mode."""
         return next(m for m, label in COLOR_LABELS.items() if label == self.color.value)
+
+    @property
+    def order(self) -> str:
+        """The queue order chosen (a key of :data:`ORDER_LABELS`)."""
+        return next(k for k, label in ORDER_LABELS.items() if label == self.queue_order.value)
 
     @property
     def gesture_id(self) -> int:
@@ -185,6 +212,7 @@ class Panel:
                 source = "registered" if s.use_tools else "model"
                 self.map_source.value = source  # type: ignore[misc]
                 self.fit.content = fit_text(s.proposal)
+            self.confidence.content = confidence_text(s.proposal) if s.proposal else ""
             if s.state is not None:
                 g = s.state.grasp
                 label = self.gesture_labels[list(self.gestures).index(g.gesture_id)]
@@ -201,5 +229,7 @@ class Panel:
             widget.disabled = not ready
         done, total = s.progress(statuses)
         status = s.status if ready else "no proposal"
+        queue = "" if s.order == "folder" and s.below >= 1.0 else (
+            f" · queue: {ORDER_LABELS[s.order]}, {s.scored()} of {total} scored")
         self.progress.content = (f"Reviewed **{done} / {total}** · this record: {status}"
-                                 f" (revision {s.revision})")
+                                 f" (revision {s.revision}){queue}")

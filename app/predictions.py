@@ -79,6 +79,43 @@ class PredictionCache:
         self._objects: OrderedDict[str, SceneObjects] = OrderedDict()
         self._objects_lock = threading.Lock()
         self._inference_lock = threading.Lock()
+        #: (capture id, task) → the confidence of its default proposal (auto object), of
+        #: every one made or read so far (kept beyond the cache: a float each)
+        self._confidences: dict[tuple[str, str], float] = {}
+        self._batch_scanned = precomputed is None
+
+    def confidence(self, capture_id: str, task: str) -> float | None:
+        """The calibrated confidence of a capture × task's default proposal, when it has
+        been made or is in the batch folder (None: not yet known)."""
+        if not self._batch_scanned:
+            self.scan_batch_confidences()
+        return self._confidences.get((capture_id, task))
+
+    def scan_batch_confidences(self) -> int:
+        """Read every batch proposal's confidence (``--proposals DIR``; its probability only:
+        the whole proposal is checked when it is opened); returns how many were read."""
+        import json
+
+        self._batch_scanned = True
+        if self.precomputed is None or not self.precomputed.is_dir():
+            return 0
+        found = 0
+        for js in self.precomputed.glob("*/*.json"):
+            try:
+                obj = json.loads(js.read_text())
+                prob = obj["confidence"]["probability"]
+            except (OSError, ValueError, KeyError, TypeError):
+                continue
+            if (isinstance(prob, int | float) and not isinstance(prob, bool)
+                    and 0.0 <= prob <= 1.0 and isinstance(obj.get("capture_id"), str)):
+                self._confidences.setdefault((obj["capture_id"], js.stem), float(prob))
+                found += 1
+        return found
+
+    def _remember_confidence(self, proposal: GraspProposal, task: str) -> None:
+        prob = (proposal.confidence or {}).get("probability")
+        if prob is not None:
+            self._confidences[(proposal.capture_id, task)] = float(prob)
 
     def set_model(self, model: ProposalModel | None, *, unavailable: str | None = None
                   ) -> None:
@@ -146,6 +183,7 @@ class PredictionCache:
             found = self._precomputed(capture, task)
             if found is not None:
                 self._store(key, found)
+                self._remember_confidence(found[0], task)
                 return found
         self.wait_loaded()
         with self._inference_lock:  # one inference at a time (the prefetch, other tabs)
@@ -174,6 +212,8 @@ class PredictionCache:
             proposal.source = "model" if why is None else \
                 f"model (the batch's proposal was refused: {why})"
             self._store(key, (proposal, maps["fine"]))
+            if choice == AUTO:
+                self._remember_confidence(proposal, task)
             return proposal, maps["fine"]
 
     def _store(self, key: tuple[str, str, str, str | None, bool],

@@ -58,13 +58,18 @@ def read_scene_gt(folder: Path, task: str) -> np.ndarray:
 
 def scripted_review(scenes: str | Path, out: str | Path, predictions: PredictionCache, *,
                     on_part: float = ON_PART, operator: str = "scripted",
-                    choose_tool: bool = False) -> ScriptedResult:
-    """Review every scene × task of ``scenes`` into the store at ``out`` (see module doc)."""
+                    choose_tool: bool = False, only: set[tuple[str, str]] | None = None,
+                    accept_right: bool = False) -> ScriptedResult:
+    """Review every scene × task of ``scenes`` into the store at ``out`` (see module doc);
+    ``only``: just these (capture id, task) pairs (a review budget spent in some order);
+    ``accept_right``: a right proposal is accepted as it is (a record too), not left."""
     entries = scan_scenes(Path(scenes))
     session = ReviewSession(entries, ReviewStore(out), predictions, operator=operator,
                             hand=predictions.hand, capture_tools=False, default_choice=WHOLE)
     result = ScriptedResult()
     for index, task in session.pairs():
+        if only is not None and (entries[index].capture_id, task) not in only:
+            continue
         session.open_scene(index, task)
         result.seen += 1
         cap, state = session.capture, session.state
@@ -82,6 +87,8 @@ def scripted_review(scenes: str | Path, out: str | Path, predictions: Prediction
         gesture_wrong = want is not None and state.grasp.gesture_id != want
         contact_wrong = gt[v, u] < on_part
         if not (gesture_wrong or contact_wrong):
+            if accept_right:
+                session.accept()
             continue
         if gesture_wrong:
             assert want is not None

@@ -112,6 +112,7 @@ class ReviewApp:
         for rid, why in self.store.set_aside_unreadable().items():
             self._warn(f"record {rid} could not be read and was set aside in "
                        f"{self.store.set_aside_dir} ({why})")
+        self.predictions.scan_batch_confidences()  # the queue's order, before the model
         if predictor is None:
             from gaafdex_core.predict import Predictor
 

@@ -331,7 +331,8 @@ class ReviewSession(ReviewQueue):
             capture_origin=self.capture.origin,
             reject_reason=s.reject_reason, model=self.proposal.model,
             checkpoint=self.proposal.checkpoint or self.predictions.checkpoint_version,
-            proposal_source=self.proposal.source, operator=self.operator,
+            proposal_source=self.proposal.source, confidence=self.proposal.confidence,
+            operator=self.operator,
             seconds_spent=round(self._spent_before + time.monotonic() - self._opened, 2))
         # the heatmap goes with the record once it is corrected or the record is final, so an
         # export holds the heatmap each record stands for (the model's, when accepted)

@@ -88,7 +88,8 @@ class ClientView:
                    (p.tool, self.on_target), (p.map_source, self.on_target),
                    (p.registered_mesh, self._draw_registered), (p.gesture, self.on_gesture),
                    (p.finger, self.on_finger), (p.color, self.on_colours),
-                   (p.photo, self.on_colours), (p.opacity, self.on_colours)]
+                   (p.photo, self.on_colours), (p.opacity, self.on_colours),
+                   (p.queue_order, self.on_queue), (p.below, self.on_queue)]
         for widget, fn in updates:
             if widget is not None:  # the known tools' widgets exist only with --tools
                 widget.on_update(lambda _, f=fn: f())
@@ -399,6 +400,12 @@ class ClientView:
             self._after_edit(heat_changed=True, task_options=True)
         else:
             self._after_open_scene()
+
+    @_guarded
+    def on_queue(self) -> None:
+        if not self.panel.syncing:
+            self.session.set_order(self.panel.order, float(self.panel.below.value))
+            self.panel.sync(self.session, self._error_of)
 
     @_guarded
     def on_export(self) -> None:

@@ -90,7 +90,7 @@ def fine_tune(images: Sequence[RealImage], shared: Path, work: Path, weak: Path,
 
 
 def fine_tune_export(corrections: Path, run: Path, weak: Path, *, epochs: int, lr: float,
-                     weight: float) -> Path:
+                     weight: float, seed: int | None = None) -> Path:
     """The demo fine-tuned on an export (all of it: nothing held out) beside the weak set,
     with its own recipe: the last checkpoint of ``run``."""
     demo = load_checkpoint(DEMO_CHECKPOINT)
@@ -100,6 +100,8 @@ def fine_tune_export(corrections: Path, run: Path, weak: Path, *, epochs: int, l
                   corrections=str(corrections), correction_weight=weight, holdout_every=0,
                   negatives=None, cache=None, progress=False, device="cpu", bf16=False,
                   val_every=min(10, int(weak.name.rsplit("_", 1)[1])))
+    if seed is not None:
+        recipe["seed"] = seed
     train(TrainConfig(**recipe), init=str(DEMO_CHECKPOINT))
     return run / read_json(run / "last.json")["last"]
 

@@ -141,11 +141,12 @@ def evaluate_images(predictor: Predictor, images: Sequence[RealImage], shared: s
                 chosen = int(np.argmax([float(m["task_score"]) for m in maps]))
                 au, av = peak(maps[chosen]["fine"])
                 named = chosen  # with the tool named: P(tool) × task score, as predict
+                choice = np.array([float(m["task_score"]) for m in maps])
                 if classifier is not None and emb is not None:
-                    named = int(np.argmax(classifier.tool_scores(emb, obj.tool) * np.array(
-                        [float(m["task_score"]) for m in maps])))
-                nu, nv = peak(_fine(predictor, cap, targets[named], obj.tool, task,
-                                    maps[named]))
+                    choice = classifier.tool_scores(emb, obj.tool) * choice
+                    named = int(np.argmax(choice))
+                named_fine = _fine(predictor, cap, targets[named], obj.tool, task, maps[named])
+                nu, nv = peak(named_fine)
                 auto_ok, auto_hit = _same_tool(im, obj.tool, task, chosen, (au, av))
                 named_ok, named_hit = _same_tool(im, obj.tool, task, named, (nu, nv))
                 rows.append({
@@ -159,8 +160,26 @@ def evaluate_images(predictor: Predictor, images: Sequence[RealImage], shared: s
                     "auto_chosen": chosen, "auto_choice_ok": auto_ok,
                     "auto_contact": [au, av], "auto_hit": auto_hit,
                     "named_chosen": named, "named_choice_ok": named_ok,
-                    "named_hit": named_hit, **cand})
+                    "named_hit": named_hit,
+                    # the confidence's parts (no depth here: the map, the task, the gesture)
+                    "box_parts": _parts(fine, mine, targets[k], [], 0, given=False),
+                    "named_parts": _parts(named_fine, maps[named], targets[named],
+                                          list(choice), named, given=True), **cand})
     return rows
+
+
+def _parts(fine: np.ndarray, maps: dict[str, Any], target: Target, choice: list[float],
+           chosen: int, *, given: bool) -> dict[str, float | None]:
+    """The confidence's parts of a map on a target (:mod:`gaafdex_core.confidence`),
+    without the depth's: the real images are scored at the map's peak."""
+    from gaafdex_core.confidence import choice_margin, gesture_parts, map_parts
+
+    gesture = [float(x) for x in maps["gesture_scores"]]
+    return {"object_margin": choice_margin(choice, chosen),
+            "task_probability": float(maps["task_score"]),
+            **map_parts(fine, target.mask, target.box),
+            "heat_on_object": float(maps["on_object"]) if "on_object" in maps else None,
+            **gesture_parts(gesture, int(np.argmax(gesture)), given=given)}
 
 
 def _fine(predictor: Predictor, cap: RGBDCapture, target: Target, tool: str, task: str,

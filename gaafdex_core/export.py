@@ -88,7 +88,10 @@ def export(store: ReviewStore, *, out: Path | None = None) -> dict[str, Any]:
     for rec in (r for r in records if r.status in FINAL_STATUSES):
         row = {k: v for k, v in rec.to_json().items()
                if k not in ("grasp", "proposed", "object", "arm", "execution",
-                            "capture_origin")}
+                            "capture_origin", "confidence")}
+        conf = rec.confidence or {}
+        row["confidence"], row["confidence_weakest"] = conf.get("probability"), conf.get("weakest")
+        row["confidence_json"] = json.dumps(conf) if conf else None
         origin = rec.capture_origin or {}
         row["capture_bag"], row["capture_stamp_ns"] = origin.get("bag"), origin.get("stamp_ns")
         row.update(_grasp_columns(rec.grasp, ""))

@@ -33,6 +33,7 @@ import numpy as np
 import torch
 
 from gaafdex_core.capture import RGBDCapture
+from gaafdex_core.confidence import find_calibration
 from gaafdex_core.errors import InputError
 from gaafdex_core.grasp import propose_grasp
 from gaafdex_core.hand.model import InspireHand
@@ -121,6 +122,9 @@ class Predictor:
                 raise InputError(part_memory, "backbone", f"a memory of the checkpoint's "
                                  f"backbone {self.checkpoint.backbone}", memory.backbone)
             self.part_memory = memory
+        #: the confidence's calibration: the checkpoint's ``<stem>.confidence.json``, else the
+        #: demo checkpoint's (its ``calibration`` names which), else none (parts only)
+        self.calibration = find_calibration(self.checkpoint.path)
         #: known tools (``--tools DIR``, :mod:`gaafdex_core.known_tools`): fitted to the
         #: candidates; a trusted fit chooses the object and draws the part (issue 34)
         self.known_tools: list[KnownTool] = load_tool_library(tools) if tools else []
@@ -259,7 +263,10 @@ class Predictor:
             if c is None or t.mask is None:
                 continue
             for key in ("fine", "coarse"):
-                m[key] = masked_heat(paste_map(m[key], c, shape), t.mask)
+                pasted = paste_map(m[key], c, shape)
+                if key == "fine":  # how much of it the object holds (the confidence's)
+                    m["on_object"] = np.array((pasted * t.mask).sum() / max(pasted.sum(), 1e-12))
+                m[key] = masked_heat(pasted, t.mask)
         return out
 
     def predict(self, capture: RGBDCapture, task: str, *, hand: InspireHand | None = None,
@@ -291,6 +298,7 @@ class Predictor:
             candidates = [{"id": t.object_id, "box": list(t.box or ()), "score": s}
                           for t, s in zip(targets, scores, strict=True)]
             best = int(np.argmax(scores))
+            choice = list(scores)  # what chose the object (the confidence's margin)
             fits = (self.registrations(capture, targets, tool, task, objects.plane)
                     if self.known_tools and use_tools else [])
             for c, f in zip(candidates, fits, strict=False):
@@ -304,13 +312,15 @@ class Predictor:
                     p_tool = classifier.tool_scores(emb, tool)
                     for c, p in zip(candidates, p_tool, strict=True):
                         c["tool_score"] = float(p)
-                    best = int(np.argmax(p_tool * np.asarray(scores)))
+                    choice = list(p_tool * np.asarray(scores))
+                    best = int(np.argmax(choice))
             if any(f is not None for f in fits):  # a trusted fit names the object
                 best = max((j for j, f in enumerate(fits) if f is not None),
                            key=lambda j: fits[j].fitness)  # type: ignore[union-attr]
             target, m = targets[best], all_maps[best]
             registered = fits[best] if fits else None
         else:
+            choice, best = [], 0
             target = target or Target()
             m = self.target_maps(capture, task, [target])[0]
             registered = (self.registrations(capture, [target], tool, task)[0]
@@ -346,4 +356,24 @@ class Predictor:
                 proposal.object["registration"] = registered.to_json()
         proposal.map_source = "registered" if registered is not None else "model"
         proposal.candidates = candidates or None
+        proposal.confidence = self.confidence(capture, proposal, m, target, choice, best,
+                                              gesture_given=tool is not None, hand=hand,
+                                              registered=registered)
         return proposal, m
+
+    def confidence(self, capture: RGBDCapture, proposal: GraspProposal, m: dict[str, Any],
+                   target: Target, choice: Sequence[float], best: int, *,
+                   gesture_given: bool, hand: InspireHand | None = None,
+                   registered: Registration | None = None) -> dict[str, Any]:
+        """The proposal's ``confidence`` (:func:`~gaafdex_core.confidence.assess`): its parts,
+        and the calibrated probability where the checkpoint (or the demo's) has a
+        calibration."""
+        from gaafdex_core.confidence import assess, proposal_parts
+
+        parts = proposal_parts(capture, proposal, m["fine"], task_score=float(m["task_score"]),
+                               mask=target.mask, box=target.box,
+                               on_object=float(m["on_object"]) if "on_object" in m else None,
+                               choice=choice, chosen=best, gesture_given=gesture_given,
+                               hand=hand, fitness=None if registered is None
+                               else registered.fitness)
+        return assess(parts, self.calibration)

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from gaafdex_core.capture.rgbd import check_pose
+from gaafdex_core.confidence import check_confidence
 from gaafdex_core.errors import InputError
 from gaafdex_core.geometry import transform_point
 from gaafdex_core.hand.model import ACTUATED_JOINTS, FINGERS, TIP_LINKS, InspireHand, load_hand
@@ -173,6 +174,10 @@ class GraspProposal:
     #: says), "registered" (a known tool's fitted mesh, ``object.registration``); None in
     #: proposals written before it existed
     map_source: str | None = None
+    #: how sure it is (:mod:`gaafdex_core.confidence`): {"probability" (of being accepted
+    #: without correction, None uncalibrated), "parts", "weakest", "why", "calibration"};
+    #: None in proposals written before it existed
+    confidence: dict[str, Any] | None = None
     schema_version: int = SCHEMA_VERSION
     #: where this copy came from ("model", or "batch DIR"); not written to the JSON
     source: str | None = field(default=None, compare=False)
@@ -187,7 +192,8 @@ class GraspProposal:
                 "top_pixels": [list(p) for p in self.top_pixels],
                 "gesture_scores": self.gesture_scores, "model": self.model,
                 "object": self.object, "candidates": self.candidates, "arm": self.arm,
-                "checkpoint": self.checkpoint, "map_source": self.map_source}
+                "checkpoint": self.checkpoint, "map_source": self.map_source,
+                "confidence": self.confidence}
 
     @classmethod
     def from_json(cls, obj: Any, *, source: str | None = None) -> GraspProposal:
@@ -228,13 +234,16 @@ class GraspProposal:
         map_source = obj.get("map_source")
         if map_source not in (None, *MAP_SOURCES):
             raise InputError(source, "map_source", " or ".join(MAP_SOURCES), map_source)
+        confidence = obj.get("confidence")
+        if confidence is not None:
+            check_confidence(confidence, source)
         return cls(str(obj["capture_id"]), obj["task"], obj.get("tool"), grasp,
                    str(obj["gesture_name"]), list(obj["normal_camera"]),
                    list(obj["normal_world"]), [list(r) for r in obj["T_camera_hand"]],
                    [list(p) for p in obj["top_pixels"]], obj.get("gesture_scores"),
                    obj.get("model"), target, candidates, arm,
                    obj.get("checkpoint") if isinstance(obj.get("checkpoint"), str) else None,
-                   map_source)
+                   map_source, confidence)
 
     def save(self, path: str | Path) -> None:
         """Write the proposal as JSON (atomically)."""

@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 
 from gaafdex_core.capture.rgbd import check_capture_id
+from gaafdex_core.confidence import check_confidence
 from gaafdex_core.errors import InputError
 from gaafdex_core.hand import load_hand
 from gaafdex_core.io import (
@@ -90,6 +91,8 @@ class CorrectionRecord:
     model: str | None = None
     checkpoint: str | None = None
     proposal_source: str | None = None  # "model" (live) or "batch DIR" (precomputed)
+    #: the proposal's confidence (:mod:`gaafdex_core.confidence`); None in older records
+    confidence: dict[str, Any] | None = None
     operator: str = "operator"
     utc_time: str = ""
     seconds_spent: float = 0.0
@@ -153,6 +156,8 @@ def _check_fields(rec: CorrectionRecord, source: str | None) -> None:
         check_arm(rec.arm, source, "arm")
     if rec.execution is not None:
         check_execution(rec.execution, source)
+    if rec.confidence is not None:
+        check_confidence(rec.confidence, source)
     if rec.capture_origin is not None and not isinstance(rec.capture_origin, dict):
         raise InputError(source, "capture_origin", "an object (where the frame was recorded)",
                          rec.capture_origin)

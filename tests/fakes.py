@@ -4,9 +4,12 @@ tabletop whose objects' pixels are known."""
 
 from __future__ import annotations
 
+import zlib
+
 import numpy as np
 
 from gaafdex_core.capture import CameraIntrinsics, RGBDCapture
+from gaafdex_core.confidence import Calibration, assess, proposal_parts
 from gaafdex_core.geometry import pose
 from gaafdex_core.grasp import propose_grasp
 from gaafdex_core.hand import InspireHand
@@ -25,8 +28,12 @@ class FakePredictor:
     name = "fake model"
     version = "fake (epoch 0) sha256:000000000000"
 
-    def __init__(self, *, by_tool: bool = False) -> None:
+    def __init__(self, *, by_tool: bool = False, calibration: Calibration | None = None
+                 ) -> None:
         self.calls: list[tuple[str, str]] = []
+        #: the confidence's (its parts are the real ones of the fake's proposal; the task
+        #: score is :meth:`task_score`)
+        self.calibration = calibration
         #: with a tool named and no object, take the candidate :meth:`tool_choice` names (a
         #: stand-in for the tool classifier), else the largest
         self.by_tool = by_tool
@@ -37,6 +44,11 @@ class FakePredictor:
         from gaafdex_core.taxonomy import TOOLS
 
         return TOOLS.index(tool) % candidates
+
+    @staticmethod
+    def task_score(capture_id: str, task: str) -> float:
+        """The fake's task score: 0.05 … 0.95, fixed by the capture id and the task."""
+        return 0.05 + 0.9 * (zlib.crc32(f"{capture_id}/{task}".encode()) % 1000) / 1000
 
     def heatmap(self, capture: RGBDCapture, task: str) -> np.ndarray:
         """The task's heatmap: H×W float32 in [0, 1], peaking at a pixel with valid depth."""
@@ -73,6 +85,12 @@ class FakePredictor:
                                  source=capture.source)
         proposal.tool = tool
         proposal.object = None if target is None else target.to_json()
+        parts = proposal_parts(capture, proposal, heat,
+                               task_score=self.task_score(capture.capture_id, task),
+                               mask=None if target is None else target.mask,
+                               box=None if target is None else target.box,
+                               gesture_given=tool is not None, hand=hand)
+        proposal.confidence = assess(parts, self.calibration)
         return proposal, {"fine": heat, "coarse": heat, "gesture_scores": scores}
 
 

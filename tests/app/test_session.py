@@ -396,3 +396,73 @@ def test_the_proposal_cache_is_bounded_by_its_bytes(scenes, fake_predictor):
         for tool in (None, "drill"):
             cache.get(cap, task, WHOLE, tool)
     assert len(cache) == 5 and cache.cached_bytes == 5 * per
+
+
+def queue_calibration():
+    """A real calibration that reads the task score alone (the fake's varies per pair)."""
+    from gaafdex_core.confidence import PARTS, Calibration
+
+    weights = np.zeros(len(PARTS))
+    weights[PARTS.index("task_probability")] = 4.0
+    return Calibration(np.full(len(PARTS), 0.5), np.ones(len(PARTS)), weights, 0.0)
+
+
+def test_next_unreviewed_follows_the_confidence_order_and_the_filter(sample_scene_copies,
+                                                                     tmp_path):
+    from tests.fakes import FakePredictor
+
+    folder = sample_scene_copies(("drill_press_hold", "mouse_click", "kettle_click_hold",
+                                  "cup_hold"))
+    predictions = PredictionCache(FakePredictor(calibration=queue_calibration()))
+    s = session(folder, tmp_path / "rev", predictions)
+    pairs = s.pairs()
+    s.open_scene(*pairs[0])  # only the first is scored: the others follow in folder order
+    s.set_order("doubtful")
+    assert s.scored() == 1 and s.ordered_pairs() == pairs
+    for i, t in pairs:  # every proposal made once: every pair scored
+        s.open_scene(i, t)
+    conf = {p: s.confidence_of(*p) for p in pairs}
+    assert len(set(conf.values())) == len(pairs), "the fake's scores differ per pair"
+    doubtful = sorted(pairs, key=conf.__getitem__)
+    assert s.ordered_pairs() == doubtful
+    s.open_scene(*doubtful[0])
+    visited = [doubtful[0]]
+    while (found := s.next_unreviewed()) is not None and found != doubtful[0]:
+        visited.append(found)
+        s.accept()
+    assert visited == doubtful  # most doubtful first, each once
+    s.set_order("sure")
+    assert s.ordered_pairs() == doubtful[::-1]
+    s.set_order("folder", below=0.5)
+    assert s.ordered_pairs() == [p for p in pairs if conf[p] < 0.5]
+    with pytest.raises(InputError, match="queue order"):
+        s.set_order("alphabetical")
+    with pytest.raises(InputError, match="below"):
+        s.set_order("folder", below=1.5)
+    rec = saved(tmp_path / "rev", s.scenes[doubtful[1][0]].capture_id, doubtful[1][1])
+    assert rec["confidence"]["probability"] == pytest.approx(conf[doubtful[1]], abs=1e-4)
+
+
+def test_batch_proposals_order_the_queue_before_the_model_runs(sample_scene_copies,
+                                                               tmp_path):
+    from gaafdex_core.batch import write_item
+    from gaafdex_core.capture import load_capture_folder as load
+    from tests.fakes import FakePredictor
+
+    folder = sample_scene_copies(("drill_press_hold", "mouse_click"))
+    fake = FakePredictor(calibration=queue_calibration())
+    entries = scan_scenes(folder)
+    batch = tmp_path / "batch"
+    for e in entries:
+        cap = load(e.folder)
+        for task in e.review_tasks():
+            proposal, maps = fake.predict(cap, task)
+            write_item(batch, proposal, maps["fine"])
+    fake.calls.clear()
+    predictions = PredictionCache(fake, precomputed=batch)
+    s = ReviewSession(entries, ReviewStore(tmp_path / "rev"), predictions)
+    s.set_order("doubtful")
+    assert s.scored() == len(s.pairs()) and fake.calls == []  # read, not proposed
+    order = s.ordered_pairs()
+    probs = [s.confidence_of(*p) for p in order]
+    assert probs == sorted(probs)

@@ -616,3 +616,45 @@ def test_with_known_tools_the_registered_mesh_is_drawn_and_the_source_switches(
         assert view.registered.handle is None
     finally:
         app.stop()
+
+
+def test_most_doubtful_first_visits_scenes_in_confidence_order(browser, contexts,
+                                                                sample_scene_copies, tmp_path):
+    from gaafdex_core.confidence import PART_WORDS, PARTS, Calibration
+    from tests.fakes import FakePredictor
+
+    weights = np.zeros(len(PARTS))
+    weights[PARTS.index("task_probability")] = 4.0  # the fake's task score varies per pair
+    fake = FakePredictor(calibration=Calibration(np.full(len(PARTS), 0.5), np.ones(len(PARTS)),
+                                                 weights, 0.0))
+    scenes = sample_scene_copies(("drill_press_hold", "mouse_click", "cup_hold"))
+    app = start_app(scenes, tmp_path / "reviews", fake)
+    try:
+        app._prefetch()  # every pair proposed, so every pair has its confidence
+        q = app.predictions
+        pairs = [(e.capture_id, t) for e in app.scenes for t in e.review_tasks()]
+        conf = {p: q.confidence(*p) for p in pairs}
+        assert None not in conf.values()
+        page = open_page(contexts, browser, app)
+        first = (scene_id(page), value(page, "Task"))
+        choose(page, "Queue order", "most doubtful first")
+        page.get_by_text("queue: most doubtful first", exact=False).wait_for(timeout=60_000)
+        doubtful = sorted(pairs, key=conf.__getitem__)
+        start = doubtful.index(first)
+        expected = doubtful[start + 1:] + doubtful[:start]
+        visited = []
+        for _ in expected:
+            before = (scene_id(page), value(page, "Task"))
+            page.get_by_role("button", name="Next unreviewed").click()
+            here = wait_until(lambda b=before: (now := (scene_id(page), value(page, "Task")))
+                              != b and now, what="Next unreviewed opening the next")
+            visited.append(here)
+            prob = conf[here]
+            text = page.get_by_text("Confidence", exact=False).first
+            wait_until(lambda p=prob, t=text: f"{p:.2f}" in t.inner_text(),
+                       what="the panel showing the open proposal's confidence")
+            if prob < 0.5:  # below the average task score: the task is the weakest part
+                assert PART_WORDS["task_probability"] in text.inner_text()
+        assert visited == expected
+    finally:
+        app.stop()

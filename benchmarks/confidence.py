@@ -1,0 +1,290 @@
+"""The proposals' confidence, measured (issue 35): fitted, calibrated, and whether reviewing
+the most doubtful first pays.
+
+    python benchmarks/confidence.py [--work DIR] [--shared ../shared] [--mode calibrate queue]
+                                    [--ship]
+
+``calibrate``: the demo's proposals on fresh synthetic RGB-D scenes (clutter, the real look),
+as the app makes them (the object chosen by the model, with no tool and with the capture's
+tool), each judged as the scripted operator judges it (accepted without correction: the
+gesture is the pair's and the contact on the GT part, gesture-right and GT heat ≥ 0.3), and
+the real validation's rows (data/real/annotations.json, box and tool-named modes: the
+contact on the region, the gesture the pair's). Fitted on the fit scenes + the real rows;
+scored on other scenes: ECE and the reliability table, the AUROC of 1 − confidence for "the
+contact is off the functional region". On the real validation the AUROC is leave one source
+out (the calibration fitted without that source), on the synthetic-only checkpoint's maps
+(the shipped demo was fine-tuned on these images: its figure is given too, marked
+in-sample). ``--ship`` writes the calibration fitted on everything beside the demo
+checkpoint (``gaafdex_demo.confidence.json``).
+
+``queue``: a pool of scenes, proposed and scored; a budget of K reviews (K = 10, 20, 50)
+spent in doubt-first, folder or random order by the scripted operator (a wrong proposal is
+corrected, a right one accepted: every reviewed one is a record), the demo fine-tuned on
+the export (weak synthetic data beside it, benchmarks/real_loop.py's recipe), scored on the
+held-out scenes: the share of proposals the operator would accept, and the mean GT heat at
+the contact. Three seeds for the random order (and three fine-tune seeds for the others).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import random
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+from gaafdex_core.capture import import_capture
+from gaafdex_core.confidence import (
+    PARTS,
+    Calibration,
+    auroc,
+    calibration_path,
+    expected_calibration_error,
+    fit_calibration,
+)
+from gaafdex_core.data.real import load_real_annotations
+from gaafdex_core.data.synth.dataset import generate_scenes
+from gaafdex_core.evaluate_real import evaluate_images
+from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT
+from gaafdex_core.objects import objects_or_none
+from gaafdex_core.predict import Predictor
+from gaafdex_core.taxonomy import gesture_for
+
+ANNOTATIONS = Path(__file__).parents[1] / "data" / "real" / "annotations.json"
+ON_PART = 0.3  # the scripted operator's (gaafdex_app.scripted.ON_PART)
+FIT_SEED, TEST_SEED, POOL_SEED = 5100, 5200, 5300
+BUDGETS = (10, 20, 50)
+ORDERS = ("doubt-first", "folder", "random")
+
+
+def scenes(work: Path, seed: int, repeats: int) -> list[Path]:
+    """Fresh synthetic scenes (made once per seed): clutter 2–5, the real look."""
+    out = work / f"scenes_{seed}"
+    if not (out / ".done").exists():
+        generate_scenes(out, seed=seed, repeats=repeats, clutter=(2, 5), look="real")
+        (out / ".done").write_text("")
+    return sorted(p for p in out.iterdir() if p.is_dir())
+
+
+def synthetic_rows(predictor: Predictor, folders: list[Path], *, tools: bool = True
+                   ) -> list[dict[str, Any]]:
+    """One row per scene × task × (no tool, the capture's tool): the parts, the outcome."""
+    from gaafdex_core.io import read_heatmap
+
+    rows = []
+    for f in folders:
+        cap = import_capture(f)
+        objs = objects_or_none(cap)
+        for gt_file in sorted(f.glob("gt_*.png")):
+            task = gt_file.stem[3:]
+            gt = read_heatmap(gt_file)
+            for tool in (None, cap.tool) if tools else (None,):
+                proposal, _ = predictor.predict(cap, task, objects=objs, tool=tool)
+                u, v = proposal.grasp.contact_pixel
+                assert proposal.confidence is not None
+                rows.append({
+                    "scene": f.name, "task": task, "tool": tool,
+                    "parts": proposal.confidence["parts"],
+                    "contact_ok": bool(gt[v, u] >= ON_PART), "gt_at_contact": float(gt[v, u]),
+                    "gesture_ok": proposal.grasp.gesture_id == gesture_for(task, cap.tool)})
+    for r in rows:
+        r["accepted"] = r["contact_ok"] and r["gesture_ok"]
+    return rows
+
+
+def real_rows(predictor: Predictor, shared: Path) -> list[dict[str, Any]]:
+    """The real validation's rows in both modes (box: the model's own gesture; tool named:
+    the object chosen, the gesture the tool's)."""
+    images = load_real_annotations(ANNOTATIONS, shared)
+    out = []
+    for r in evaluate_images(predictor, images, shared):
+        base = {"source": r["source"], "tool": r["tool"], "task": r["task"]}
+        out.append(dict(base, mode="box", parts=r["box_parts"], contact_ok=r["box_hit"],
+                        gesture_ok=r["gesture_ok"], accepted=r["box_hit"] and r["gesture_ok"]))
+        if r["candidates"] > 1:
+            out.append(dict(base, mode="named", parts=r["named_parts"],
+                            contact_ok=r["named_hit"], gesture_ok=True,
+                            accepted=r["named_hit"]))
+    return out
+
+
+def cached(path: Path, make: Any) -> Any:
+    """``make()`` once, kept as JSON at ``path``."""
+    if path.exists():
+        return json.loads(path.read_text())
+    value = make()
+    path.write_text(json.dumps(value))
+    return value
+
+
+def fit(rows: list[dict[str, Any]], note: str) -> Calibration:
+    """The calibration fitted on rows."""
+    return fit_calibration([r["parts"] for r in rows], [r["accepted"] for r in rows],
+                           fitted_on=note)
+
+
+def scores(cal: Calibration, rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """ECE, its table, the AUROC for contact misses and for any correction."""
+    p = [cal.probability(r["parts"]) for r in rows]
+    ece, table = expected_calibration_error(p, [r["accepted"] for r in rows])
+    return {"n": len(rows), "accepted": float(np.mean([r["accepted"] for r in rows])),
+            "ECE": ece, "reliability": table,
+            "AUROC_contact_miss": auroc([1 - x for x in p], [not r["contact_ok"] for r in rows]),
+            "AUROC_corrected": auroc([1 - x for x in p], [not r["accepted"] for r in rows])}
+
+
+def loso(cal_rows: list[dict[str, Any]], real: list[dict[str, Any]]) -> dict[str, Any]:
+    """Real AUROC with each source scored by a calibration fitted without it."""
+    probs, misses, corrected = [], [], []
+    for source in sorted({r["source"] for r in real}):
+        held = [r for r in real if r["source"] == source]
+        cal = fit(cal_rows + [r for r in real if r["source"] != source], f"without {source}")
+        probs += [cal.probability(r["parts"]) for r in held]
+        misses += [not r["contact_ok"] for r in held]
+        corrected += [not r["accepted"] for r in held]
+    ece, _ = expected_calibration_error(probs, [not c for c in corrected])
+    return {"n": len(probs), "AUROC_contact_miss": auroc([1 - x for x in probs], misses),
+            "AUROC_corrected": auroc([1 - x for x in probs], corrected), "ECE": ece}
+
+
+def calibrate(args: argparse.Namespace) -> dict[str, Any]:
+    """The ``calibrate`` mode (module docstring)."""
+    work = args.work
+    demo = Predictor(DEMO_CHECKPOINT)
+    fit_rows = cached(work / "rows_fit.json", lambda: synthetic_rows(
+        demo, scenes(work, FIT_SEED, args.repeats)))
+    test_rows = cached(work / "rows_test.json", lambda: synthetic_rows(
+        demo, scenes(work, TEST_SEED, args.repeats)))
+    real = cached(work / "rows_real.json", lambda: real_rows(demo, args.shared))
+    held_model = args.synthetic_checkpoint
+    real_held = cached(work / "rows_real_synthetic_only.json", lambda: real_rows(
+        Predictor(held_model, choose_by="task"), args.shared)) if held_model else None
+    cal = fit(fit_rows + real, f"synthetic scenes seed {FIT_SEED} ({len(fit_rows)} proposals)"
+              f" + the real validation ({len(real)} rows)")
+    out: dict[str, Any] = {
+        "synthetic_test": scores(cal, test_rows),
+        "synthetic_test_synthetic_fit_only": scores(fit(fit_rows, "synthetic"), test_rows),
+        "real_loso_in_sample_maps": loso(fit_rows, real),
+        "weights": dict(zip(PARTS, cal.weights.round(3).tolist(), strict=True))}
+    if real_held is not None:
+        out["real_loso_held_out_maps"] = loso(fit_rows, real_held)
+    if args.ship:
+        final = fit(fit_rows + test_rows + real,
+                    f"synthetic scenes seeds {FIT_SEED}, {TEST_SEED} "
+                    f"({len(fit_rows) + len(test_rows)} proposals) + the real validation "
+                    f"({len(real)} rows)")
+        final.save(calibration_path(DEMO_CHECKPOINT))
+        out["shipped"] = str(calibration_path(DEMO_CHECKPOINT))
+    return out
+
+
+def queue(args: argparse.Namespace) -> dict[str, Any]:
+    """The ``queue`` mode (module docstring)."""
+    from real_loop import fine_tune_export, weak_data
+
+    from gaafdex_app.predictions import PredictionCache
+    from gaafdex_app.scripted import scripted_review
+    from gaafdex_core.export import export
+    from gaafdex_core.records import ReviewStore
+
+    work = args.work
+    pool = scenes(work, POOL_SEED, args.repeats)
+    test = scenes(work, TEST_SEED, args.repeats)
+    demo = Predictor(DEMO_CHECKPOINT)
+    pool_rows = cached(work / "rows_pool.json", lambda: synthetic_rows(demo, pool, tools=False))
+    weak = weak_data(work, args.weak_per_pair)
+    doubt = {(r["scene"], r["task"]): (r["confidence"] if "confidence" in r
+                                       else demo.calibration.probability(r["parts"]))
+             for r in pool_rows} if demo.calibration else {}
+    folder_order = [(r["scene"], r["task"]) for r in pool_rows]
+
+    def held_out(checkpoint: Path | None) -> dict[str, float]:
+        pred = demo if checkpoint is None else Predictor(checkpoint)
+        rows = synthetic_rows(pred, test, tools=False)
+        return {"accepted": float(np.mean([r["accepted"] for r in rows])),
+                "contact_ok": float(np.mean([r["contact_ok"] for r in rows])),
+                "gt_at_contact": float(np.mean([r["gt_at_contact"] for r in rows]))}
+
+    results: dict[str, Any] = {"before": cached(work / "queue_before.json",
+                                                lambda: held_out(None))}
+    for k in args.budgets:
+        for order in ORDERS:
+            for seed in range(args.seeds):
+                name = f"K{k}_{order}_{seed}"
+                done = work / f"queue_{name}.json"
+                if done.exists():
+                    results[name] = json.loads(done.read_text())
+                    continue
+                if order == "doubt-first":
+                    pairs = sorted(folder_order, key=lambda p: doubt[p])[:k]
+                elif order == "folder":
+                    pairs = folder_order[:k]
+                else:
+                    pairs = random.Random(seed).sample(folder_order, k)
+                review = work / f"review_{name}"
+                t0 = time.time()
+                op = scripted_review(work / f"scenes_{POOL_SEED}", review, PredictionCache(demo),
+                                     only=set(pairs), accept_right=True)
+                export(ReviewStore(review))
+                tuned = fine_tune_export(review / "export", work / f"run_{name}", weak,
+                                         epochs=args.epochs, lr=2e-4, weight=1.0, seed=seed)
+                res = dict(held_out(tuned), corrected=len(op.corrected), reviewed=op.seen,
+                           seconds=round(time.time() - t0, 1))
+                done.write_text(json.dumps(res))
+                results[name] = res
+                print(name, res, flush=True)
+    return results
+
+
+def summary(results: dict[str, Any]) -> str:
+    """The queue table: per K and order, the mean ± spread of the held-out gain."""
+    before = results["before"]["accepted"]
+    by: dict[tuple[int, str], list[dict[str, Any]]] = defaultdict(list)
+    for name, r in results.items():
+        if name != "before":
+            k, order, _ = name.split("_")
+            by[int(k[1:]), order].append(r)
+    lines = [f"held-out accepted before: {before:.3f}", "",
+             "| K | order | corrections made | accepted after | gain (mean ± sd) |",
+             "| --- | --- | --- | --- | --- |"]
+    for (k, order), rs in sorted(by.items()):
+        gains = [r["accepted"] - before for r in rs]
+        lines.append(f"| {k} | {order} | {np.mean([r['corrected'] for r in rs]):.1f} | "
+                     f"{np.mean([r['accepted'] for r in rs]):.3f} | "
+                     f"{np.mean(gains):+.3f} ± {np.std(gains):.3f} (n={len(rs)}) |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    """The command line of the module docstring."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--work", type=Path, default=Path("/tmp/gaafdex_confidence"))
+    ap.add_argument("--shared", type=Path, default=Path(__file__).parents[2] / "shared")
+    ap.add_argument("--mode", nargs="+", default=["calibrate"], choices=["calibrate", "queue"])
+    ap.add_argument("--repeats", type=int, default=6, help="renders of each scene per seed")
+    ap.add_argument("--synthetic-checkpoint", type=Path,
+                    help="a checkpoint never trained on the real images (the held-out AUROC)")
+    ap.add_argument("--ship", action="store_true", help="write the demo's calibration")
+    ap.add_argument("--budgets", type=int, nargs="+", default=list(BUDGETS))
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--epochs", type=int, default=2)
+    ap.add_argument("--weak-per-pair", type=int, default=4)
+    args = ap.parse_args()
+    args.work.mkdir(parents=True, exist_ok=True)
+    for mode in args.mode:
+        res = calibrate(args) if mode == "calibrate" else queue(args)
+        (args.work / f"{mode}.json").write_text(json.dumps(res, indent=1))
+        if mode == "calibrate":
+            print(json.dumps({k: v for k, v in res.items()}, indent=1))
+        else:
+            print(summary(res))
+
+
+if __name__ == "__main__":
+    main()
