@@ -92,25 +92,17 @@ class PredictionCache:
         return self._confidences.get((capture_id, task))
 
     def scan_batch_confidences(self) -> int:
-        """Read every batch proposal's confidence (``--proposals DIR``; its probability only:
-        the whole proposal is checked when it is opened); returns how many were read."""
-        import json
+        """Read every batch proposal's confidence (``--proposals DIR``,
+        :func:`~gaafdex_core.batch.batch_confidences`); returns how many were read."""
+        from gaafdex_core.batch import batch_confidences
 
         self._batch_scanned = True
         if self.precomputed is None or not self.precomputed.is_dir():
             return 0
-        found = 0
-        for js in self.precomputed.glob("*/*.json"):
-            try:
-                obj = json.loads(js.read_text())
-                prob = obj["confidence"]["probability"]
-            except (OSError, ValueError, KeyError, TypeError):
-                continue
-            if (isinstance(prob, int | float) and not isinstance(prob, bool)
-                    and 0.0 <= prob <= 1.0 and isinstance(obj.get("capture_id"), str)):
-                self._confidences.setdefault((obj["capture_id"], js.stem), float(prob))
-                found += 1
-        return found
+        found = batch_confidences(self.precomputed)
+        for key, (prob, _) in found.items():
+            self._confidences.setdefault(key, prob)
+        return len(found)
 
     def _remember_confidence(self, proposal: GraspProposal, task: str) -> None:
         prob = (proposal.confidence or {}).get("probability")

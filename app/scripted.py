@@ -59,13 +59,16 @@ def read_scene_gt(folder: Path, task: str) -> np.ndarray:
 def scripted_review(scenes: str | Path, out: str | Path, predictions: PredictionCache, *,
                     on_part: float = ON_PART, operator: str = "scripted",
                     choose_tool: bool = False, only: set[tuple[str, str]] | None = None,
-                    accept_right: bool = False) -> ScriptedResult:
+                    accept_right: bool = False, default_choice: str = WHOLE
+                    ) -> ScriptedResult:
     """Review every scene × task of ``scenes`` into the store at ``out`` (see module doc);
     ``only``: just these (capture id, task) pairs (a review budget spent in some order);
-    ``accept_right``: a right proposal is accepted as it is (a record too), not left."""
+    ``accept_right``: a right proposal is accepted as it is (a record too), not left;
+    ``default_choice``: the object each proposal starts on (``auto``: the app's default)."""
     entries = scan_scenes(Path(scenes))
     session = ReviewSession(entries, ReviewStore(out), predictions, operator=operator,
-                            hand=predictions.hand, capture_tools=False, default_choice=WHOLE)
+                            hand=predictions.hand, capture_tools=False,
+                            default_choice=default_choice)
     result = ScriptedResult()
     for index, task in session.pairs():
         if only is not None and (entries[index].capture_id, task) not in only:

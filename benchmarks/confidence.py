@@ -58,7 +58,7 @@ from gaafdex_core.taxonomy import gesture_for
 
 ANNOTATIONS = Path(__file__).parents[1] / "data" / "real" / "annotations.json"
 ON_PART = 0.3  # the scripted operator's (gaafdex_app.scripted.ON_PART)
-FIT_SEED, TEST_SEED, POOL_SEED = 5100, 5200, 5300
+FIT_SEED, TEST_SEED, POOL_SEED, HELD_SEED = 5100, 5200, 5300, 5400
 BUDGETS = (10, 20, 50)
 ORDERS = ("doubt-first", "folder", "random")
 
@@ -188,24 +188,25 @@ def queue(args: argparse.Namespace) -> dict[str, Any]:
     """The ``queue`` mode (module docstring)."""
     from real_loop import fine_tune_export, weak_data
 
-    from gaafdex_app.predictions import PredictionCache
+    from gaafdex_app.predictions import AUTO, PredictionCache
     from gaafdex_app.scripted import scripted_review
+    from gaafdex_core.confidence import load_calibration
     from gaafdex_core.export import export
     from gaafdex_core.records import ReviewStore
 
     work = args.work
     pool = scenes(work, POOL_SEED, args.repeats)
-    test = scenes(work, TEST_SEED, args.repeats)
+    test = scenes(work, HELD_SEED, args.held_repeats)
     demo = Predictor(DEMO_CHECKPOINT)
     pool_rows = cached(work / "rows_pool.json", lambda: synthetic_rows(demo, pool, tools=False))
     weak = weak_data(work, args.weak_per_pair)
-    doubt = {(r["scene"], r["task"]): (r["confidence"] if "confidence" in r
-                                       else demo.calibration.probability(r["parts"]))
-             for r in pool_rows} if demo.calibration else {}
+    cal = load_calibration(args.calibration) if args.calibration else demo.calibration
+    assert cal is not None, "a calibration: --calibration FILE, or the demo's (--ship)"
+    doubt = {(r["scene"], r["task"]): cal.probability(r["parts"]) for r in pool_rows}
     folder_order = [(r["scene"], r["task"]) for r in pool_rows]
 
     def held_out(checkpoint: Path | None) -> dict[str, float]:
-        pred = demo if checkpoint is None else Predictor(checkpoint)
+        pred = Predictor(DEMO_CHECKPOINT) if checkpoint is None else Predictor(checkpoint)
         rows = synthetic_rows(pred, test, tools=False)
         return {"accepted": float(np.mean([r["accepted"] for r in rows])),
                 "contact_ok": float(np.mean([r["contact_ok"] for r in rows])),
@@ -215,7 +216,7 @@ def queue(args: argparse.Namespace) -> dict[str, Any]:
                                                 lambda: held_out(None))}
     for k in args.budgets:
         for order in ORDERS:
-            for seed in range(args.seeds):
+            for seed in range(args.seeds if k == args.budgets[len(args.budgets) // 2] else 1):
                 name = f"K{k}_{order}_{seed}"
                 done = work / f"queue_{name}.json"
                 if done.exists():
@@ -230,7 +231,8 @@ def queue(args: argparse.Namespace) -> dict[str, Any]:
                 review = work / f"review_{name}"
                 t0 = time.time()
                 op = scripted_review(work / f"scenes_{POOL_SEED}", review, PredictionCache(demo),
-                                     only=set(pairs), accept_right=True)
+                                     only=set(pairs), accept_right=True, choose_tool=True,
+                                     default_choice=AUTO)
                 export(ReviewStore(review))
                 tuned = fine_tune_export(review / "export", work / f"run_{name}", weak,
                                          epochs=args.epochs, lr=2e-4, weight=1.0, seed=seed)
@@ -244,20 +246,22 @@ def queue(args: argparse.Namespace) -> dict[str, Any]:
 
 def summary(results: dict[str, Any]) -> str:
     """The queue table: per K and order, the mean ± spread of the held-out gain."""
-    before = results["before"]["accepted"]
+    before, heat0 = results["before"]["accepted"], results["before"]["gt_at_contact"]
     by: dict[tuple[int, str], list[dict[str, Any]]] = defaultdict(list)
     for name, r in results.items():
         if name != "before":
             k, order, _ = name.split("_")
             by[int(k[1:]), order].append(r)
-    lines = [f"held-out accepted before: {before:.3f}", "",
-             "| K | order | corrections made | accepted after | gain (mean ± sd) |",
-             "| --- | --- | --- | --- | --- |"]
+    lines = [f"held out before: accepted {before:.3f}, GT heat at the contact {heat0:.3f}", "",
+             "| K | order | corrected of K | accepted after | gain (mean ± sd) "
+             "| GT heat gain (mean ± sd) |", "| --- | --- | --- | --- | --- | --- |"]
     for (k, order), rs in sorted(by.items()):
         gains = [r["accepted"] - before for r in rs]
+        heat = [r["gt_at_contact"] - heat0 for r in rs]
         lines.append(f"| {k} | {order} | {np.mean([r['corrected'] for r in rs]):.1f} | "
                      f"{np.mean([r['accepted'] for r in rs]):.3f} | "
-                     f"{np.mean(gains):+.3f} ± {np.std(gains):.3f} (n={len(rs)}) |")
+                     f"{np.mean(gains):+.3f} ± {np.std(gains):.3f} (n={len(rs)}) | "
+                     f"{np.mean(heat):+.3f} ± {np.std(heat):.3f} |")
     return "\n".join(lines)
 
 
@@ -267,12 +271,17 @@ def main() -> None:
     ap.add_argument("--work", type=Path, default=Path("/tmp/gaafdex_confidence"))
     ap.add_argument("--shared", type=Path, default=Path(__file__).parents[2] / "shared")
     ap.add_argument("--mode", nargs="+", default=["calibrate"], choices=["calibrate", "queue"])
-    ap.add_argument("--repeats", type=int, default=6, help="renders of each scene per seed")
+    ap.add_argument("--repeats", type=int, default=20, help="renders of each scene per seed")
     ap.add_argument("--synthetic-checkpoint", type=Path,
                     help="a checkpoint never trained on the real images (the held-out AUROC)")
     ap.add_argument("--ship", action="store_true", help="write the demo's calibration")
     ap.add_argument("--budgets", type=int, nargs="+", default=list(BUDGETS))
-    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--seeds", type=int, default=3,
+                    help="seeds of the middle budget (the others: one)")
+    ap.add_argument("--held-repeats", type=int, default=3,
+                    help="renders of each scene held out to score the fine-tunes")
+    ap.add_argument("--calibration", type=Path,
+                    help="the calibration that orders the queue (default: the demo's)")
     ap.add_argument("--epochs", type=int, default=2)
     ap.add_argument("--weak-per-pair", type=int, default=4)
     args = ap.parse_args()

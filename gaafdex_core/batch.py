@@ -225,6 +225,27 @@ def _one(predictor: Predictor, cap: RGBDCapture, objs: SceneObjects, task: str,
     return key, None
 
 
+def batch_confidences(out: Path) -> dict[tuple[str, str], tuple[float, str | None]]:
+    """(capture id, task) → (confidence, its weakest part's words) of every item of a batch
+    folder that has one (its probability only is read here: a whole item is checked when it
+    is opened); items without one, or unreadable, are left out."""
+    import json
+
+    found: dict[tuple[str, str], tuple[float, str | None]] = {}
+    for js in sorted(Path(out).glob("*/*.json")):
+        try:
+            obj = json.loads(js.read_text())
+            conf = obj["confidence"]
+            prob, why = conf["probability"], conf.get("why")
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+        if (isinstance(prob, int | float) and not isinstance(prob, bool) and 0.0 <= prob <= 1.0
+                and isinstance(obj.get("capture_id"), str)):
+            found[(obj["capture_id"], js.stem)] = (float(prob),
+                                                    why if isinstance(why, str) else None)
+    return found
+
+
 def write_item(out: Path, proposal: GraspProposal, heat: np.ndarray) -> None:
     """One item: the heatmap first, then the JSON that says it is done (with the heatmap's
     SHA-256), each atomically."""

@@ -39,10 +39,7 @@ import numpy as np
 
 from gaafdex_core.errors import InputError
 from gaafdex_core.io import read_json, write_json
-
-PARTS = ("object_margin", "task_probability", "heat_concentration", "heat_peak_share",
-         "heat_on_object", "gesture_probability", "gesture_margin", "depth_at_contact",
-         "normal_agreement", "hand_clearance", "registration_fitness")
+from gaafdex_core.proposal import CONFIDENCE_PARTS as PARTS
 
 #: what the operator reads when a part is the weakest
 PART_WORDS = {
@@ -152,30 +149,6 @@ def depth_parts(capture: Any, pixel: tuple[int, int], mask: np.ndarray | None, *
         hidden = _hidden_depth(capture, cam, HIDDEN_MARGIN_M)
         out["hand_clearance"] = float((hidden <= 0).mean())
     return out
-
-
-def check_confidence(value: Any, source: str | None, name: str = "confidence") -> None:
-    """Check a ``confidence`` read from a file (a proposal's, a record's): a probability in
-    [0, 1] or null, parts of :data:`PARTS` each in [0, 1] or null, a known weakest part."""
-    if not isinstance(value, Mapping):
-        raise InputError(source, name, "a JSON object", value)
-    prob = value.get("probability")
-    if prob is not None and (isinstance(prob, bool) or not isinstance(prob, int | float)
-                             or not 0.0 <= prob <= 1.0):
-        raise InputError(source, f"{name}.probability", "a number in [0, 1] or null", prob)
-    parts = value.get("parts")
-    if not isinstance(parts, Mapping):
-        raise InputError(source, f"{name}.parts", "a JSON object of the parts", parts)
-    for k, x in parts.items():
-        if k not in PARTS:
-            raise InputError(source, f"{name}.parts", f"parts among {', '.join(PARTS)}", k)
-        if x is not None and (isinstance(x, bool) or not isinstance(x, int | float)
-                              or not 0.0 <= x <= 1.0):
-            raise InputError(source, f"{name}.parts.{k}", "a number in [0, 1] or null", x)
-    weakest = value.get("weakest")
-    if weakest is not None and weakest not in PARTS:
-        raise InputError(source, f"{name}.weakest", f"one of {', '.join(PARTS)} or null",
-                         weakest)
 
 
 def proposal_parts(capture: Any, proposal: Any, fine: np.ndarray, *, task_score: float,

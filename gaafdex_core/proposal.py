@@ -13,7 +13,6 @@ from typing import Any
 import numpy as np
 
 from gaafdex_core.capture.rgbd import check_pose
-from gaafdex_core.confidence import check_confidence
 from gaafdex_core.errors import InputError
 from gaafdex_core.geometry import transform_point
 from gaafdex_core.hand.model import ACTUATED_JOINTS, FINGERS, TIP_LINKS, InspireHand, load_hand
@@ -136,6 +135,39 @@ class Grasp:
         unless the wrist was moved by hand)."""
         tip = hand.link_poses(self.joints)[TIP_LINKS[self.functional_finger]][:3, 3]
         return transform_point(self.T_world_hand, tip)
+
+
+#: the parts of a proposal's confidence (:mod:`gaafdex_core.confidence` says what each is)
+CONFIDENCE_PARTS = ("object_margin", "task_probability", "heat_concentration",
+                    "heat_peak_share", "heat_on_object", "gesture_probability",
+                    "gesture_margin", "depth_at_contact", "normal_agreement", "hand_clearance",
+                    "registration_fitness")
+
+
+def check_confidence(value: Any, source: str | None, name: str = "confidence") -> None:
+    """Check a ``confidence`` read from a file (a proposal's, a record's): a probability in
+    [0, 1] or null, parts of :data:`CONFIDENCE_PARTS` each in [0, 1] or null, a known
+    weakest part."""
+    if not isinstance(value, Mapping):
+        raise InputError(source, name, "a JSON object", value)
+    prob = value.get("probability")
+    if prob is not None and (isinstance(prob, bool) or not isinstance(prob, int | float)
+                             or not 0.0 <= prob <= 1.0):
+        raise InputError(source, f"{name}.probability", "a number in [0, 1] or null", prob)
+    parts = value.get("parts")
+    if not isinstance(parts, Mapping):
+        raise InputError(source, f"{name}.parts", "a JSON object of the parts", parts)
+    for k, x in parts.items():
+        if k not in CONFIDENCE_PARTS:
+            raise InputError(source, f"{name}.parts",
+                             f"parts among {', '.join(CONFIDENCE_PARTS)}", k)
+        if x is not None and (isinstance(x, bool) or not isinstance(x, int | float)
+                              or not 0.0 <= x <= 1.0):
+            raise InputError(source, f"{name}.parts.{k}", "a number in [0, 1] or null", x)
+    weakest = value.get("weakest")
+    if weakest is not None and weakest not in CONFIDENCE_PARTS:
+        raise InputError(source, f"{name}.weakest", f"one of {', '.join(CONFIDENCE_PARTS)} or null",
+                         weakest)
 
 
 #: where a proposal's fine map came from

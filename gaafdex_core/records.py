@@ -45,7 +45,6 @@ from typing import Any
 import numpy as np
 
 from gaafdex_core.capture.rgbd import check_capture_id
-from gaafdex_core.confidence import check_confidence
 from gaafdex_core.errors import InputError
 from gaafdex_core.hand import load_hand
 from gaafdex_core.io import (
@@ -54,7 +53,7 @@ from gaafdex_core.io import (
     write_heatmap,
     write_json,
 )
-from gaafdex_core.proposal import Grasp, check_object_ref
+from gaafdex_core.proposal import Grasp, check_confidence, check_object_ref
 from gaafdex_core.robot.arm import arm_target, check_arm
 from gaafdex_core.taxonomy import check_task, check_tool
 

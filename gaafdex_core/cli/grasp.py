@@ -102,7 +102,16 @@ def _write_proposal(args: argparse.Namespace, capture: RGBDCapture, heat: np.nda
     print(f"{proposal.capture_id} / {proposal.task}: gesture {g.gesture_id} "
           f"({proposal.gesture_name}{p}), {g.functional_finger} fingertip at pixel "
           f"{g.contact_pixel}, world ({c[0]:+.4f}, {c[1]:+.4f}, {c[2]:+.4f}) m; "
-          f"wrist at ({T[0][3]:+.4f}, {T[1][3]:+.4f}, {T[2][3]:+.4f}) m")
+          f"wrist at ({T[0][3]:+.4f}, {T[1][3]:+.4f}, {T[2][3]:+.4f}) m"
+          + _confidence_words(proposal.confidence))
+
+
+def _confidence_words(conf: dict | None) -> str:
+    """"; confidence 0.82 (weakest: gesture unsure)", or nothing without a calibration."""
+    if not conf or conf.get("probability") is None:
+        return ""
+    why = f" (weakest: {conf['why']})" if conf.get("why") else ""
+    return f"; confidence {conf['probability']:.2f}{why}"
 
 
 def cmd_propose(args: argparse.Namespace) -> int:

@@ -146,7 +146,22 @@ def cmd_predict_batch(args: argparse.Namespace) -> int:
               f"{totals[2]} failed; {totals[3]} captures × {len(tasks)} tasks over {world} "
               f"shard(s); this shard {summary.seconds:.1f} s, {summary.backbone_images} "
               f"backbone images → {args.out}")
+        _print_doubtful(Path(args.out))
     return 1 if totals[2] else 0
+
+
+def _print_doubtful(out: Path, shown: int = 5) -> None:
+    """The batch folder's most doubtful proposals (what to review first)."""
+    from gaafdex_core.batch import batch_confidences
+
+    found = sorted(batch_confidences(out).items(), key=lambda kv: kv[1][0])
+    if not found:
+        return
+    below = sum(p < 0.5 for _, (p, _) in found)
+    print(f"confidence: {below} of {len(found)} proposals below 0.5; most doubtful first "
+          "(gaafdex-review --proposals DIR, Queue order):")
+    for (cid, task), (p, why) in found[:shown]:
+        print(f"  {p:.2f}  {cid} / {task}" + (f"  ({why})" if why else ""))
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:

@@ -14,7 +14,6 @@ from gaafdex_core.confidence import (
     Calibration,
     auroc,
     calibration_path,
-    check_confidence,
     choice_margin,
     depth_parts,
     expected_calibration_error,
@@ -25,7 +24,7 @@ from gaafdex_core.confidence import (
 )
 from gaafdex_core.errors import InputError
 from gaafdex_core.export import export
-from gaafdex_core.proposal import GraspProposal
+from gaafdex_core.proposal import GraspProposal, check_confidence
 from gaafdex_core.records import CorrectionRecord, ReviewStore, record_id
 from tests.fakes import FakePredictor, tabletop
 
@@ -146,9 +145,9 @@ def test_the_confidence_is_in_the_proposal_the_record_and_the_export(tmp_path):
     assert back.confidence == conf
     old = {k: v for k, v in proposal.to_json().items() if k != "confidence"}
     assert GraspProposal.from_json(old).confidence is None  # written before it existed
-    with pytest.raises(InputError, match="confidence.probability"):
+    with pytest.raises(InputError, match=r"confidence\.probability"):
         GraspProposal.from_json(dict(proposal.to_json(), confidence=dict(conf, probability=2)))
-    with pytest.raises(InputError, match="confidence.parts"):
+    with pytest.raises(InputError, match=r"confidence\.parts"):
         GraspProposal.from_json(dict(proposal.to_json(),
                                      confidence=dict(conf, parts={"luck": 0.5})))
 
