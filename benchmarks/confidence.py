@@ -265,6 +265,51 @@ def summary(results: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def plot(work: Path, out: Path) -> None:
+    """The reliability diagram (synthetic held-out scenes) and the queue's held-out gains per
+    K and order, side by side, as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    cal_file, queue_file = work / "calibrate.json", work / "queue.json"
+    if cal_file.exists():
+        res = json.loads(cal_file.read_text())["synthetic_test"]
+        rows = res["reliability"]
+        ax = axes[0]
+        ax.plot([0, 1], [0, 1], "k--", lw=1)
+        ax.plot([r["mean_probability"] for r in rows], [r["observed"] for r in rows], "o-")
+        for r in rows:
+            ax.annotate(str(r["n"]), (r["mean_probability"], r["observed"]), fontsize=7,
+                        xytext=(3, -9), textcoords="offset points")
+        ax.set(xlabel="confidence (mean in bin)", ylabel="accepted without correction",
+               title=f"synthetic held out: ECE {res['ECE']:.3f}, n = {res['n']}",
+               xlim=(0, 1), ylim=(0, 1))
+    if queue_file.exists():
+        results = json.loads(queue_file.read_text())
+        before = results["before"]["gt_at_contact"]
+        by: dict[tuple[int, str], list[float]] = defaultdict(list)
+        for name, r in results.items():
+            if name != "before":
+                k, order, _ = name.split("_")
+                by[int(k[1:]), order].append(r["gt_at_contact"] - before)
+        ks = sorted({k for k, _ in by})
+        ax = axes[1]
+        for j, order in enumerate(ORDERS):
+            means = [np.mean(by.get((k, order), [np.nan])) for k in ks]
+            sds = [np.std(by.get((k, order), [np.nan])) for k in ks]
+            ax.bar(np.arange(len(ks)) + (j - 1) * 0.27, means, 0.27, yerr=sds, label=order)
+        ax.axhline(0, color="k", lw=0.8)
+        ax.set(xticks=range(len(ks)), xticklabels=[f"K = {k}" for k in ks],
+               ylabel="held-out GT heat at the contact, gain",
+               title="a review budget of K, fine-tuned on its records")
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+
+
 def main() -> None:
     """The command line of the module docstring."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -275,6 +320,7 @@ def main() -> None:
     ap.add_argument("--synthetic-checkpoint", type=Path,
                     help="a checkpoint never trained on the real images (the held-out AUROC)")
     ap.add_argument("--ship", action="store_true", help="write the demo's calibration")
+    ap.add_argument("--plot", type=Path, help="write the reliability and queue plot (PNG)")
     ap.add_argument("--budgets", type=int, nargs="+", default=list(BUDGETS))
     ap.add_argument("--seeds", type=int, default=3,
                     help="seeds of the middle budget (the others: one)")
@@ -286,6 +332,9 @@ def main() -> None:
     ap.add_argument("--weak-per-pair", type=int, default=4)
     args = ap.parse_args()
     args.work.mkdir(parents=True, exist_ok=True)
+    if args.plot:
+        plot(args.work, args.plot)
+        return
     for mode in args.mode:
         res = calibrate(args) if mode == "calibrate" else queue(args)
         (args.work / f"{mode}.json").write_text(json.dumps(res, indent=1))

@@ -105,6 +105,7 @@ def evaluate(data: str | Path, checkpoint: str | Path | None = None, *, device: 
         times.append(time.perf_counter() - t0)
     result["latency_ms_median"] = 1000 * statistics.median(times[1:])
     result["device"] = device
+    result["machine"] = machine_name(device)
     if grid_png is not None:
         rows: list[np.ndarray] = []
         seen: set[tuple[str, str]] = set()
@@ -134,7 +135,8 @@ def evaluate(data: str | Path, checkpoint: str | Path | None = None, *, device: 
 def format_table(result: dict[str, Any]) -> str:
     """The evaluation as a Markdown table, in the published table's form."""
     lines = [f"Checkpoint: {result['checkpoint']} — {result['images']} test images, "
-             f"median latency {result['latency_ms_median']:.1f} ms ({result['device']})", "",
+             f"median latency {result['latency_ms_median']:.1f} ms ({result['device']}: "
+             f"{result.get('machine', 'machine not recorded')})", "",
              f"Heatmaps (protocol: {result['protocol']}):", "",
              "| map | KLD ↓ | SIM ↑ | NSS ↑ | degenerate |", "| --- | --- | --- | --- | --- |"]
     for key, name in (("fine", "GAAF-Dex fine map"),
@@ -185,3 +187,21 @@ def format_corrections(result: dict[str, Any]) -> str:
         "| KLD ↓ | SIM ↑ | NSS ↑ | gesture accuracy |", "| --- | --- | --- | --- |",
         f"| {f['KLD']:.3f} | {f['SIM']:.3f} | {f['NSS']:.3f} | "
         f"{100 * result['gesture_accuracy']:.1f} % |"])
+
+
+def machine_name(device: str) -> str:
+    """What a latency was measured on: the CPU's model name and core count (Linux's
+    /proc/cpuinfo), or the CUDA device's name."""
+    import os
+
+    if device.startswith("cuda"):
+        return torch.cuda.get_device_name(torch.device(device))
+    name = "an unnamed CPU"
+    try:
+        for line in open("/proc/cpuinfo", encoding="utf-8"):
+            if line.startswith("model name"):
+                name = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{name}, {os.cpu_count()} cores"

@@ -75,8 +75,9 @@ def rank_world() -> tuple[int, int]:
 
 
 def validation_split(ego: list[FAHImage], every: int) -> tuple[list[FAHImage], list[FAHImage]]:
-    """(training, validation): every ``every``-th egocentric image of each task × tool
-    (in file order, starting with the last of each block) is held out for validation."""
+    """(training, validation): every ``every``-th egocentric image of each task × tool, in
+    file order, is held out for validation (the ``every``-th, the 2·``every``-th, …: with
+    ``every`` 10, the 10th, the 20th, …; a pair with fewer images gives none)."""
     train: list[FAHImage] = []
     val: list[FAHImage] = []
     seen: dict[tuple[str, str], int] = {}
