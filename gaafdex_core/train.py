@@ -61,7 +61,7 @@ from gaafdex_core.model.checkpoint import (
     load_optimizer_state,
     save_checkpoint,
 )
-from gaafdex_core.model.config import TrainConfig
+from gaafdex_core.model.config import LOCATE_STEP_EPOCHS, LOCATE_STEP_GAMMA, TrainConfig
 from gaafdex_core.model.heads import GAAFDexHeads, HeadsConfig
 from gaafdex_core.model.inference import heads_maps
 from gaafdex_core.model.prototypes import fine_prototype, locate_saliency, part_select
@@ -115,6 +115,10 @@ def train_step(model: torch.nn.Module, heads: GAAFDexHeads, data: TrainData, pla
         g = torch.Generator(device="cpu").manual_seed(int(plan["kmeans_seed"]) + int(idx[0]))
         if cfg.proto_space == "frozen":  # the paper's: pooled from the backbone's keys
             ego_space, exo_space = ego_keys.float(), exo_keys.float()
+        elif cfg.proto_space == "frozen-centred":  # the keys less the key bias
+            assert data.key_bias is not None
+            bias = data.key_bias.to(dev)[None, :, None, None]
+            ego_space, exo_space = ego_keys.float() - bias, exo_keys.float() - bias
         else:
             ego_space, exo_space = ego["proj"], exo["proj"]
         exo_space = exo_space.reshape(B, E, *exo_space.shape[1:])
@@ -167,12 +171,42 @@ def train_step(model: torch.nn.Module, heads: GAAFDexHeads, data: TrainData, pla
     return losses
 
 
+#: the heads' layers LOCATE's optimiser speeds up (its ``fc`` layers: the shared MLP and the
+#: classifiers; here also the gesture head, GAAF-Dex's FC)
+LOCATE_LAST_LAYERS = ("proj.fc1", "proj.fc2", "coarse_cls", "fine_cls", "gesture")
+
+
 def make_optimizer(heads: GAAFDexHeads, cfg: TrainConfig) -> torch.optim.Optimizer:
-    """The paper's SGD (momentum 0.9, as LOCATE) or ours, AdamW."""
+    """``locate``: LOCATE's SGD — Nesterov momentum 0.9, four groups (other weights 1×, other
+    biases 2×, the :data:`LOCATE_LAST_LAYERS` weights 10× and biases 20× the learning rate),
+    each group's ``lr_scale`` kept for :func:`set_epoch_lr`; ``sgd``: one plain group,
+    momentum 0.9; ``adamw``: ours."""
+    if cfg.optimizer == "locate":
+        groups: dict[tuple[bool, bool], list[torch.nn.Parameter]] = {
+            (last, bias): [] for last in (False, True) for bias in (False, True)}
+        for name, p in heads.named_parameters():
+            last = name.startswith(LOCATE_LAST_LAYERS)
+            groups[(last, name.endswith("bias"))].append(p)
+        scale = {(False, False): 1.0, (False, True): 2.0, (True, False): 10.0,
+                 (True, True): 20.0}
+        return torch.optim.SGD([{"params": ps, "lr": cfg.lr * scale[k], "lr_scale": scale[k]}
+                                for k, ps in groups.items() if ps],
+                               lr=cfg.lr, momentum=0.9, nesterov=True,
+                               weight_decay=cfg.weight_decay)
     if cfg.optimizer == "sgd":
         return torch.optim.SGD(heads.parameters(), lr=cfg.lr, momentum=0.9,
                                weight_decay=cfg.weight_decay)
     return torch.optim.AdamW(heads.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+
+
+def set_epoch_lr(opt: torch.optim.Optimizer, cfg: TrainConfig, epoch: int) -> None:
+    """LOCATE's step schedule for ``locate`` (÷10 every 5 epochs: a function of the epoch,
+    so a resumed run is on it too); the other optimisers keep their rate."""
+    if cfg.optimizer != "locate":
+        return
+    decay = LOCATE_STEP_GAMMA ** (epoch // LOCATE_STEP_EPOCHS)
+    for group in opt.param_groups:
+        group["lr"] = cfg.lr * group.get("lr_scale", 1.0) * decay
 
 
 def apply_step(opt: torch.optim.Optimizer, losses: dict[str, torch.Tensor]
@@ -237,13 +271,14 @@ def train(cfg: TrainConfig, *, resume: bool = False, init: str | None = None
     if init_ck is not None:  # the heads keep the checkpoint's shape and input size
         hc = init_ck.heads.config
         resize = int(init_ck.meta.get("train_config", {}).get("resize", init_ck.image_size))
-        cfg = replace(cfg, width=hc.width, norm=hc.norm, gesture_head=hc.gesture_head,
+        cfg = replace(cfg, width=hc.width, norm=hc.norm, gesture_head=hc.gesture_head, mlp=hc.mlp,
                       key_block=init_ck.key_block, image_size=init_ck.image_size,
                       resize=max(resize, init_ck.image_size))
     data, backbone = prepare(cfg)
     torch.manual_seed(cfg.seed)
     heads = GAAFDexHeads(HeadsConfig(dim=backbone.dim, width=cfg.width, norm=cfg.norm,
-                                     gesture_head=cfg.gesture_head)).to(cfg.device)
+                                     gesture_head=cfg.gesture_head, mlp=cfg.mlp)
+                          ).to(cfg.device)
     heads = heads.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
     if init_ck is not None:
         heads.load_state_dict(init_ck.heads.state_dict())
@@ -266,6 +301,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, init: str | None = None
         model = DistributedDataParallel(heads)
     entry: dict[str, Any] = {}
     for epoch in range(start, cfg.epochs):
+        set_epoch_lr(opt, cfg, epoch)
         t0 = time.perf_counter()
         plan = epoch_plan(data, cfg, epoch)
         order = plan["order"]

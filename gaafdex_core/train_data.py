@@ -65,6 +65,7 @@ class TrainData:
     corr_heat: torch.Tensor | None = None  # N×h×w corrected heatmaps on the feature grid
     corr_gesture: torch.Tensor | None = None
     neg_keys: torch.Tensor | None = None  # N×C×h×w negative crops' features (view 0)
+    key_bias: torch.Tensor | None = None  # C: the key block's key-projection bias
 
 
 def rank_world() -> tuple[int, int]:
@@ -164,6 +165,7 @@ def prepare(cfg: TrainConfig, backbone: ViT | None = None) -> tuple[TrainData, V
         _add_corrections(data, cfg, lambda ims, d: feats(ims, cfg.image_size, 1, d), crop)
     if negatives:
         data.neg_keys = feats(negatives, cfg.image_size, 1, "negative features").keys[:, 0]
+    data.key_bias = backbone.key_bias().detach().float().cpu()
     return data, backbone
 
 

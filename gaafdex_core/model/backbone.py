@@ -163,6 +163,13 @@ class ViT(nn.Module):
 
 
     @torch.no_grad()
+    def key_bias(self) -> torch.Tensor:
+        """The key projection's bias of block :attr:`key_block` (C): a constant added to
+        every key, which moves no attention weight (softmax ignores it)."""
+        block = cast(Block, self.blocks[self.key_block - 1])
+        C = block.qkv.bias.shape[0] // 3
+        return block.qkv.bias[C:2 * C]
+
     def keys_at(self, images: torch.Tensor, block: int) -> torch.Tensor:
         """Images as :meth:`forward` → the keys (B×C×h×w) of block ``block`` (1 … depth)
         alone: the blocks after it are not run."""

@@ -151,7 +151,7 @@ def load_checkpoint(path: str | Path, *, device: str = "cpu") -> Checkpoint:
         config = HeadsConfig(**meta["heads"])
     except (KeyError, TypeError, ValueError) as err:
         raise InputError(json_path, "heads", "dim, width, num_tasks, num_gestures (and "
-                         "optionally norm, gesture_head)", str(err)) from None
+                         "optionally norm, gesture_head, mlp)", str(err)) from None
     if not isinstance(config.norm, bool):
         raise InputError(json_path, "heads.norm", "true or false", config.norm)
     for key in ("backbone", "image_size"):

@@ -15,9 +15,12 @@ from gaafdex_core.funcfinger import FUNC_RULES
 BACKBONES = ("dinov2_vits14", "dino_vits16")
 #: Their depth: the blocks whose keys the heads can read are 1 … DEPTH, the last the paper's.
 DEPTH = 12
-OPTIMIZERS = ("sgd", "adamw")
+OPTIMIZERS = ("locate", "sgd", "adamw")
+#: LOCATE's schedule (``get_optimizer``): the learning rate ÷ 10 every 5 epochs
+LOCATE_STEP_EPOCHS, LOCATE_STEP_GAMMA = 5, 0.1
 CONCENTRATIONS = ("all-classes", "task")
-PROTO_SPACES = ("frozen", "projected")
+PROTO_SPACES = ("frozen", "frozen-centred", "projected")
+MLPS = ("locate", "ours")  # the shared MLPs of gaafdex_core.model.heads
 PART_SELECT_MODES = ("locate", "soft", "cam")  # the modes of gaafdex_core.model.prototypes
 GESTURE_HEADS = ("fc", "mlp")  # the gesture heads of gaafdex_core.model.heads
 
@@ -30,7 +33,7 @@ OUR_RECIPE: dict[str, Any] = {
     "image_size": 224, "resize": 224, "optimizer": "adamw", "lr": 5e-4, "weight_decay": 1e-4,
     "batch_size": 8, "concentration": "task", "proto_space": "projected", "part_select": "soft",
     "func_rule": "first-extended", "roi_radius_px": 0.06 * 16 * 14, "width": 128,
-    "norm": False, "gesture_head": "mlp"}
+    "norm": False, "gesture_head": "mlp", "mlp": "ours"}
 
 
 def is_key_block(value: object, depth: int = DEPTH) -> bool:
@@ -61,9 +64,12 @@ class TrainConfig:
     resize: int = _setting(512, "side the images are resized to before the random crop "
                            "(cached at the nearest multiple of the patch; = --image-size: "
                            "no crop)")
-    epochs: int = _setting(8, "epochs to train")
+    epochs: int = _setting(15, "epochs to train (LOCATE's 15)")
     batch_size: int = _setting(16, "egocentric images per step")
-    optimizer: str = _setting("sgd", "sgd (the paper's, momentum 0.9) | adamw (ours)",
+    optimizer: str = _setting("locate", "locate (LOCATE's SGD: Nesterov momentum 0.9, biases "
+                              "2× the learning rate, the MLP and classifier layers 10× (weights) "
+                              "and 20× (biases), ÷10 every 5 epochs) | sgd (one plain group, "
+                              "momentum 0.9, no schedule: our first reading) | adamw (ours)",
                               choices=OPTIMIZERS)
     lr: float = _setting(1e-3, "learning rate")
     weight_decay: float = _setting(5e-4, "weight decay")
@@ -78,8 +84,10 @@ class TrainConfig:
                                   choices=CONCENTRATIONS)
     proto_from_epoch: int = _setting(1, "first epoch (from 0) with the prototype losses")
     proto_space: str = _setting("frozen", "features L_cos pools and compares: frozen (the "
-                                "paper's: the backbone keys) | projected (ours: the centred "
-                                "output of the trainable MLP)", choices=PROTO_SPACES)
+                                "paper's: the backbone keys) | frozen-centred (the keys less "
+                                "the key projection's bias, which moves no attention weight) | "
+                                "projected (ours: the centred output of the trainable MLP)",
+                                choices=PROTO_SPACES)
     part_select: str = _setting("locate", "PartSelect: locate (the paper's) | soft (ours) | "
                                 "cam (no PartSelect: the CAM-weighted mean)",
                                 choices=PART_SELECT_MODES)
@@ -94,6 +102,8 @@ class TrainConfig:
     norm: bool = _setting(True, "no BatchNorm in P() (ours)", flag="--no-norm")
     gesture_head: str = _setting("fc", "fc (the paper's: one layer on f_hand-ego) | mlp (ours)",
                                  choices=GESTURE_HEADS)
+    mlp: str = _setting("locate", "the shared MLP: locate (LOCATE's: LayerNorm, 4× hidden) | "
+                        "ours (no LayerNorm, hidden = width of the keys)", choices=MLPS)
     val_every: int = _setting(10, "hold out every N-th egocentric training image per task × "
                               "tool for checkpoint selection")
     bf16: bool = _setting(True, "no bf16 autocast for the heads", flag="--fp32")

@@ -20,7 +20,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from gaafdex_core.model.config import GESTURE_HEADS
+from gaafdex_core.model.config import GESTURE_HEADS, MLPS
 
 ARCHITECTURE = "gaafdex-heads-v1"
 
@@ -35,28 +35,37 @@ class HeadsConfig:
     num_gestures: int = 14
     norm: bool = False  # BatchNorm after each 3×3 conv of P() (the paper's)
     gesture_head: str = "mlp"  # "fc": the paper's FC on f_hand-ego; "mlp": ours
+    #: the shared MLP: "locate" (LayerNorm, 4× hidden, LOCATE's) | "ours" (no LayerNorm,
+    #: hidden = dim: the first checkpoints')
+    mlp: str = "ours"
 
     def __post_init__(self) -> None:
         if self.gesture_head not in GESTURE_HEADS:
             raise ValueError(f"gesture_head: expected one of {GESTURE_HEADS}, got "
                              f"{self.gesture_head!r}")
+        if self.mlp not in MLPS:
+            raise ValueError(f"mlp: expected one of {MLPS}, got {self.mlp!r}")
 
     def to_json(self) -> dict:
         return asdict(self)
 
 
 class ResidualMLP(nn.Module):
-    """x + MLP(x) per patch: the shared projection of LOCATE and GAAF-Dex."""
+    """x + MLP(x) per patch, the shared projection: ``kind`` "locate" is LOCATE's (LayerNorm →
+    dim → 4·dim → GELU → dim), "ours" the first checkpoints' (dim → dim → GELU → dim, no
+    LayerNorm)."""
 
-    def __init__(self, dim: int) -> None:
+    def __init__(self, dim: int, kind: str = "locate") -> None:
         super().__init__()
-        self.fc1 = nn.Linear(dim, dim)
-        self.fc2 = nn.Linear(dim, dim)
+        hidden = 4 * dim if kind == "locate" else dim
+        self.norm: nn.Module = nn.LayerNorm(dim) if kind == "locate" else nn.Identity()
+        self.fc1 = nn.Linear(dim, hidden)
+        self.fc2 = nn.Linear(hidden, dim)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """x: B×C×h×w → B×C×h×w."""
         t = x.permute(0, 2, 3, 1)
-        t = t + self.fc2(F.gelu(self.fc1(t)))
+        t = t + self.fc2(F.gelu(self.fc1(self.norm(t))))
         return t.permute(0, 3, 1, 2)
 
 
@@ -78,7 +87,7 @@ class GAAFDexHeads(nn.Module):
         super().__init__()
         self.config = config
         c, w = config.dim, config.width
-        self.proj = ResidualMLP(c)
+        self.proj = ResidualMLP(c, config.mlp)
         self.exo_branch = conv_branch(c, w, config.norm)
         self.ego_branch = conv_branch(c, w, config.norm)
         self.fine_branch = conv_branch(c, w, config.norm)

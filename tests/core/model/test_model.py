@@ -357,3 +357,55 @@ def test_task_score_rules():
         assert torch.allclose(task_scores(out, task, rule), value), rule
     with pytest.raises(ValueError, match="score rule 'energy'"):
         task_scores(out, task, "energy")
+
+
+def test_locates_optimiser_groups_and_step_schedule(tmp_path):
+    from gaafdex_core.train import make_optimizer, set_epoch_lr
+
+    heads = GAAFDexHeads(HeadsConfig(width=32, gesture_head="fc", mlp="locate", norm=True))
+    cfg = TrainConfig(data=str(tmp_path), out=str(tmp_path / "run"), lr=1e-3)
+    assert cfg.optimizer == "locate" and cfg.epochs == 15 and cfg.mlp == "locate"
+    opt = make_optimizer(heads, cfg)
+    assert all(g["nesterov"] and g["momentum"] == 0.9 for g in opt.param_groups)
+    scale_of = {id(p): g["lr_scale"] for g in opt.param_groups for p in g["params"]}
+    want = {"proj.fc1.weight": 10, "proj.fc1.bias": 20, "fine_cls.weight": 10,
+            "coarse_cls.bias": 20, "gesture.weight": 10, "proj.norm.weight": 1,
+            "proj.norm.bias": 2, "ego_branch.0.weight": 1, "ego_branch.0.bias": 2,
+            "ego_branch.1.weight": 1}  # (the BatchNorm after the first conv)
+    params = dict(heads.named_parameters())
+    assert len(scale_of) == len(params)  # every parameter in one group
+    for name, scale in want.items():
+        assert scale_of[id(params[name])] == scale, name
+    for epoch, decay in ((0, 1.0), (4, 1.0), (5, 0.1), (10, 0.01), (14, 0.01)):
+        set_epoch_lr(opt, cfg, epoch)
+        for g in opt.param_groups:
+            assert g["lr"] == pytest.approx(1e-3 * g["lr_scale"] * decay)
+
+
+def test_the_shared_mlp_is_locates_and_an_older_checkpoint_keeps_its_own(tmp_path):
+    locate = GAAFDexHeads(HeadsConfig(width=32, mlp="locate")).proj
+    assert isinstance(locate.norm, torch.nn.LayerNorm) and locate.fc1.out_features == 4 * 384
+    ours = GAAFDexHeads(HeadsConfig(width=32, mlp="ours")).proj
+    assert isinstance(ours.norm, torch.nn.Identity) and ours.fc1.out_features == 384
+    stem = save_checkpoint(tmp_path / "old", GAAFDexHeads(HeadsConfig(width=32)),
+                           backbone="dinov2_vits14", image_size=224, meta={})
+    meta = json.loads(stem.with_suffix(".json").read_text())
+    del meta["heads"]["mlp"]  # written before the option existed
+    stem.with_suffix(".json").write_text(json.dumps(meta))
+    assert load_checkpoint(stem).heads.config.mlp == "ours"
+    meta["heads"]["mlp"] = "transformer"
+    stem.with_suffix(".json").write_text(json.dumps(meta))
+    with pytest.raises(InputError, match="heads"):
+        load_checkpoint(stem)
+
+
+def test_centred_keys_let_the_prototype_loss_act(tiny, tmp_path, one_thread, backbone_weights):
+    """The key projection's bias dominates every key, so in the frozen keys' space the cosine
+    margin is met by construction (L_cos = 0); without it the loss acts."""
+    losses = {}
+    for space in ("frozen", "frozen-centred"):
+        train(config(tiny, tmp_path / space, proto_space=space, optimizer="sgd"))
+        log = [json.loads(x) for x in (tmp_path / space / "log.jsonl").read_text().splitlines()]
+        losses[space] = log[1]["losses"].get("proto_coarse", 0.0)
+    assert losses["frozen"] == 0.0
+    assert losses["frozen-centred"] > 0.0
