@@ -49,7 +49,7 @@ from gaafdex_core.data.real import (
     leave_one_source_out,
     load_real_annotations,
 )
-from gaafdex_core.data.synth.dataset import generate_dataset
+from gaafdex_core.data.synth.dataset import SELECTION_SEED, TEST_SEED, generate_dataset
 from gaafdex_core.evaluate import evaluate
 from gaafdex_core.evaluate_real import evaluate_images, summarise
 from gaafdex_core.export import export_labelled
@@ -66,7 +66,7 @@ from gaafdex_core.train import train
 #: demo fine-tuned on their annotations, and that with the memory
 ARMS = ("demo", "memory", "fine-tuned", "fine-tuned + memory")
 #: the ship rule's synthetic bounds (docs/real.md): the demo's 2.599 + 0.2 and 97.1 % − 5
-SHIP_KLD, SHIP_AA = 2.599 + 0.2, 0.971 - 0.05
+SHIP_KLD, SHIP_AA = 0.2, 0.05  # over the demo's fine KLD, under its gesture AA
 SCAN = str(Path(__file__).with_name("scans") / "ycb_035_power_drill.yaml")
 ANNOTATIONS = Path(__file__).parents[1] / "data" / "real" / "annotations.json"
 
@@ -127,14 +127,15 @@ def score(checkpoint: Path | None, images: Sequence[RealImage], shared: Path,
 
 
 def synthetic(checkpoint: Path | None, work: Path, memory: Sequence[RealImage] = (),
-              shared: Path | None = None) -> dict[str, float]:
-    """Fine KLD and gesture AA on the synthetic test split of docs/model_eval.md (12 per pair,
-    seed 777, protocol crop 224: the demo's 2.599 and 97.1 %); with ``memory``, the maps as
+              shared: Path | None = None, *, seed: int = SELECTION_SEED) -> dict[str, float]:
+    """Fine KLD and gesture AA on a synthetic split like docs/model_eval.md's (12 per pair,
+    protocol crop 224) of ``seed``: the selection split by default (what a rule chooses on),
+    :data:`TEST_SEED` for the headline report; with ``memory``, the maps as
     prediction would show them with the tool named: the part memory's of those images'
     annotations where it holds the test image's tool and task, else the heads'."""
-    test = work / "test_777"
+    test = work / f"test_{seed}"
     if not (test / "Seen").is_dir():
-        generate_dataset(test, per_pair=12, seed=777, splits=("test",), progress=False)
+        generate_dataset(test, per_pair=12, seed=seed, splits=("test",), progress=False)
     r = evaluate(test, checkpoint or DEMO_CHECKPOINT, latency_runs=1)
     out = {"KLD": r["fine"]["KLD"], "AA": r["gesture_accuracy"]["aa"]}
     if memory:
@@ -225,11 +226,15 @@ def run_ship(images: list[RealImage], shared: Path, work: Path, weak: Path,
                        lr=args.lr, weight=args.weight)
         out["fine-tuned"] = dict(synthetic(ck, work), checkpoint=str(ck))
         out["fine-tuned + memory"] = synthetic(ck, work, images, shared)
+    demo = out["demo"]
     for arm, m in out.items():
-        ok = m["KLD"] <= SHIP_KLD and m["AA"] >= SHIP_AA
-        print(f"synthetic split, {arm}: fine KLD {m['KLD']:.3f}, gesture AA "
-              f"{100 * m['AA']:.1f} % — {'within' if ok else 'OUTSIDE'} the ship rule's bounds",
-              flush=True)
+        ok = m["KLD"] <= demo["KLD"] + SHIP_KLD and m["AA"] >= demo["AA"] - SHIP_AA
+        print(f"selection split (seed {SELECTION_SEED}), {arm}: fine KLD {m['KLD']:.3f}, "
+              f"gesture AA {100 * m['AA']:.1f} % — {'within' if ok else 'OUTSIDE'} the ship "
+              "rule's bounds", flush=True)
+    if "fine-tuned" in out:  # reported on the headline test split, never chosen on it
+        out["fine-tuned"]["test"] = synthetic(Path(out["fine-tuned"]["checkpoint"]), work,
+                                              seed=TEST_SEED)
     return out
 
 

@@ -40,6 +40,12 @@ _SPLIT_CODE = {"exocentric": 1, "egocentric": 2, "test": 3, "scene": 4}
 JPEG_QUALITY = 92
 GENERATOR_VERSION = 1
 
+#: The synthetic test split's seed: the headline numbers (docs/model_eval.md), reported only
+TEST_SEED = 777
+#: The seed of the split that chooses between runs (a ship rule, an ablation's pick): never
+#: the headline test, so that what is reported was not chosen on
+SELECTION_SEED = 787
+
 #: The bundled sample scenes: tool and tasks of each (all 6 tasks, 10 tools).
 SCENES: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("drill", ("press", "hold")),
