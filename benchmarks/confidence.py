@@ -59,7 +59,8 @@ from gaafdex_core.taxonomy import gesture_for
 ANNOTATIONS = Path(__file__).parents[1] / "data" / "real" / "annotations.json"
 ON_PART = 0.3  # the scripted operator's (gaafdex_app.scripted.ON_PART)
 FIT_SEED, TEST_SEED, POOL_SEED, HELD_SEED = 5100, 5200, 5300, 5400
-BUDGETS = (10, 20, 50)
+BUDGETS = (20, 10, 50)  # K = 20 first: the acceptance's, with several seeds
+HEADLINE_K = 20
 ORDERS = ("doubt-first", "folder", "random")
 
 
@@ -72,6 +73,9 @@ def scenes(work: Path, seed: int, repeats: int) -> list[Path]:
     return sorted(p for p in out.iterdir() if p.is_dir())
 
 
+_OBJECTS: dict[Path, Any] = {}  # each scene's candidates, found once (they need no model)
+
+
 def synthetic_rows(predictor: Predictor, folders: list[Path], *, tools: bool = True
                    ) -> list[dict[str, Any]]:
     """One row per scene × task × (no tool, the capture's tool): the parts, the outcome."""
@@ -80,7 +84,9 @@ def synthetic_rows(predictor: Predictor, folders: list[Path], *, tools: bool = T
     rows = []
     for f in folders:
         cap = import_capture(f)
-        objs = objects_or_none(cap)
+        if f not in _OBJECTS:
+            _OBJECTS[f] = objects_or_none(cap)
+        objs = _OBJECTS[f]
         for gt_file in sorted(f.glob("gt_*.png")):
             task = gt_file.stem[3:]
             gt = read_heatmap(gt_file)
@@ -125,32 +131,59 @@ def cached(path: Path, make: Any) -> Any:
 
 def fit(rows: list[dict[str, Any]], note: str) -> Calibration:
     """The calibration fitted on rows."""
-    return fit_calibration([r["parts"] for r in rows], [r["accepted"] for r in rows],
-                           fitted_on=note)
+    return fit_calibration([r["parts"] for r in rows], [r["contact_ok"] for r in rows],
+                           [r["gesture_ok"] for r in rows], fitted_on=note)
 
 
 def scores(cal: Calibration, rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """ECE, its table, the AUROC for contact misses and for any correction."""
+    """ECE, its table, the AUROC of the contact's probability for contact misses and of the
+    confidence for any correction."""
     p = [cal.probability(r["parts"]) for r in rows]
+    pc = [cal.contact.probability(r["parts"]) for r in rows]
     ece, table = expected_calibration_error(p, [r["accepted"] for r in rows])
     return {"n": len(rows), "accepted": float(np.mean([r["accepted"] for r in rows])),
             "ECE": ece, "reliability": table,
-            "AUROC_contact_miss": auroc([1 - x for x in p], [not r["contact_ok"] for r in rows]),
+            "AUROC_contact_miss": auroc([1 - x for x in pc],
+                                        [not r["contact_ok"] for r in rows]),
             "AUROC_corrected": auroc([1 - x for x in p], [not r["accepted"] for r in rows])}
 
 
 def loso(cal_rows: list[dict[str, Any]], real: list[dict[str, Any]]) -> dict[str, Any]:
     """Real AUROC with each source scored by a calibration fitted without it."""
-    probs, misses, corrected = [], [], []
+    probs, contact, misses, corrected = [], [], [], []
     for source in sorted({r["source"] for r in real}):
         held = [r for r in real if r["source"] == source]
         cal = fit(cal_rows + [r for r in real if r["source"] != source], f"without {source}")
         probs += [cal.probability(r["parts"]) for r in held]
+        contact += [cal.contact.probability(r["parts"]) for r in held]
         misses += [not r["contact_ok"] for r in held]
         corrected += [not r["accepted"] for r in held]
     ece, _ = expected_calibration_error(probs, [not c for c in corrected])
-    return {"n": len(probs), "AUROC_contact_miss": auroc([1 - x for x in probs], misses),
+    return {"n": len(probs), "AUROC_contact_miss": auroc([1 - x for x in contact], misses),
             "AUROC_corrected": auroc([1 - x for x in probs], corrected), "ECE": ece}
+
+
+def cross_validated(rows: list[dict[str, Any]], real: list[dict[str, Any]], folds: int = 5
+                    ) -> dict[str, Any]:
+    """The synthetic rows scored in ``folds`` folds by scene, each by a calibration fitted
+    on the other folds and the real rows: ECE, its table and the AUROCs, pooled."""
+    scene_ids = sorted({r["scene"] for r in rows})
+    probs, contact = {}, {}
+    for f in range(folds):
+        held = set(scene_ids[f::folds])
+        cal = fit([r for r in rows if r["scene"] not in held] + real, f"fold {f}")
+        for i, r in enumerate(rows):
+            if r["scene"] in held:
+                probs[i], contact[i] = (cal.probability(r["parts"]),
+                                        cal.contact.probability(r["parts"]))
+    order = sorted(probs)
+    ece, table = expected_calibration_error([probs[i] for i in order],
+                                            [rows[i]["accepted"] for i in order])
+    return {"n": len(order), "ECE": ece, "reliability": table,
+            "AUROC_contact_miss": auroc([1 - contact[i] for i in order],
+                                        [not rows[i]["contact_ok"] for i in order]),
+            "AUROC_corrected": auroc([1 - probs[i] for i in order],
+                                     [not rows[i]["accepted"] for i in order])}
 
 
 def calibrate(args: argparse.Namespace) -> dict[str, Any]:
@@ -167,11 +200,15 @@ def calibrate(args: argparse.Namespace) -> dict[str, Any]:
         Predictor(held_model, choose_by="task"), args.shared)) if held_model else None
     cal = fit(fit_rows + real, f"synthetic scenes seed {FIT_SEED} ({len(fit_rows)} proposals)"
               f" + the real validation ({len(real)} rows)")
+    tagged = ([dict(r, scene=f"{FIT_SEED}/{r['scene']}") for r in fit_rows]
+              + [dict(r, scene=f"{TEST_SEED}/{r['scene']}") for r in test_rows])
     out: dict[str, Any] = {
         "synthetic_test": scores(cal, test_rows),
+        "synthetic_5fold_both_seeds": cross_validated(tagged, real),
         "synthetic_test_synthetic_fit_only": scores(fit(fit_rows, "synthetic"), test_rows),
         "real_loso_in_sample_maps": loso(fit_rows, real),
-        "weights": dict(zip(PARTS, cal.weights.round(3).tolist(), strict=True))}
+        "weights": {"contact": dict(zip(PARTS, cal.contact.weights.round(3).tolist(), strict=True)),
+                "gesture": dict(zip(PARTS, cal.gesture.weights.round(3).tolist(), strict=True))}}
     if real_held is not None:
         out["real_loso_held_out_maps"] = loso(fit_rows, real_held)
     if args.ship:
@@ -216,7 +253,7 @@ def queue(args: argparse.Namespace) -> dict[str, Any]:
                                                 lambda: held_out(None))}
     for k in args.budgets:
         for order in ORDERS:
-            for seed in range(args.seeds if k == args.budgets[len(args.budgets) // 2] else 1):
+            for seed in range(args.seeds if k == HEADLINE_K else 1):
                 name = f"K{k}_{order}_{seed}"
                 done = work / f"queue_{name}.json"
                 if done.exists():
@@ -323,7 +360,7 @@ def main() -> None:
     ap.add_argument("--plot", type=Path, help="write the reliability and queue plot (PNG)")
     ap.add_argument("--budgets", type=int, nargs="+", default=list(BUDGETS))
     ap.add_argument("--seeds", type=int, default=3,
-                    help="seeds of the middle budget (the others: one)")
+                    help=f"seeds of K = {HEADLINE_K} (the other budgets: one)")
     ap.add_argument("--held-repeats", type=int, default=3,
                     help="renders of each scene held out to score the fine-tunes")
     ap.add_argument("--calibration", type=Path,

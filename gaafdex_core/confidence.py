@@ -21,9 +21,11 @@ The parts (each in [0, 1], higher = surer; None where it does not apply):
   2 cm behind the surface the camera sees;
 - ``registration_fitness``: a registered known tool's fitness (None: none registered).
 
-:class:`Calibration` combines them: logistic regression on the standardised parts (a missing
-part counts as the average one), fitted on review outcomes (:func:`fit_calibration`),
-written beside the checkpoint as ``<stem>.confidence.json``. The *weakest* part is the one
+:class:`Calibration` combines them: the probability that the contact is on the functional
+part (a logistic regression on the standardised contact parts, a missing part counting as
+the average one) times the probability that the gesture is right (one on the gesture parts),
+fitted on review outcomes (:func:`fit_calibration`), written beside the checkpoint as
+``<stem>.confidence.json``. The *weakest* part is the one
 that lowers the probability most against an average proposal; :data:`PART_WORDS` says it in
 a few words for the operator.
 """
@@ -57,7 +59,7 @@ PART_WORDS = {
 }
 
 FORMAT = "gaafdex-confidence"
-VERSION = 1
+VERSION = 2
 DEPTH_WINDOW_PX = 7
 HIDDEN_MARGIN_M = 0.02
 
@@ -175,32 +177,59 @@ def proposal_parts(capture: Any, proposal: Any, fine: np.ndarray, *, task_score:
 # ---------------------------------------------------------------------------- calibration
 
 
+#: the parts that bear on the gesture; every other part bears on the contact (the object, the
+#: map, the depth, the hand, a registration)
+GESTURE_PARTS = ("gesture_probability", "gesture_margin")
+CONTACT_PARTS = tuple(k for k in PARTS if k not in GESTURE_PARTS)
+
+
 @dataclass(frozen=True)
-class Calibration:
-    """Logistic regression of "accepted without correction" on the standardised parts."""
+class Logistic:
+    """A logistic regression on the standardised parts (a missing part: the average one)."""
 
     mean: np.ndarray
     scale: np.ndarray
     weights: np.ndarray
     bias: float
-    fitted_on: str = ""
-    source: str | None = None
 
-    def _z(self, parts: Mapping[str, float | None]) -> np.ndarray:
+    def contributions(self, parts: Mapping[str, float | None]) -> np.ndarray:
+        """Each part's term of the logit, against an average proposal."""
         x = np.array([np.nan if parts.get(k) is None else float(parts[k])  # type: ignore[arg-type]
                       for k in PARTS])
         z = (x - self.mean) / self.scale
-        return np.where(np.isfinite(z), z, 0.0)  # a missing part: the average one
+        return np.where(np.isfinite(z), z, 0.0) * self.weights
+
+    def probability(self, parts: Mapping[str, float | None]) -> float:
+        """The modelled probability."""
+        logit = float(self.contributions(parts).sum() + self.bias)
+        return float(1.0 / (1.0 + np.exp(-np.clip(logit, -30.0, 30.0))))
+
+    def to_json(self) -> dict[str, Any]:
+        """Its fields as lists and a number."""
+        return {"mean": self.mean.tolist(), "scale": self.scale.tolist(),
+                "weights": self.weights.tolist(), "bias": self.bias}
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """P(accepted without correction) = P(the contact is on the functional part) × P(the
+    gesture is right): one :class:`Logistic` on :data:`CONTACT_PARTS`, one on
+    :data:`GESTURE_PARTS` (what decides each is apart, so the contact's probability alone
+    ranks the contact misses)."""
+
+    contact: Logistic
+    gesture: Logistic
+    fitted_on: str = ""
+    source: str | None = None
 
     def probability(self, parts: Mapping[str, float | None]) -> float:
         """P(accepted without correction)."""
-        logit = float(self._z(parts) @ self.weights + self.bias)
-        return float(1.0 / (1.0 + np.exp(-np.clip(logit, -30.0, 30.0))))
+        return self.contact.probability(parts) * self.gesture.probability(parts)
 
     def weakest(self, parts: Mapping[str, float | None]) -> str | None:
         """The part that lowers the probability most against an average proposal (None
         when none lowers it)."""
-        contrib = self._z(parts) * self.weights
+        contrib = self.contact.contributions(parts) + self.gesture.contributions(parts)
         present = [i for i, k in enumerate(PARTS) if parts.get(k) is not None]
         if not present:
             return None
@@ -208,9 +237,12 @@ class Calibration:
         return PARTS[i] if contrib[i] < 0 else None
 
     def assess(self, parts: Mapping[str, float | None]) -> dict[str, Any]:
-        """The proposal's ``confidence``: probability, parts, weakest part and its words."""
+        """The proposal's ``confidence``: probability (and its contact and gesture factors),
+        parts, weakest part and its words."""
         weakest = self.weakest(parts)
         return {"probability": round(self.probability(parts), 4),
+                "contact_probability": round(self.contact.probability(parts), 4),
+                "gesture_probability": round(self.gesture.probability(parts), 4),
                 "parts": {k: None if parts.get(k) is None else round(float(parts[k]), 4)  # type: ignore[arg-type]
                           for k in PARTS},
                 "weakest": weakest, "why": PART_WORDS[weakest] if weakest else None,
@@ -219,13 +251,32 @@ class Calibration:
     def to_json(self) -> dict[str, Any]:
         """The ``<stem>.confidence.json`` form."""
         return {"format": FORMAT, "version": VERSION, "parts": list(PARTS),
-                "mean": self.mean.tolist(), "scale": self.scale.tolist(),
-                "weights": self.weights.tolist(), "bias": self.bias,
+                "contact": self.contact.to_json(), "gesture": self.gesture.to_json(),
                 "fitted_on": self.fitted_on}
 
     def save(self, path: str | Path) -> None:
         """Write it as JSON (atomically)."""
         write_json(Path(path), self.to_json())
+
+
+def _logistic(obj: Any, path: str | Path, name: str) -> Logistic:
+    if not isinstance(obj, dict):
+        raise InputError(path, name, "an object of mean, scale, weights and bias", obj)
+    arrays = []
+    for key in ("mean", "scale", "weights"):
+        raw = obj.get(key)
+        arr = np.asarray(raw) if isinstance(raw, list) else np.zeros(0)
+        if (arr.shape != (len(PARTS),) or arr.dtype.kind not in "iuf"
+                or not np.all(np.isfinite(arr))):
+            raise InputError(path, f"{name}.{key}", f"{len(PARTS)} finite numbers", raw)
+        arrays.append(arr.astype(np.float64))
+    if not np.all(arrays[1] > 0):
+        raise InputError(path, f"{name}.scale", "positive numbers", obj["scale"])
+    bias = obj.get("bias")
+    if isinstance(bias, bool) or not isinstance(bias, int | float) or not np.isfinite(bias):
+        raise InputError(path, f"{name}.bias", "a finite number", bias)
+    mean, scale, weights = arrays
+    return Logistic(mean, scale, weights, float(bias))
 
 
 def load_calibration(path: str | Path) -> Calibration:
@@ -239,22 +290,9 @@ def load_calibration(path: str | Path) -> Calibration:
                          f"{obj.get('format')} {obj.get('version')}")
     if obj.get("parts") != list(PARTS):
         raise InputError(path, "parts", f"the parts {', '.join(PARTS)}", obj.get("parts"))
-    arrays = []
-    for key in ("mean", "scale", "weights"):
-        raw = obj.get(key)
-        arr = np.asarray(raw) if isinstance(raw, list) else np.zeros(0)
-        if (arr.shape != (len(PARTS),) or arr.dtype.kind not in "iuf"
-                or not np.all(np.isfinite(arr))):
-            raise InputError(path, key, f"{len(PARTS)} finite numbers", raw)
-        arrays.append(arr.astype(np.float64))
-    if not np.all(arrays[1] > 0):
-        raise InputError(path, "scale", "positive numbers", obj["scale"])
-    bias = obj.get("bias")
-    if isinstance(bias, bool) or not isinstance(bias, int | float) or not np.isfinite(bias):
-        raise InputError(path, "bias", "a finite number", bias)
-    mean, scale, weights = arrays
-    return Calibration(mean, scale, weights, float(bias), str(obj.get("fitted_on", "")),
-                       str(path))
+    return Calibration(_logistic(obj.get("contact"), path, "contact"),
+                       _logistic(obj.get("gesture"), path, "gesture"),
+                       str(obj.get("fitted_on", "")), str(path))
 
 
 def calibration_path(checkpoint: str | Path) -> Path:
@@ -287,16 +325,17 @@ def assess(parts: Mapping[str, float | None], calibration: Calibration | None
             "weakest": None, "why": None, "calibration": None}
 
 
-def fit_calibration(rows: Sequence[Mapping[str, float | None]], accepted: Sequence[bool], *,
-                    l2: float = 1.0, fitted_on: str = "") -> Calibration:
-    """Logistic regression of ``accepted`` on the rows' parts (Newton's method, an L2
-    penalty of ``l2`` on the weights; a part missing from every row gets weight 0)."""
-    y = np.asarray(accepted, dtype=np.float64)
+def fit_logistic(rows: Sequence[Mapping[str, float | None]], outcome: Sequence[bool], *,
+                 parts: Sequence[str] = PARTS, l2: float = 1.0) -> Logistic:
+    """Logistic regression of ``outcome`` on the rows' ``parts`` (Newton's method, an L2
+    penalty of ``l2`` on the weights; the other parts, and a part missing from every row,
+    get weight 0)."""
+    y = np.asarray(outcome, dtype=np.float64)
     if len(rows) != len(y) or len(y) < 2 or y.min() == y.max():
-        raise InputError(None, "accepted", "outcomes of both kinds, one per row",
-                         f"{len(rows)} rows, {int(y.sum())} of {len(y)} accepted")
-    x = np.array([[np.nan if r.get(k) is None else float(r[k]) for k in PARTS]  # type: ignore[arg-type]
-                  for r in rows])
+        raise InputError(None, "outcomes", "outcomes of both kinds, one per row",
+                         f"{len(rows)} rows, {int(y.sum())} of {len(y)} true")
+    x = np.array([[np.nan if r.get(k) is None or k not in parts else float(r[k])  # type: ignore[arg-type]
+                   for k in PARTS] for r in rows])
     mean = np.array([np.nanmean(c) if np.isfinite(c).any() else 0.0 for c in x.T])
     scale = np.array([np.nanstd(c) if np.isfinite(c).sum() > 1 else 1.0 for c in x.T])
     scale = np.where(scale > 1e-6, scale, 1.0)
@@ -313,7 +352,16 @@ def fit_calibration(rows: Sequence[Mapping[str, float | None]], accepted: Sequen
         beta -= step
         if np.abs(step).max() < 1e-8:
             break
-    return Calibration(mean, scale, beta[:-1], float(beta[-1]), fitted_on)
+    return Logistic(mean, scale, beta[:-1], float(beta[-1]))
+
+
+def fit_calibration(rows: Sequence[Mapping[str, float | None]], contact_ok: Sequence[bool],
+                    gesture_ok: Sequence[bool], *, l2: float = 1.0, fitted_on: str = ""
+                    ) -> Calibration:
+    """The :class:`Calibration` of review outcomes: whether each row's contact was on the
+    part, whether its gesture was right."""
+    return Calibration(fit_logistic(rows, contact_ok, parts=CONTACT_PARTS, l2=l2),
+                       fit_logistic(rows, gesture_ok, parts=GESTURE_PARTS, l2=l2), fitted_on)
 
 
 # ---------------------------------------------------------------------------- measures

@@ -9,7 +9,7 @@ import zlib
 import numpy as np
 
 from gaafdex_core.capture import CameraIntrinsics, RGBDCapture
-from gaafdex_core.confidence import Calibration, assess, proposal_parts
+from gaafdex_core.confidence import PARTS, Calibration, Logistic, assess, proposal_parts
 from gaafdex_core.geometry import pose
 from gaafdex_core.grasp import propose_grasp
 from gaafdex_core.hand import InspireHand
@@ -18,6 +18,17 @@ from gaafdex_core.objects import SceneObjects, Target, masked_heat
 from gaafdex_core.proposal import GraspProposal
 from gaafdex_core.render import look_at, render
 from gaafdex_core.taxonomy import TASKS, gesture_for
+
+
+def one_part_calibration(part: str = "task_probability", weight: float = 4.0) -> Calibration:
+    """A real calibration that reads one part (about 0.5 on average): its contact factor is
+    sigmoid(weight · (part − 0.5)), its gesture factor 1 (for the fake, whose task score
+    varies per capture × task)."""
+    weights = np.zeros(len(PARTS))
+    weights[PARTS.index(part)] = weight
+    half, one = np.full(len(PARTS), 0.5), np.ones(len(PARTS))
+    return Calibration(Logistic(half, one, weights, 0.0),
+                       Logistic(half, one, np.zeros(len(PARTS)), 30.0))
 
 
 class FakePredictor:

@@ -400,11 +400,9 @@ def test_the_proposal_cache_is_bounded_by_its_bytes(scenes, fake_predictor):
 
 def queue_calibration():
     """A real calibration that reads the task score alone (the fake's varies per pair)."""
-    from gaafdex_core.confidence import PARTS, Calibration
+    from tests.fakes import one_part_calibration
 
-    weights = np.zeros(len(PARTS))
-    weights[PARTS.index("task_probability")] = 4.0
-    return Calibration(np.full(len(PARTS), 0.5), np.ones(len(PARTS)), weights, 0.0)
+    return one_part_calibration()
 
 
 def test_next_unreviewed_follows_the_confidence_order_and_the_filter(sample_scene_copies,

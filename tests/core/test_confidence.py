@@ -11,7 +11,6 @@ import pytest
 from gaafdex_core.confidence import (
     PART_WORDS,
     PARTS,
-    Calibration,
     auroc,
     calibration_path,
     choice_margin,
@@ -26,7 +25,7 @@ from gaafdex_core.errors import InputError
 from gaafdex_core.export import export
 from gaafdex_core.proposal import GraspProposal, check_confidence
 from gaafdex_core.records import CorrectionRecord, ReviewStore, record_id
-from tests.fakes import FakePredictor, tabletop
+from tests.fakes import FakePredictor, one_part_calibration, tabletop
 
 
 def gaussian(shape, at, sigma):
@@ -76,18 +75,23 @@ def test_the_fit_is_calibrated_and_the_weakest_part_is_the_one_that_lowers_it():
     n = 4000
     task = rng.uniform(0, 1, n)
     gesture = rng.uniform(0, 1, n)
-    logit = 6 * (task - 0.5) + 2 * (gesture - 0.5)
-    accepted = rng.uniform(0, 1, n) < 1 / (1 + np.exp(-logit))
+    contact_ok = rng.uniform(0, 1, n) < 1 / (1 + np.exp(-6 * (task - 0.5)))
+    gesture_ok = rng.uniform(0, 1, n) < 1 / (1 + np.exp(-2 * (gesture - 0.3)))
+    accepted = contact_ok & gesture_ok
     rows = [{"task_probability": t, "gesture_probability": g} for t, g in zip(task, gesture,
                                                                                 strict=True)]
-    cal = fit_calibration(rows[:3000], accepted[:3000])
+    cal = fit_calibration(rows[:3000], contact_ok[:3000], gesture_ok[:3000])
     p = [cal.probability(r) for r in rows[3000:]]
     ece, table = expected_calibration_error(p, accepted[3000:])
     assert ece < 0.05 and sum(b["n"] for b in table) == 1000
-    assert auroc(p, accepted[3000:]) > 0.8
-    w = dict(zip(PARTS, cal.weights, strict=True))
-    assert w["task_probability"] > w["gesture_probability"] > 0
-    assert w["depth_at_contact"] == 0  # never seen: no weight, and a missing part is average
+    assert auroc(p, accepted[3000:]) > 0.75
+    contact = [cal.contact.probability(r) for r in rows[3000:]]
+    assert auroc(contact, contact_ok[3000:]) > 0.8
+    wc = dict(zip(PARTS, cal.contact.weights, strict=True))
+    wg = dict(zip(PARTS, cal.gesture.weights, strict=True))
+    assert wc["task_probability"] > 0 and wc["gesture_probability"] == 0  # each its own
+    assert wg["gesture_probability"] > 0 and wg["task_probability"] == 0
+    assert wc["depth_at_contact"] == 0  # never seen: no weight, and a missing part is average
     low_task = cal.assess({"task_probability": 0.05, "gesture_probability": 0.9})
     assert low_task["weakest"] == "task_probability"
     assert low_task["why"] == PART_WORDS["task_probability"] == "task unlikely here"
@@ -108,13 +112,15 @@ def test_the_measures_on_known_values():
 
 
 def test_a_fit_needs_both_outcomes():
-    with pytest.raises(InputError, match="accepted"):
-        fit_calibration([{"task_probability": 0.5}] * 3, [True] * 3)
+    with pytest.raises(InputError, match="outcomes"):
+        fit_calibration([{"task_probability": 0.5}] * 3, [True] * 3, [True, False, True])
 
 
 def test_a_calibration_file_round_trips_and_a_bad_one_is_named(tmp_path):
-    cal = fit_calibration([{"task_probability": x} for x in (0.1, 0.2, 0.8, 0.9)],
-                          [False, False, True, True], fitted_on="four rows")
+    cal = fit_calibration([{"task_probability": x, "gesture_margin": x}
+                           for x in (0.1, 0.2, 0.8, 0.9)],
+                          [False, False, True, True], [False, True, False, True],
+                          fitted_on="four rows")
     path = calibration_path(tmp_path / "model.json")
     assert path.name == "model.confidence.json"
     cal.save(path)
@@ -123,9 +129,15 @@ def test_a_calibration_file_round_trips_and_a_bad_one_is_named(tmp_path):
         cal.probability({"task_probability": 0.7}))
     assert back.fitted_on == "four rows"
     good = json.loads(path.read_text())
-    for field, bad in (("weights", [1.0] * 3), ("scale", [0.0] * len(PARTS)),
-                       ("mean", [float("nan")] * len(PARTS)), ("bias", "one"),
-                       ("parts", ["task_probability"]), ("format", "pickle")):
+    for model, field, bad in (("contact", "weights", [1.0] * 3),
+                              ("gesture", "scale", [0.0] * len(PARTS)),
+                              ("contact", "mean", [float("nan")] * len(PARTS)),
+                              ("gesture", "bias", "one")):
+        path.write_text(json.dumps(dict(good, **{model: dict(good[model], **{field: bad})})))
+        with pytest.raises(InputError, match=rf"{model}\.{field}"):
+            load_calibration(path)
+    for field, bad in (("parts", ["task_probability"]), ("format", "pickle"),
+                       ("contact", "a number")):
         path.write_text(json.dumps(dict(good, **{field: bad})))
         with pytest.raises(InputError, match=field):
             load_calibration(path)
@@ -133,9 +145,7 @@ def test_a_calibration_file_round_trips_and_a_bad_one_is_named(tmp_path):
 
 def test_the_confidence_is_in_the_proposal_the_record_and_the_export(tmp_path):
     cap, _ = tabletop()
-    cal = Calibration(np.full(len(PARTS), 0.5), np.ones(len(PARTS)),
-                      np.eye(len(PARTS))[PARTS.index("task_probability")] * 4, 0.0)
-    proposal, _ = FakePredictor(calibration=cal).predict(cap, "hold")
+    proposal, _ = FakePredictor(calibration=one_part_calibration()).predict(cap, "hold")
     conf = proposal.confidence
     assert conf is not None and set(conf["parts"]) == set(PARTS)
     want = FakePredictor.task_score(cap.capture_id, "hold")

@@ -620,13 +620,10 @@ def test_with_known_tools_the_registered_mesh_is_drawn_and_the_source_switches(
 
 def test_most_doubtful_first_visits_scenes_in_confidence_order(browser, contexts,
                                                                 sample_scene_copies, tmp_path):
-    from gaafdex_core.confidence import PART_WORDS, PARTS, Calibration
-    from tests.fakes import FakePredictor
+    from gaafdex_core.confidence import PART_WORDS
+    from tests.fakes import FakePredictor, one_part_calibration
 
-    weights = np.zeros(len(PARTS))
-    weights[PARTS.index("task_probability")] = 4.0  # the fake's task score varies per pair
-    fake = FakePredictor(calibration=Calibration(np.full(len(PARTS), 0.5), np.ones(len(PARTS)),
-                                                 weights, 0.0))
+    fake = FakePredictor(calibration=one_part_calibration())  # the fake's task score varies
     scenes = sample_scene_copies(("drill_press_hold", "mouse_click", "cup_hold"))
     app = start_app(scenes, tmp_path / "reviews", fake)
     try:

@@ -55,6 +55,9 @@ def test_batch_writes_every_item_equal_to_single_predictions(folder, tmp_path,
             assert prop.grasp.contact_pixel == ref.grasp.contact_pixel
             assert prop.grasp.gesture_id == ref.grasp.gesture_id
             assert prop.checkpoint == batch.version and prop.object["id"] == ref.object["id"]
+            assert prop.confidence["probability"] is not None  # the demo's calibration
+            assert abs(prop.confidence["probability"] - ref.confidence["probability"]) < 1e-3
+            assert prop.confidence["weakest"] == ref.confidence["weakest"]
     again = predict_folder(batch, capture_folders([folder]), TASKS, out, progress=False)
     assert again.written == 0 and again.skipped == len(SCENES) * len(TASKS)
     assert again.backbone_images == 0
@@ -80,6 +83,7 @@ def test_a_killed_run_resumes_without_recomputing_or_half_written_items(folder, 
     assert r.returncode == 0, r.stderr
     assert f"skipped {len(done)} already done" in r.stdout
     assert f"predicted {len(SCENES) * len(TASKS) - len(done)} items" in r.stdout
+    assert "most doubtful first" in r.stdout  # what to review first, from every item
     version = Predictor().version
     assert all(item_done(out, n, t, version) for n in SCENES for t in TASKS)
 
