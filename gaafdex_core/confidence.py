@@ -61,7 +61,6 @@ PART_WORDS = {
 FORMAT = "gaafdex-confidence"
 VERSION = 2
 DEPTH_WINDOW_PX = 7
-HIDDEN_MARGIN_M = 0.02
 
 
 # ---------------------------------------------------------------------------- the parts
@@ -122,7 +121,13 @@ def depth_parts(capture: Any, pixel: tuple[int, int], mask: np.ndarray | None, *
                 ) -> dict[str, float | None]:
     """``depth_at_contact``, ``normal_agreement`` and ``hand_clearance`` at a contact pixel
     of an :class:`~gaafdex_core.capture.RGBDCapture` (all None when it has no depth)."""
-    from gaafdex_core.grasp import ContactParams, _hidden_depth, surface_normal
+    from gaafdex_core.grasp import (
+        HAND_SAMPLES,
+        HIDDEN_MARGIN_M,
+        ContactParams,
+        hidden_depth,
+        surface_normal,
+    )
     from gaafdex_core.hand.surface import hand_surface_points
 
     none: dict[str, float | None] = {"depth_at_contact": None, "normal_agreement": None,
@@ -145,10 +150,10 @@ def depth_parts(capture: Any, pixel: tuple[int, int], mask: np.ndarray | None, *
         large = surface_normal(capture, (u, v), point, ContactParams(normal_window_px=11))
         out["normal_agreement"] = float(abs(np.dot(small, large)))
     if joints is not None and T_camera_hand is not None and hand is not None:
-        pts = hand_surface_points(hand, joints, 300)
+        pts = hand_surface_points(hand, joints, HAND_SAMPLES)
         T = np.asarray(T_camera_hand, dtype=np.float64)
         cam = pts @ T[:3, :3].T + T[:3, 3]
-        hidden = _hidden_depth(capture, cam, HIDDEN_MARGIN_M)
+        hidden = hidden_depth(capture, cam, HIDDEN_MARGIN_M)
         out["hand_clearance"] = float((hidden <= 0).mean())
     return out
 

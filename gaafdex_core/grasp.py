@@ -42,6 +42,8 @@ from gaafdex_core.taxonomy import (
 #: The corrected heatmap an operator's new contact gets: a Gaussian of this σ around it.
 CORRECTED_HEAT_SIGMA_PX = 10.0
 HAND_SAMPLES = 300  # surface points of the hand tested against the depth
+#: how far behind the observed surface a hand point may lie before it counts as hidden
+HIDDEN_MARGIN_M = 0.02
 
 
 @dataclass(frozen=True)
@@ -161,7 +163,7 @@ def surface_normal(capture: RGBDCapture, pixel: tuple[int, int], point: np.ndarr
 # ---------------------------------------------------------------------------- orientation
 
 
-def _hidden_depth(capture: RGBDCapture, pts_camera: np.ndarray, margin_m: float) -> np.ndarray:
+def hidden_depth(capture: RGBDCapture, pts_camera: np.ndarray, margin_m: float) -> np.ndarray:
     """Per point (…×3, camera frame): how far beyond ``margin_m`` it lies behind the surface
     the camera sees at its pixel (0 where it is in front, or nothing is known there).
     """
@@ -180,7 +182,7 @@ def _hidden_depth(capture: RGBDCapture, pts_camera: np.ndarray, margin_m: float)
 def choose_hand_orientation(capture: RGBDCapture, hand: InspireHand,
                             joints: Mapping[str, float], finger: str,
                             contact_camera: np.ndarray, normal_camera: np.ndarray,
-                            *, hidden_margin_m: float = 0.02) -> np.ndarray:
+                            *, hidden_margin_m: float = HIDDEN_MARGIN_M) -> np.ndarray:
     """``R_camera_hand`` for a contact: the rule of :mod:`gaafdex_core.hand.wrist` unless the
     hand would then sit inside or under what the camera sees.
 
@@ -195,7 +197,7 @@ def choose_hand_orientation(capture: RGBDCapture, hand: InspireHand,
     tip = hand.link_poses(joints)[f"R_{finger}_tip"][:3, 3]
     t = contact_camera[None] - Rs @ tip
     pts_cam = np.swapaxes(Rs @ pts.T, 1, 2) + t[:, None, :]
-    hidden = _hidden_depth(capture, pts_cam, hidden_margin_m).mean(axis=1)
+    hidden = hidden_depth(capture, pts_cam, hidden_margin_m).mean(axis=1)
     return Rs[int(np.argmin(100.0 * hidden + prior))]
 
 
