@@ -148,10 +148,15 @@ def test_tabs_that_close_while_their_view_is_built_leave_nothing(sample_scene_co
 
     try:
         asyncio.run(rounds())
-        end = time.monotonic() + 15  # the builds under way end, and none is kept
-        while time.monotonic() < end:
+        # the builds under way end (one at a time: about 0.7 s each on the 2-core machine,
+        # 30 of them), and none is kept; then nothing more comes
+        end = time.monotonic() + 120
+        while app._building and time.monotonic() < end:
             assert app.views == {}, f"{len(app.views)} views kept for closed tabs"
             time.sleep(0.2)
-        assert not app._building
+        assert not app._building, f"{len(app._building)} views still being built after 120 s"
+        for _ in range(10):
+            assert app.views == {}, f"{len(app.views)} views kept for closed tabs"
+            time.sleep(0.2)
     finally:
         app.stop()

@@ -640,11 +640,19 @@ def test_most_doubtful_first_visits_scenes_in_confidence_order(browser, contexts
         start = doubtful.index(first)
         expected = doubtful[start + 1:] + doubtful[:start]
         visited = []
+        (view,) = app.views.values()
+        s = view.session
+
+        def shown() -> tuple[str, str] | None:
+            """The pair the page shows, once it is the session's open one."""
+            now = (scene_id(page), value(page, "Task"))
+            return now if now == (s.scenes[s.scene_index].capture_id, s.task) else None
+
         for _ in expected:
-            before = (scene_id(page), value(page, "Task"))
+            before = wait_until(shown, what="the page showing the open pair")
             page.get_by_role("button", name="Next unreviewed").click()
-            here = wait_until(lambda b=before: (now := (scene_id(page), value(page, "Task")))
-                              != b and now, what="Next unreviewed opening the next")
+            here = wait_until(lambda b=before: (now := shown()) is not None and now != b
+                              and now, what="Next unreviewed opening the next")
             visited.append(here)
             prob = conf[here]
             text = page.get_by_text("Confidence", exact=False).first
