@@ -128,7 +128,7 @@ class ReviewApp:
                 return
         self.predictions.set_model(predictor)
         if prefetch:
-            self._prefetch()
+            self.prefetch()
 
     def _load_hand(self, urdf: str | Path | None) -> InspireHand:
         if urdf is None:
@@ -241,7 +241,7 @@ class ReviewApp:
         if view is not None:  # a grasp running for the tab is stopped (the hand opens)
             view.execute.close()
 
-    def _prefetch(self) -> None:
+    def prefetch(self) -> None:
         """Compute the first scene × task proposals in the background, as many as half the
         proposal cache holds (each capture decoded once, through the shared cache)."""
         for index, task in review_pairs(self.scenes)[: self.predictions.capacity // 2]:

@@ -1,19 +1,24 @@
 """Benchmark: the paper's ablations and hyper-parameter study, reproduced on synthetic data.
 
-``python benchmarks/ablation.py [--per-pair 8] [--epochs 5] [--figure docs/ablation.png]``
-trains GAAF-Dex at the paper's defaults (TrainConfig) on a reduced synthetic benchmark and
-changes one thing per run: w/o PartSelect (the plain CAM prototype), w/o the concentration
-loss (λc = 0), L_cos in the projected space (ours), all of our departures at once
+``python benchmarks/ablation.py [--per-pair 8] [--epochs 5] [--seeds 0 1]
+[--figure docs/ablation.png]`` trains GAAF-Dex at the paper's defaults (TrainConfig: LOCATE's
+optimiser and MLP) on a reduced synthetic benchmark and changes one thing per run: w/o
+PartSelect (the plain CAM prototype), w/o the concentration loss (λc = 0), L_cos on the keys
+less their bias (``frozen-centred``) or in the projected space (ours), our first optimiser
+reading (one plain SGD group) and our MLP, AdamW, all of our departures at once
 (``OUR_RECIPE`` but the image size); "w/o the fine branch" is the coarse map of the full run
-(LOCATE-style). Then the study of the fine ROI radius r, FuncExtract's τ and PartSelect's K,
-which act only through L_cos: with the paper's frozen keys L_cos stays at zero on our data
-(every cosine is above 1 − α), so the study is run where it acts, in the projected space.
+(LOCATE-style). The headline runs (``HEADLINE``) are trained once per ``--seeds`` seed (the
+training seed; the data stay seed 0) and reported as the mean with each seed's value, so the
+noise level is in the table; the rest use the first seed. Then the study of the fine ROI
+radius r, FuncExtract's τ and PartSelect's K, which act only through L_cos: with the paper's
+frozen keys L_cos stays at zero on our data (every cosine is above 1 − α), so the study is
+run where it acts, in the projected space.
 Each run is scored on the dataset's own test split by the published protocol (both maps at
 the crop size): KLD/SIM/NSS and gesture AA. A run whose ``best`` checkpoint is already in
 ``--work`` with the same settings is not trained again.
 
 Reduced, and stated: images at 256 → random 224 crops (not 512 → 448), ``--per-pair``
-images per task–tool pair and split, ``--epochs`` epochs, one seed; r is given in pixels at
+images per task–tool pair and split, ``--epochs`` epochs; r is given in pixels at
 448 and scaled to the reduced input. One shared feature cache, so the backbone runs once.
 Prints the tables (Markdown) and writes the figure (r, τ, K against KLD/SIM/NSS and AA).
 """
@@ -39,7 +44,12 @@ KS = (2, 3, 5)
 
 
 FULL, PROJECTED = "full (the paper's defaults)", "L_cos in the projected space"
+NO_PARTSELECT, NO_CONCENTRATION = "w/o PartSelect (CAM prototype)", "w/o concentration loss"
+CENTRED = "L_cos on the keys less their bias (`--proto-space frozen-centred`)"
+PLAIN_SGD = "one plain SGD group, no schedule (`--optimizer sgd`)"
+OUR_MLP = "our MLP (`--mlp ours`)"
 ADAMW = "AdamW, lr 5e-4, weight decay 1e-4 (ours)"
+HEADLINE = (FULL, NO_PARTSELECT, NO_CONCENTRATION, CENTRED, PROJECTED, PLAIN_SGD, OUR_MLP)
 
 
 def runs(scale: float) -> dict[str, dict[str, Any]]:
@@ -49,9 +59,12 @@ def runs(scale: float) -> dict[str, dict[str, Any]]:
     adamw = {k: OUR_RECIPE[k] for k in ("optimizer", "lr", "weight_decay")}
     out: dict[str, dict[str, Any]] = {
         FULL: {},
-        "w/o PartSelect (CAM prototype)": {"part_select": "cam"},
-        "w/o concentration loss": {"lam": 0.0},
+        NO_PARTSELECT: {"part_select": "cam"},
+        NO_CONCENTRATION: {"lam": 0.0},
+        CENTRED: {"proto_space": "frozen-centred"},
         PROJECTED: study,
+        PLAIN_SGD: {"optimizer": "sgd"},
+        OUR_MLP: {"mlp": "ours"},
         ADAMW: adamw,
         f"{PROJECTED} + AdamW": {**study, **adamw},
         "ours (every departure)": ours,
@@ -69,8 +82,9 @@ def runs(scale: float) -> dict[str, dict[str, Any]]:
 
 
 def run_all(work: Path, *, per_pair: int, epochs: int, image_size: int, resize: int,
-            only: list[str] | None = None) -> dict[str, Any]:
-    """Generate the data once, train and evaluate every run; returns the results."""
+            seeds: tuple[int, ...] = (0,), only: list[str] | None = None) -> dict[str, Any]:
+    """Generate the data once, train and evaluate every run (a headline run once per seed);
+    returns the results by run name, each with its per-seed values under ``seeds``."""
     data = work / "data"
     if not (data / "synth.json").exists():
         generate_dataset(data, per_pair=per_pair, seed=0, progress=False)
@@ -79,53 +93,75 @@ def run_all(work: Path, *, per_pair: int, epochs: int, image_size: int, resize: 
     for name, change in runs(scale).items():
         if only and not any(o in name for o in only):
             continue
-        t0 = time.perf_counter()
-        folder = work / "runs" / "".join(c if c.isalnum() else "_" for c in name)
-        settings = {"image_size": image_size, "resize": resize, "epochs": epochs,
-                    "val_every": max(2, min(10, per_pair // 2)), "roi_radius_px": 60.0 * scale,
-                    "bf16": False, "progress": False, **change}
-        cfg = TrainConfig(data=str(data), out=str(folder), cache=str(work / "cache"),
-                          **settings)
-        done = folder / "best.json"
-        if not (done.exists() and json.loads(done.read_text()).get("train_config")
-                == asdict(cfg) and len(list(folder.glob("epoch_*.json"))) == epochs):
-            train(cfg)
-        r = evaluate(data, folder / "best", latency_runs=1)
-        results[name] = {"change": change, "fine": r["fine"], "coarse": r["coarse_only_baseline"],
-                         "prior": r["centred_prior_baseline"],
-                         "gesture_aa": r["gesture_accuracy"]["aa"],
-                         "seconds": time.perf_counter() - t0}
-        print(f"{name}: fine KLD {r['fine']['KLD']:.3f}, AA "
-              f"{100 * r['gesture_accuracy']['aa']:.1f} % ({results[name]['seconds']:.0f} s)",
-              flush=True)
+        per_seed = {}
+        for seed in seeds if name in HEADLINE else seeds[:1]:
+            t0 = time.perf_counter()
+            stem = "".join(c if c.isalnum() else "_" for c in name)
+            folder = work / "runs" / f"{stem}_seed{seed}"
+            settings = {"image_size": image_size, "resize": resize, "epochs": epochs,
+                        "val_every": max(2, min(10, per_pair // 2)),
+                        "roi_radius_px": 60.0 * scale, "bf16": False, "progress": False,
+                        "seed": seed, **change}
+            cfg = TrainConfig(data=str(data), out=str(folder), cache=str(work / "cache"),
+                              **settings)
+            done = folder / "best.json"
+            if not (done.exists() and json.loads(done.read_text()).get("train_config")
+                    == asdict(cfg) and len(list(folder.glob("epoch_*.json"))) == epochs):
+                train(cfg)
+            r = evaluate(data, folder / "best", latency_runs=1)
+            per_seed[seed] = {"fine": r["fine"], "coarse": r["coarse_only_baseline"],
+                              "prior": r["centred_prior_baseline"],
+                              "gesture_aa": r["gesture_accuracy"]["aa"],
+                              "seconds": time.perf_counter() - t0}
+            print(f"{name}, seed {seed}: fine KLD {r['fine']['KLD']:.3f}, AA "
+                  f"{100 * r['gesture_accuracy']['aa']:.1f} % "
+                  f"({per_seed[seed]['seconds']:.0f} s)", flush=True)
+        results[name] = {"change": change, "seeds": per_seed, **mean_over_seeds(per_seed)}
     return results
 
 
+def mean_over_seeds(per_seed: dict[int, dict[str, Any]]) -> dict[str, Any]:
+    """The seeds' mean of each map metric (fine, coarse, prior) and of the gesture AA."""
+    runs_ = list(per_seed.values())
+    out: dict[str, Any] = {key: {m: sum(r[key][m] for r in runs_) / len(runs_)
+                                 for m in ("KLD", "SIM", "NSS")}
+                           for key in ("fine", "coarse", "prior")}
+    out["gesture_aa"] = sum(r["gesture_aa"] for r in runs_) / len(runs_)
+    return out
+
+
 def tables(results: dict[str, Any]) -> str:
-    """The ablation table and the r / τ / K study, as Markdown."""
-    def row(name: str, m: dict, aa: float) -> str:
-        return (f"| {name} | {m['KLD']:.3f} | {m['SIM']:.3f} | {m['NSS']:.3f} | "
-                f"{100 * aa:.1f} |")
+    """The ablation table and the r / τ / K study, as Markdown: a run of several seeds shows
+    the mean, then each seed's KLD and AA."""
+    def row(name: str, r: dict[str, Any], key: str = "fine", aa: bool = True) -> str:
+        m = r[key]
+        cells = [f"{m['KLD']:.3f}", f"{m['SIM']:.3f}", f"{m['NSS']:.3f}",
+                 f"{100 * r['gesture_aa']:.1f}" if aa else "—"]
+        seeds = r.get("seeds", {})
+        if len(seeds) > 1:
+            cells[0] += " (" + " / ".join(f"{s[key]['KLD']:.3f}" for s in seeds.values()) + ")"
+            if aa:
+                cells[3] += " (" + " / ".join(f"{100 * s['gesture_aa']:.1f}"
+                                              for s in seeds.values()) + ")"
+        return f"| {name} | " + " | ".join(cells) + " |"
 
     head = ["| run | KLD ↓ | SIM ↑ | NSS ↑ | gesture AA % |", "| --- | --- | --- | --- | --- |"]
-    lines = ["Ablations (fine map unless said):", "", *head]
-    full = results.get(FULL)
+    lines = ["Ablations (fine map unless said; several seeds: mean (each seed)):", "", *head]
     for name, r in results.items():
         if name.startswith(("r =", "τ =", "K =")):
             continue
-        lines.append(row(name, r["fine"], r["gesture_aa"]))
-        if r is full:
-            lines.append(row("w/o the fine branch (its coarse map)", r["coarse"],
-                             r["gesture_aa"]))
-            lines.append(row("centred Gaussian prior", r["prior"], float("nan")))
+        lines.append(row(name, r))
+        if name == FULL:
+            lines.append(row("w/o the fine branch (its coarse map)", r, "coarse"))
+            lines.append(row("centred Gaussian prior", r, "prior", aa=False))
     lines += ["", "Hyper-parameters, with L_cos in the projected space (its base run: r = 60 "
-              "px at 448, τ = 0.9, K = 3):", "", *head]
+              "px at 448, τ = 0.9, K = 3; first seed):", "", *head]
     if PROJECTED in results:
-        lines.append(row(f"{PROJECTED} (base)", results[PROJECTED]["fine"],
-                         results[PROJECTED]["gesture_aa"]))
+        base = results[PROJECTED]["seeds"]
+        lines.append(row(f"{PROJECTED} (base)", next(iter(base.values()))))
     for name, r in results.items():
         if name.startswith(("r =", "τ =", "K =")):
-            lines.append(row(name, r["fine"], r["gesture_aa"]))
+            lines.append(row(name, r))
     return "\n".join(lines)
 
 
@@ -137,13 +173,15 @@ def figure(results: dict[str, Any], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     name = PROJECTED
-    base = results[name]
-    studies = [("r (px at 448)", [(r, name if r == 60.0 else f"r = {r:g} px") for r in R_AT_448]),
-               ("τ (cosine)", [(t, name if t == 0.9 else f"τ = {t:g}") for t in TAUS]),
-               ("K", [(k, name if k == 3 else f"K = {k}") for k in KS])]
+    base = next(iter(results[name]["seeds"].values()))  # the first seed's, as the study's
+    studies: list[tuple[str, list[tuple[float, str]]]] = [
+        ("r (px at 448)", [(r, name if r == 60.0 else f"r = {r:g} px") for r in R_AT_448]),
+        ("τ (cosine)", [(t, name if t == 0.9 else f"τ = {t:g}") for t in TAUS]),
+        ("K", [(k, name if k == 3 else f"K = {k}") for k in KS])]
     fig, axes = plt.subplots(4, 3, figsize=(11, 10), sharex="col")
     for j, (label, points) in enumerate(studies):
-        have = [(x, results[run]) for x, run in points if run in results]
+        have = [(x, base if run == name else results[run]) for x, run in points
+                if run in results]
         xs = [x for x, _ in have]
         for i, (metric, get) in enumerate((("KLD ↓", lambda r: r["fine"]["KLD"]),
                                            ("SIM ↑", lambda r: r["fine"]["SIM"]),
@@ -169,6 +207,8 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, default=5)
     parser.add_argument("--image-size", type=int, default=224)
     parser.add_argument("--resize", type=int, default=256)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1],
+                        help="training seeds of the headline runs (the rest: the first)")
     parser.add_argument("--only", nargs="*", help="runs whose name contains one of these")
     parser.add_argument("--figure", type=Path, default=Path("docs/ablation.png"))
     parser.add_argument("--json", type=Path, help="also write the results here")
@@ -177,7 +217,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         work = args.work or Path(tmp)
         results = run_all(work, per_pair=args.per_pair, epochs=args.epochs,
-                          image_size=args.image_size, resize=args.resize, only=args.only)
+                          image_size=args.image_size, resize=args.resize,
+                          seeds=tuple(args.seeds), only=args.only)
     print()
     print(tables(results))
     print(f"\n{len(results)} runs in {(time.perf_counter() - t0) / 60:.1f} min "

@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from gaafdex_core.errors import InputError
-from gaafdex_core.io import read_json, write_json
+from gaafdex_core.io import beside_checkpoint, read_json, write_json
 from gaafdex_core.proposal import CONFIDENCE_PARTS as PARTS
 
 #: what the operator reads when a part is the weakest
@@ -248,10 +248,8 @@ class Calibration:
         return {"probability": round(self.probability(parts), 4),
                 "contact_probability": round(self.contact.probability(parts), 4),
                 "gesture_probability": round(self.gesture.probability(parts), 4),
-                "parts": {k: None if parts.get(k) is None else round(float(parts[k]), 4)  # type: ignore[arg-type]
-                          for k in PARTS},
-                "weakest": weakest, "why": PART_WORDS[weakest] if weakest else None,
-                "calibration": self.source}
+                "parts": rounded_parts(parts), "weakest": weakest,
+                "why": PART_WORDS[weakest] if weakest else None, "calibration": self.source}
 
     def to_json(self) -> dict[str, Any]:
         """The ``<stem>.confidence.json`` form."""
@@ -302,9 +300,7 @@ def load_calibration(path: str | Path) -> Calibration:
 
 def calibration_path(checkpoint: str | Path) -> Path:
     """``<stem>.confidence.json`` beside a checkpoint's ``<stem>.json``."""
-    p = Path(checkpoint)
-    stem = p.with_suffix("") if p.suffix in (".json", ".safetensors") else p
-    return stem.with_name(stem.name + ".confidence.json")
+    return beside_checkpoint(checkpoint, ".confidence.json")
 
 
 def find_calibration(checkpoint: str | Path | None) -> Calibration | None:
@@ -324,10 +320,13 @@ def assess(parts: Mapping[str, float | None], calibration: Calibration | None
     the parts alone (probability None)."""
     if calibration is not None:
         return calibration.assess(parts)
-    return {"probability": None,
-            "parts": {k: None if parts.get(k) is None else round(float(parts[k]), 4)  # type: ignore[arg-type]
-                      for k in PARTS},
+    return {"probability": None, "parts": rounded_parts(parts),
             "weakest": None, "why": None, "calibration": None}
+
+
+def rounded_parts(parts: Mapping[str, float | None]) -> dict[str, float | None]:
+    """Every part, rounded to 4 places for the JSON (None where it is missing)."""
+    return {k: None if (v := parts.get(k)) is None else round(float(v), 4) for k in PARTS}
 
 
 def fit_logistic(rows: Sequence[Mapping[str, float | None]], outcome: Sequence[bool], *,

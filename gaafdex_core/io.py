@@ -300,3 +300,11 @@ def read_json(path: str | Path, *, field_name: str | None = None) -> Any:
     except OSError as err:  # a folder, unreadable, …
         raise InputError(path, field_name, "a readable JSON file", err.strerror or str(err)
                          ) from None
+
+
+def beside_checkpoint(checkpoint: str | Path, suffix: str) -> Path:
+    """A checkpoint's companion file ``<stem><suffix>`` beside its ``<stem>.json`` (the path
+    may name the ``.json``, the ``.safetensors`` or the stem itself)."""
+    p = Path(checkpoint)
+    stem = p.with_suffix("") if p.suffix in (".json", ".safetensors") else p
+    return stem.with_name(stem.name + suffix)

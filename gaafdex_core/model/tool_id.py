@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from gaafdex_core.errors import InputError
-from gaafdex_core.io import atomic_write_bytes, read_json
+from gaafdex_core.io import atomic_write_bytes, beside_checkpoint, read_json
 from gaafdex_core.model.backbone import ViT, normalise
 from gaafdex_core.model.features import view_image
 from gaafdex_core.taxonomy import TOOLS, check_tool
@@ -182,6 +182,4 @@ def load_classifier(path: str | Path) -> ToolClassifier:
 
 def classifier_path(checkpoint: str | Path) -> Path:
     """Where a checkpoint's tool classifier is: ``<stem>.tools.json`` beside it."""
-    p = Path(checkpoint)
-    stem = p.with_suffix("") if p.suffix in (".json", ".safetensors") else p
-    return stem.with_name(stem.name + ".tools.json")
+    return beside_checkpoint(checkpoint, ".tools.json")

@@ -627,7 +627,7 @@ def test_most_doubtful_first_visits_scenes_in_confidence_order(browser, contexts
     scenes = sample_scene_copies(("drill_press_hold", "mouse_click", "cup_hold"))
     app = start_app(scenes, tmp_path / "reviews", fake)
     try:
-        app._prefetch()  # every pair proposed, so every pair has its confidence
+        app.prefetch()  # every pair proposed, so every pair has its confidence
         q = app.predictions
         pairs = [(e.capture_id, t) for e in app.scenes for t in e.review_tasks()]
         conf = {p: q.confidence(*p) for p in pairs}
