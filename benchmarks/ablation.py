@@ -5,7 +5,8 @@
 optimiser and MLP) on a reduced synthetic benchmark and changes one thing per run: w/o
 PartSelect (the plain CAM prototype), w/o the concentration loss (λc = 0), L_cos on the keys
 less their bias (``frozen-centred``) or in the projected space (ours), our first optimiser
-reading (one plain SGD group) and our MLP, AdamW, all of our departures at once
+reading (one plain SGD group) and our MLP, squashed images, the concentration loss averaged
+over the classes, k-means++ with 20 iterations, AdamW, all of our departures at once
 (``OUR_RECIPE`` but the image size); "w/o the fine branch" is the coarse map of the full run
 (LOCATE-style). The headline runs (``HEADLINE``) are trained once per ``--seeds`` seed (the
 training seed; the data stay seed 0) and reported as the mean with each seed's value, so the
@@ -48,8 +49,12 @@ NO_PARTSELECT, NO_CONCENTRATION = "w/o PartSelect (CAM prototype)", "w/o concent
 CENTRED = "L_cos on the keys less their bias (`--proto-space frozen-centred`)"
 PLAIN_SGD = "one plain SGD group, no schedule (`--optimizer sgd`)"
 OUR_MLP = "our MLP (`--mlp ours`)"
+SQUASH = "images squashed to a square (`--resize-aspect squash`, ours before)"
+MEAN_CONCENTRATION = "concentration loss averaged over the classes (LOCATE's code: λc / 6)"
+KMEANS_OURS = "k-means++, at most 20 iterations (ours before), keys less their bias"
 ADAMW = "AdamW, lr 5e-4, weight decay 1e-4 (ours)"
-HEADLINE = (FULL, NO_PARTSELECT, NO_CONCENTRATION, CENTRED, PROJECTED, PLAIN_SGD, OUR_MLP)
+HEADLINE = (FULL, NO_PARTSELECT, NO_CONCENTRATION, CENTRED, PROJECTED, PLAIN_SGD, OUR_MLP,
+            SQUASH, MEAN_CONCENTRATION, KMEANS_OURS)
 
 
 def runs(scale: float) -> dict[str, dict[str, Any]]:
@@ -65,6 +70,10 @@ def runs(scale: float) -> dict[str, dict[str, Any]]:
         PROJECTED: study,
         PLAIN_SGD: {"optimizer": "sgd"},
         OUR_MLP: {"mlp": "ours"},
+        SQUASH: {"resize_aspect": "squash"},
+        MEAN_CONCENTRATION: {"lam": 0.07 / 6},
+        KMEANS_OURS: {"proto_space": "frozen-centred", "kmeans_init": "k-means++",
+                      "kmeans_iters": 20},  # k-means acts only where L_cos does
         ADAMW: adamw,
         f"{PROJECTED} + AdamW": {**study, **adamw},
         "ours (every departure)": ours,
@@ -82,7 +91,8 @@ def runs(scale: float) -> dict[str, dict[str, Any]]:
 
 
 def run_all(work: Path, *, per_pair: int, epochs: int, image_size: int, resize: int,
-            seeds: tuple[int, ...] = (0,), only: list[str] | None = None) -> dict[str, Any]:
+            seeds: tuple[int, ...] = (0,), only: list[str] | None = None,
+            headline_only: bool = False) -> dict[str, Any]:
     """Generate the data once, train and evaluate every run (a headline run once per seed);
     returns the results by run name, each with its per-seed values under ``seeds``."""
     data = work / "data"
@@ -91,7 +101,8 @@ def run_all(work: Path, *, per_pair: int, epochs: int, image_size: int, resize: 
     scale = image_size / 448
     results: dict[str, Any] = {}
     for name, change in runs(scale).items():
-        if only and not any(o in name for o in only):
+        if (only and not any(o in name for o in only)) or (headline_only
+                                                              and name not in HEADLINE):
             continue
         per_seed = {}
         for seed in seeds if name in HEADLINE else seeds[:1]:
@@ -210,6 +221,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1],
                         help="training seeds of the headline runs (the rest: the first)")
     parser.add_argument("--only", nargs="*", help="runs whose name contains one of these")
+    parser.add_argument("--headline", action="store_true", help="only the headline runs")
     parser.add_argument("--figure", type=Path, default=Path("docs/ablation.png"))
     parser.add_argument("--json", type=Path, help="also write the results here")
     args = parser.parse_args()
@@ -218,7 +230,8 @@ def main() -> None:
         work = args.work or Path(tmp)
         results = run_all(work, per_pair=args.per_pair, epochs=args.epochs,
                           image_size=args.image_size, resize=args.resize,
-                          seeds=tuple(args.seeds), only=args.only)
+                          seeds=tuple(args.seeds), only=args.only,
+                          headline_only=args.headline)
     print()
     print(tables(results))
     print(f"\n{len(results)} runs in {(time.perf_counter() - t0) / 60:.1f} min "

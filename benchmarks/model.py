@@ -73,7 +73,8 @@ def training_table(steps: int, bf16: bool, batch: int, overrides: dict
                           batch_size=batch, cache=str(root / "cache"), progress=False,
                           bf16=bf16, val_every=min(10, per_pair), **overrides)
         data, backbone = prepare(cfg)  # the cache is filled once, outside the timing
-        patch, side = backbone.patch_size, data.full * backbone.patch_size
+        patch = backbone.patch_size
+        side = (data.full[0] * patch, data.full[1] * patch)
         px = data.crop * patch
 
         def crops(images: list, views: torch.Tensor, offsets: torch.Tensor) -> list:

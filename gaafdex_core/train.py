@@ -133,7 +133,9 @@ def train_step(model: torch.nn.Module, heads: GAAFDexHeads, data: TrainData, pla
             t = int(task[b])
             cp = part_select(exo_space[b].cpu(), exo_cam[b, :, t].detach().cpu(),
                              ego_space[b].cpu(), sal[b].cpu(), k=cfg.kmeans_k,
-                             mode=cfg.part_select, generator=g)  # type: ignore[arg-type]
+                             mode=cfg.part_select,  # type: ignore[arg-type]
+                             kmeans_iters=cfg.kmeans_iters, kmeans_init=cfg.kmeans_init,
+                             generator=g)
             if cp is not None:
                 coarse.append(cp.to(dev))
                 coarse_rows.append(b)
@@ -270,10 +272,12 @@ def train(cfg: TrainConfig, *, resume: bool = False, init: str | None = None
     init_ck = load_checkpoint(init, device=cfg.device) if init else None
     if init_ck is not None:  # the heads keep the checkpoint's shape and input size
         hc = init_ck.heads.config
-        resize = int(init_ck.meta.get("train_config", {}).get("resize", init_ck.image_size))
+        its = init_ck.meta.get("train_config", {})
+        resize = int(its.get("resize", init_ck.image_size))
         cfg = replace(cfg, width=hc.width, norm=hc.norm, gesture_head=hc.gesture_head, mlp=hc.mlp,
                       key_block=init_ck.key_block, image_size=init_ck.image_size,
-                      resize=max(resize, init_ck.image_size))
+                      resize=max(resize, init_ck.image_size),
+                      resize_aspect=its.get("resize_aspect", "squash"))  # before issue 36
     data, backbone = prepare(cfg)
     torch.manual_seed(cfg.seed)
     heads = GAAFDexHeads(HeadsConfig(dim=backbone.dim, width=cfg.width, norm=cfg.norm,

@@ -2,12 +2,15 @@
 of the corrections and negative crops it is given), the validation split, the fine ROI
 weights of every exocentric view, and each epoch's plan.
 
-Views are cached at the resize side (the paper's 512, at the nearest multiple of the patch:
-518 with the ViT-S/14) and each step crops them in feature space to the input side (448 →
-32×32 cells): a random crop offset per image from the epoch plan, as the paper's random
-448 crop of the 512 image; view 1 is the flipped image. The validation images (every
-``val_every``-th egocentric training image per task × tool) and the test images are cached
-at the input side, as inference sees them. The fine ROI weights are computed on the whole
+Views are cached with the shorter side at the resize side (the paper's 512, at the nearest
+multiple of the patch: 518 with the ViT-S/14) and the dataset's median aspect (LOCATE's
+``Resize(512)``; ``--resize-aspect squash``: a square), and each step crops them in feature
+space to the input side (448 → 32×32 cells): a random crop offset per image from the epoch
+plan, as the paper's random 448 crop of the 512 image; view 1 is the flipped image. Without a
+crop (``--resize`` = ``--image-size``) the views are squashed to the input square. The
+validation images (every ``val_every``-th egocentric training image per task × tool) and the
+test images are cached squashed to the input square, as inference sees them (and LOCATE's
+test transform). The fine ROI weights are computed on the whole
 cached view, in its pixels (:func:`~gaafdex_core.model.prototypes.roi_weights`), and
 cropped with the features.
 """
@@ -32,7 +35,7 @@ from gaafdex_core.model.config import TrainConfig
 from gaafdex_core.model.features import (
     FeatureSet,
     cached_features,
-    cached_side,
+    cached_size,
     crop_cells,
     crop_grid,
 )
@@ -42,7 +45,7 @@ from gaafdex_core.taxonomy import TASKS
 
 @dataclass
 class TrainData:
-    """The dataset's labels and cached features (``full`` cells a side for the training
+    """The dataset's labels and cached features (``full`` = (w, h) cells of the training
     views, ``crop`` cells a side for what the heads see)."""
 
     exo: list[FAHImage]
@@ -53,11 +56,11 @@ class TrainData:
     ego_feats: FeatureSet
     val_feats: FeatureSet
     test_feats: FeatureSet
-    exo_roi: torch.Tensor  # N_exo×V×full×full fine ROI weights (all zero: no hand)
+    exo_roi: torch.Tensor  # N_exo×V×h×w fine ROI weights on the full grid (0: no hand)
     exo_task: torch.Tensor
     ego_task: torch.Tensor
     ego_gesture: torch.Tensor
-    full: int
+    full: tuple[int, int]  # (w, h) cells of a training view
     crop: int
     partners: list[np.ndarray] = field(default_factory=list)  # exo candidates per ego image
     corr_keys: torch.Tensor | None = None  # N×C×h×w corrections' features (view 0)
@@ -89,10 +92,12 @@ def validation_split(ego: list[FAHImage], every: int) -> tuple[list[FAHImage], l
     return train, val
 
 
-def exo_roi_weights(exo: list[FAHImage], cfg: TrainConfig, side: int, cells: int
-                    ) -> torch.Tensor:
-    """Each exocentric view's fine ROI weights on its cached grid (N×V×cells×cells)."""
-    out = torch.zeros((len(exo), cfg.views, cells, cells), dtype=torch.float32)
+def exo_roi_weights(exo: list[FAHImage], cfg: TrainConfig, size: tuple[int, int],
+                    cells: tuple[int, int]) -> torch.Tensor:
+    """Each exocentric view's fine ROI weights on its cached grid (N×V×h×w; ``size`` the
+    view's (W, H) pixels, ``cells`` its (w, h) cells)."""
+    W, H = size
+    out = torch.zeros((len(exo), cfg.views, cells[1], cells[0]), dtype=torch.float32)
     fx = FuncExtractConfig(rule=cfg.func_rule, tau=cfg.tau,  # type: ignore[arg-type]
                            tau_deg=cfg.tau_deg)
     for i, im in enumerate(exo):
@@ -100,11 +105,11 @@ def exo_roi_weights(exo: list[FAHImage], cfg: TrainConfig, side: int, cells: int
         if tip is None:
             continue
         w, h = image_size(im.path)
-        x, y = (tip[0] + 0.5) * side / w - 0.5, (tip[1] + 0.5) * side / h - 0.5
+        x, y = (tip[0] + 0.5) * W / w - 0.5, (tip[1] + 0.5) * H / h - 0.5
         for v in range(cfg.views):
-            vx = side - 1 - x if v == 1 else x
+            vx = W - 1 - x if v == 1 else x
             out[i, v] = torch.from_numpy(roi_weights((vx, y), cfg.roi_radius_px,
-                                                     (cells, cells), (side, side)))
+                                                     (cells[1], cells[0]), (W, H)))
     return out
 
 
@@ -118,11 +123,16 @@ def prepare(cfg: TrainConfig, backbone: ViT | None = None) -> tuple[TrainData, V
     root = Path(cfg.cache) if cfg.cache else cache_dir() / "features"
     rank, world = rank_world()
     patch = backbone.patch_size
-    side = cached_side(cfg.resize, patch) if cfg.resize > cfg.image_size else cfg.image_size
-    full, crop = side // patch, crop_cells(cfg.image_size, patch)
+    if cfg.resize == cfg.image_size:  # no crop: the input square
+        size = (cfg.image_size, cfg.image_size)
+    else:
+        aspect = (median_aspect([im.path for im in ds.exo + ds.ego])
+                  if cfg.resize_aspect == "keep" else None)
+        size = cached_size(cfg.resize, patch, aspect)
+    full, crop = (size[0] // patch, size[1] // patch), crop_cells(cfg.image_size, patch)
 
-    def feats(images: list[FAHImage] | list[Path], size: int, views: int, desc: str
-              ) -> FeatureSet:
+    def feats(images: list[FAHImage] | list[Path], size: int | tuple[int, int], views: int,
+              desc: str) -> FeatureSet:
         paths = [im if isinstance(im, Path) else im.path for im in images]
         if world > 1 and rank != 0:
             dist.barrier()  # process 0 computes first
@@ -140,11 +150,11 @@ def prepare(cfg: TrainConfig, backbone: ViT | None = None) -> tuple[TrainData, V
                          "validation; --val-every)", f"{len(ds.ego)} images")
     data = TrainData(
         ds.exo, ego, val, ds.test,
-        feats(ds.exo, side, cfg.views, "exocentric features"),
-        feats(ego, side, cfg.views, "egocentric features"),
+        feats(ds.exo, size, cfg.views, "exocentric features"),
+        feats(ego, size, cfg.views, "egocentric features"),
         feats(val, cfg.image_size, 1, "validation features"),
         feats(ds.test, cfg.image_size, 1, "test features"),
-        exo_roi_weights(ds.exo, cfg, side, full),
+        exo_roi_weights(ds.exo, cfg, size, full),
         torch.tensor([TASKS.index(im.task) for im in ds.exo]),
         torch.tensor([TASKS.index(im.task) for im in ego]),
         torch.tensor([im.gesture for im in ego]),
@@ -202,16 +212,31 @@ def epoch_plan(data: TrainData, cfg: TrainConfig, epoch: int) -> dict[str, torch
     exo_idx = torch.stack([torch.from_numpy(data.partners[i][
         (pick[i] * len(data.partners[i])).long().clamp_max(len(data.partners[i]) - 1).numpy()])
         for i in range(n)])
-    room = data.full - data.crop + 1
+    room = (data.full[0] - data.crop + 1, data.full[1] - data.crop + 1)
     plan = {"order": order, "ego_view": ego_view, "exo_view": exo_view, "exo_idx": exo_idx,
             "kmeans_seed": torch.randint(2**31 - 1, (1,), generator=g),
-            "ego_crop": torch.randint(room, (n, 2), generator=g),
-            "exo_crop": torch.randint(room, (n, cfg.num_exo, 2), generator=g)}
+            "ego_crop": crop_offsets(room, (n,), g),
+            "exo_crop": crop_offsets(room, (n, cfg.num_exo), g)}
     if data.corr_keys is not None:
         plan["corr_order"] = torch.randperm(len(data.corr_keys), generator=g)
     if data.neg_keys is not None:
         plan["neg_order"] = torch.randperm(len(data.neg_keys), generator=g)
     return plan
+
+
+def crop_offsets(room: tuple[int, int], shape: tuple[int, ...], g: torch.Generator
+                 ) -> torch.Tensor:
+    """Random (x, y) cell offsets, shape × 2, x < room[0] and y < room[1] (a square room
+    draws both at once, as before views could be oblong)."""
+    if room[0] == room[1]:
+        return torch.randint(room[0], (*shape, 2), generator=g)
+    return torch.stack([torch.randint(room[0], shape, generator=g),
+                        torch.randint(room[1], shape, generator=g)], dim=-1)
+
+
+def median_aspect(paths: list[Path]) -> float:
+    """The median W / H of the images (read from their headers)."""
+    return float(np.median([w / h for w, h in (image_size(p) for p in paths)]))
 
 
 def extra_batch(plan: dict, key: str, step: int, size: int) -> torch.Tensor:

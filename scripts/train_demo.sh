@@ -46,11 +46,12 @@ if [ "$OPERATOR" = "$WORK/operator" ]; then
   done
 fi
 .venv/bin/gaafdex synth dataset --out "$WORK/data" --per-pair 40 --seed 0
-# what both stages share (OUR_RECIPE but the concentration loss, P() 256 wide)
+# what both stages share (OUR_RECIPE but the concentration loss, P() 256 wide; resize = input
+# size: no crop, the views squashed)
 RECIPE=(--fp32 --seed 0 --image-size 224 --resize 224 --batch-size 8 --optimizer adamw
         --lr 5e-4 --weight-decay 1e-4 --proto-space projected --part-select soft
         --func-rule first-extended --roi-radius-px 13.44 --width 256 --no-norm
-        --gesture-head mlp)
+        --gesture-head mlp --kmeans-init k-means++ --kmeans-iters 20)
 .venv/bin/gaafdex train --data "$WORK/data" --out "$WORK/run" --epochs 18 \
   --concentration task "${RECIPE[@]}"
 # stage 2: the two sets side by side in one FAH folder (the second's files prefixed r_)

@@ -22,6 +22,8 @@ CONCENTRATIONS = ("all-classes", "task")
 PROTO_SPACES = ("frozen", "frozen-centred", "projected")
 MLPS = ("locate", "ours")  # the shared MLPs of gaafdex_core.model.heads
 PART_SELECT_MODES = ("locate", "soft", "cam")  # the modes of gaafdex_core.model.prototypes
+KMEANS_INITS = ("random", "k-means++")  # PartSelect's k-means seeding (prototypes.kmeans)
+RESIZE_ASPECTS = ("keep", "squash")
 GESTURE_HEADS = ("fc", "mlp")  # the gesture heads of gaafdex_core.model.heads
 
 #: Our recipe (before issue 11, the only one): every departure from the paper is a named
@@ -33,7 +35,8 @@ OUR_RECIPE: dict[str, Any] = {
     "image_size": 224, "resize": 224, "optimizer": "adamw", "lr": 5e-4, "weight_decay": 1e-4,
     "batch_size": 8, "concentration": "task", "proto_space": "projected", "part_select": "soft",
     "func_rule": "first-extended", "roi_radius_px": 0.06 * 16 * 14, "width": 128,
-    "norm": False, "gesture_head": "mlp", "mlp": "ours"}
+    "norm": False, "gesture_head": "mlp", "mlp": "ours", "resize_aspect": "squash",
+    "kmeans_init": "k-means++", "kmeans_iters": 20}
 
 
 def is_key_block(value: object, depth: int = DEPTH) -> bool:
@@ -63,7 +66,11 @@ class TrainConfig:
                                "and inference's (a multiple of the patch size)")
     resize: int = _setting(512, "side the images are resized to before the random crop "
                            "(cached at the nearest multiple of the patch; = --image-size: "
-                           "no crop)")
+                           "no crop, the image squashed to a square)")
+    resize_aspect: str = _setting("keep", "keep (LOCATE's: the shorter side resized to "
+                                  "--resize, the aspect kept, at the dataset's median aspect) | "
+                                  "squash (ours before issue 36: a --resize square)",
+                                  choices=RESIZE_ASPECTS)
     epochs: int = _setting(15, "epochs to train (LOCATE's 15)")
     batch_size: int = _setting(16, "egocentric images per step")
     optimizer: str = _setting("locate", "locate (LOCATE's SGD: Nesterov momentum 0.9, biases "
@@ -92,6 +99,12 @@ class TrainConfig:
                                 "cam (no PartSelect: the CAM-weighted mean)",
                                 choices=PART_SELECT_MODES)
     kmeans_k: int = _setting(3, "PartSelect's k-means clusters")
+    kmeans_iters: int = _setting(300, "PartSelect's k-means: at most this many Lloyd "
+                                 "iterations, fewer once no point changes cluster (LOCATE's "
+                                 "300; ours before issue 36: 20)")
+    kmeans_init: str = _setting("random", "PartSelect's k-means seeding: random (LOCATE's: k "
+                                "distinct random points) | k-means++ (ours before issue 36)",
+                                choices=KMEANS_INITS)
     func_rule: str = _setting("paper", "FuncExtract's rule: paper | first-extended (ours)",
                               choices=FUNC_RULES)
     tau: float = _setting(0.9, "FuncExtract's τ, the paper's cosine threshold for parallel "
@@ -125,7 +138,8 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         positive = ("image_size", "resize", "epochs", "batch_size", "num_exo", "views",
-                    "kmeans_k", "width", "correction_batch", "val_every", "negative_batch")
+                    "kmeans_k", "kmeans_iters", "width", "correction_batch", "val_every",
+                    "negative_batch")
         for name in positive:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value <= 0:

@@ -3,11 +3,12 @@
 Because the backbone is frozen, training only ever needs its keys and CLS attention (per
 head) for each image and view; they are stored as fp16 safetensors keyed by the backbone,
 input size, views and the images' paths, sizes and modification times.
-Views: 0 = the image resized to S×S; 1 = view 0 flipped left–right.
+Views: 0 = the image resized to S×S (or W×H); 1 = view 0 flipped left–right.
 
 The paper's training images are resized to 512 and randomly cropped to 448; with a frozen
-backbone that is done in feature space: the views are cached at S ≈ 512 (the nearest
-multiple of the patch) and each step takes a random crop of the grid
+backbone that is done in feature space: the views are cached with the shorter side S ≈ 512
+(the nearest multiple of the patch) and the aspect kept (:func:`cached_size`; LOCATE's
+``Resize(512)``) or squashed to S×S, and each step takes a random crop of the grid
 (:func:`crop_cells` cells, 448 px worth) from them (:func:`crop_grid`).
 """
 
@@ -49,6 +50,16 @@ def cached_side(resize: int, patch: int) -> int:
     return max(1, round(resize / patch)) * patch
 
 
+def cached_size(resize: int, patch: int, aspect: float | None) -> tuple[int, int]:
+    """(W, H) at which a view is cached: the shorter side :func:`cached_side`, the longer the
+    nearest multiple of the patch to it × ``aspect`` (W / H; None or 1: a square)."""
+    s = cached_side(resize, patch)
+    if aspect is None or aspect == 1:
+        return s, s
+    long = max(1, round(resize * max(aspect, 1 / aspect) / patch)) * patch
+    return (long, s) if aspect > 1 else (s, long)
+
+
 def crop_cells(image_size: int, patch: int) -> int:
     """Grid cells of a crop of ``image_size`` px (448 → 32 at patch 14, 28 at patch 16)."""
     return image_size // patch
@@ -60,9 +71,10 @@ def crop_grid(x: torch.Tensor, offsets: torch.Tensor, cells: int) -> torch.Tenso
                         for b, (ox, oy) in enumerate(offsets.tolist())])
 
 
-def view_image(rgb: np.ndarray, size: int, view: int) -> np.ndarray:
-    """The S×S input of one view of an image."""
-    out = cv2.resize(rgb, (size, size), interpolation=cv2.INTER_AREA)
+def view_image(rgb: np.ndarray, size: int | tuple[int, int], view: int) -> np.ndarray:
+    """The S×S (or W×H, ``size`` = (W, H)) input of one view of an image."""
+    w, h = (size, size) if isinstance(size, int) else size
+    out = cv2.resize(rgb, (w, h), interpolation=cv2.INTER_AREA)
     return np.ascontiguousarray(out[:, ::-1]) if view == 1 else out
 
 
@@ -77,14 +89,15 @@ def backbone_outputs(backbone: ViT, images: Sequence[np.ndarray], device: str,
     return out["keys"].float(), out["cls_attention"].float()
 
 
-def extract_features(backbone: ViT, paths: Sequence[Path], *, size: int, views: int,
-                     device: str = "cpu", batch_size: int = 8, progress: bool = False,
-                     desc: str = "features") -> FeatureSet:
-    """Run the backbone over every image and view."""
+def extract_features(backbone: ViT, paths: Sequence[Path], *, size: int | tuple[int, int],
+                     views: int, device: str = "cpu", batch_size: int = 8,
+                     progress: bool = False, desc: str = "features") -> FeatureSet:
+    """Run the backbone over every image and view (``size``: S, or (W, H))."""
     n = len(paths)
-    grid = size // backbone.patch_size
-    keys = torch.zeros((n, views, backbone.dim, grid, grid), dtype=torch.float16)
-    att = torch.zeros((n, views, backbone.heads, grid, grid), dtype=torch.float16)
+    w, h = (size, size) if isinstance(size, int) else size
+    gw, gh = w // backbone.patch_size, h // backbone.patch_size
+    keys = torch.zeros((n, views, backbone.dim, gh, gw), dtype=torch.float16)
+    att = torch.zeros((n, views, backbone.heads, gh, gw), dtype=torch.float16)
     jobs = [(i, v) for i in range(n) for v in range(views)]
     bar = None
     if progress:
@@ -110,7 +123,10 @@ def extract_features(backbone: ViT, paths: Sequence[Path], *, size: int, views: 
     return FeatureSet(keys, att)
 
 
-def _cache_key(backbone_id: str, paths: Sequence[Path], size: int, views: int) -> str:
+def _cache_key(backbone_id: str, paths: Sequence[Path], size: int | tuple[int, int],
+               views: int) -> str:
+    if not isinstance(size, int) and size[0] == size[1]:
+        size = size[0]  # a square is keyed as before
     h = hashlib.sha1(json.dumps([backbone_id, size, views, "attention-per-head"]).encode())
     for p in paths:
         st = p.stat()
@@ -118,9 +134,10 @@ def _cache_key(backbone_id: str, paths: Sequence[Path], size: int, views: int) -
     return h.hexdigest()[:20]
 
 
-def cached_features(backbone: ViT, backbone_id: str, paths: Sequence[Path], *, size: int,
-                    views: int, cache_root: Path, device: str = "cpu",
-                    progress: bool = False, desc: str = "features") -> FeatureSet:
+def cached_features(backbone: ViT, backbone_id: str, paths: Sequence[Path], *,
+                    size: int | tuple[int, int], views: int, cache_root: Path,
+                    device: str = "cpu", progress: bool = False, desc: str = "features"
+                    ) -> FeatureSet:
     """:func:`extract_features`, read from ``cache_root`` when already computed."""
     from safetensors.torch import load_file, save_file
 

@@ -6,7 +6,8 @@ Notation: E exocentric images of a sample, C channels, h×w the feature grid.
 
 PartSelect, ``mode="locate"`` (the paper's, after LOCATE; the default): on each exocentric
 image the task CAM is min–max normalised and the features above ``cam_threshold`` (0.6)
-are kept; they are clustered by k-means (K = 3, Euclidean); each centroid's cosine map on
+are kept; they are clustered by k-means (K = 3, Euclidean, from k random points, up to 300
+Lloyd iterations: LOCATE's ``fast_pytorch_kmeans`` settings); each centroid's cosine map on
 the egocentric features is min–max normalised and binarised at its mean, the egocentric
 DINO saliency is binarised at its mean, and each centroid scores
 (|S ∩ D| / |S| + |D| / |S ∪ D|) / 2 (LOCATE's published score, S the centroid's binary map,
@@ -38,10 +39,13 @@ MIN_PART_SCORE = 0.6  # LOCATE's part_iou_thd
 
 
 def kmeans(x: torch.Tensor, k: int, *, iters: int = 20, cosine: bool = True,
-           generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+           init: str = "k-means++", generator: torch.Generator | None = None
+           ) -> tuple[torch.Tensor, torch.Tensor]:
     """K-means in torch: x N×C → (centroids k×C, labels N). ``cosine``: on unit-normalised
-    features (centroids unit too); else Euclidean on the raw features. k-means++ seeding
-    from ``generator``; fewer points than k gives fewer centroids."""
+    features (centroids unit too); else Euclidean on the raw features. Seeding from
+    ``generator``: ``k-means++``, or ``random`` (k distinct points, LOCATE's); then at most
+    ``iters`` Lloyd iterations, fewer once no point changes cluster; fewer points than k
+    gives fewer centroids."""
     if cosine:
         x = F.normalize(x, dim=1)
     n = x.shape[0]
@@ -50,13 +54,16 @@ def kmeans(x: torch.Tensor, k: int, *, iters: int = 20, cosine: bool = True,
     def dist(c: torch.Tensor) -> torch.Tensor:
         return (1 - x @ c).clamp_min(0) if cosine else ((x - c) ** 2).sum(1)
 
-    first = torch.randint(n, (1,), generator=generator, device=x.device)
-    centroids = [x[first[0]]]
-    for _ in range(1, k):
-        d = torch.stack([dist(c) for c in centroids]).min(dim=0).values
-        probs = d / d.sum() if d.sum() > 0 else torch.full_like(d, 1.0 / n)
-        centroids.append(x[torch.multinomial(probs, 1, generator=generator)[0]])
-    c = torch.stack(centroids)
+    if init == "random":
+        c = x[torch.randperm(n, generator=generator)[:k].to(x.device)]
+    else:
+        first = torch.randint(n, (1,), generator=generator, device=x.device)
+        centroids = [x[first[0]]]
+        for _ in range(1, k):
+            d = torch.stack([dist(c) for c in centroids]).min(dim=0).values
+            probs = d / d.sum() if d.sum() > 0 else torch.full_like(d, 1.0 / n)
+            centroids.append(x[torch.multinomial(probs, 1, generator=generator)[0]])
+        c = torch.stack(centroids)
     sq = (x * x).sum(1, keepdim=True)
     labels = torch.full((n,), -1, dtype=torch.long, device=x.device)
     for _ in range(iters):  # Lloyd's, until no point changes cluster
@@ -92,10 +99,12 @@ def locate_saliency(attention: torch.Tensor, backbone: str) -> torch.Tensor:
 
 def part_select(exo_feats: torch.Tensor, exo_cam_task: torch.Tensor, ego_feats: torch.Tensor,
                 ego_saliency: torch.Tensor, *, k: int = 3, mode: PartSelectMode = "locate",
+                kmeans_iters: int = 300, kmeans_init: str = "random",
                 generator: torch.Generator | None = None) -> torch.Tensor | None:
     """PartSelect for one sample (module docstring): ``exo_feats`` E×C×h×w and
     ``exo_cam_task`` E×h×w (the task's CAM) of its exocentric images, ``ego_feats`` C×h×w and
-    ``ego_saliency`` h×w of its egocentric image → the coarse prototype (C), or None."""
+    ``ego_saliency`` h×w of its egocentric image → the coarse prototype (C), or None. The
+    k-means (``locate`` and ``soft``) runs ``kmeans_iters`` at most from ``kmeans_init``."""
     C = exo_feats.shape[1]
     ego = F.normalize(ego_feats.reshape(C, -1).T.detach().float(), dim=1)  # hw×C
     if mode == "cam":
@@ -105,7 +114,8 @@ def part_select(exo_feats: torch.Tensor, exo_cam_task: torch.Tensor, ego_feats: 
         feats = exo_feats.permute(0, 2, 3, 1).reshape(-1, C)
         act = exo_cam_task.reshape(-1)
         top = act.topk(min(max(k, int(0.3 * act.numel())), act.numel())).indices
-        centroids, _ = kmeans(feats[top].detach().float(), k, generator=generator)
+        centroids, _ = kmeans(feats[top].detach().float(), k, iters=kmeans_iters,
+                              init=kmeans_init, generator=generator)
         sal = _minmax(ego_saliency.reshape(-1).float())
         scores = []
         for c in centroids:
@@ -118,7 +128,8 @@ def part_select(exo_feats: torch.Tensor, exo_cam_task: torch.Tensor, ego_feats: 
     feats = torch.cat(kept).detach().float()
     if feats.shape[0] < k:
         return None
-    centroids, _ = kmeans(feats, k, cosine=False, generator=generator)
+    centroids, _ = kmeans(feats, k, cosine=False, iters=kmeans_iters, init=kmeans_init,
+                          generator=generator)
     centroids = F.normalize(centroids, dim=1)
     sal = ego_saliency.reshape(-1).float()
     sal_hard = sal > sal.mean()

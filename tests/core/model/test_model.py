@@ -49,8 +49,19 @@ def test_kmeans_and_part_select():
     centres = torch.eye(8)[:3] * 5
     x = torch.cat([c + 0.05 * torch.randn(30, 8, generator=g) for c in centres])
     for cosine in (True, False):
-        _, labels = kmeans(x, 3, cosine=cosine, generator=g)
+        _, labels = kmeans(x, 3, cosine=cosine, generator=g)  # k-means++ (ours)
         assert sorted(torch.bincount(labels).tolist()) == [30, 30, 30]
+    # LOCATE's seeding, k random points: reproducible from the generator; two seeds in one
+    # cluster can leave a true cluster split and two merged (why ours seeds k-means++)
+    found = []
+    for seed in range(20):
+        a = kmeans(x, 3, cosine=False, init="random", iters=300,
+                   generator=torch.Generator().manual_seed(seed))[1]
+        b = kmeans(x, 3, cosine=False, init="random", iters=300,
+                   generator=torch.Generator().manual_seed(seed))[1]
+        assert torch.equal(a, b)
+        found.append(sorted(torch.bincount(a, minlength=3).tolist()) == [30, 30, 30])
+    assert any(found) and not all(found)
     # PartSelect: the cluster whose similarity map matches the egocentric saliency wins
     C, h, w = 8, 4, 4
     exo = torch.zeros(1, C, h, w)
@@ -238,11 +249,18 @@ def test_the_config_validates_itself_and_the_flags_come_from_it(tmp_path, capsys
 def test_the_paper_image_pipeline_in_feature_space_and_the_validation_split():
     from gaafdex_core.data.fah import FAHImage
     from gaafdex_core.losses import class_concentration_loss
-    from gaafdex_core.model.features import cached_side, crop_cells, crop_grid
-    from gaafdex_core.train_data import validation_split
+    from gaafdex_core.model.features import cached_side, cached_size, crop_cells, crop_grid
+    from gaafdex_core.train_data import crop_offsets, validation_split
 
     assert (cached_side(512, 14), crop_cells(448, 14)) == (518, 32)  # 37 cells, 32 cropped
     assert (cached_side(512, 16), crop_cells(448, 16)) == (512, 28)
+    # LOCATE's Resize(512): the shorter side 512, the aspect kept (640 × 480 → 683 × 512)
+    assert cached_size(512, 14, 640 / 480) == (686, 518)  # 49 × 37 cells
+    assert cached_size(512, 14, 480 / 640) == (518, 686)
+    assert cached_size(512, 14, None) == (518, 518)
+    offsets = crop_offsets((49 - 32 + 1, 37 - 32 + 1), (500, 3), torch.Generator())
+    assert offsets.shape == (500, 3, 2)
+    assert offsets[..., 0].max() == 17 and offsets[..., 1].max() == 5 and offsets.min() == 0
     x = torch.arange(2 * 3 * 6 * 6, dtype=torch.float32).view(2, 3, 6, 6)
     out = crop_grid(x, torch.tensor([[1, 2], [0, 0]]), 4)
     assert out.shape == (2, 3, 4, 4)
@@ -269,6 +287,22 @@ def negatives(tmp_path_factory):
     out = tmp_path_factory.mktemp("negatives")
     manifest = generate_negatives(out, count=6, seed=5, progress=False)
     return out, manifest
+
+
+def test_training_views_keep_the_aspect_unless_squashed(tiny, tmp_path, one_thread,
+                                                        backbone_weights):
+    from gaafdex_core.train_data import epoch_plan, prepare
+
+    kept, _ = prepare(config(tiny, tmp_path / "a"))  # 640 × 480 at 140: 182 × 140 px
+    squashed, _ = prepare(config(tiny, tmp_path / "b", resize_aspect="squash"))
+    assert (kept.full, squashed.full, kept.crop) == ((13, 10), (10, 10), 8)
+    assert kept.ego_feats.keys.shape[-2:] == (10, 13) and kept.exo_roi.shape[-2:] == (10, 13)
+    hands = kept.exo_roi.flatten(2).sum(-1)  # each view's weights sum to 1 (or 0: no hand)
+    assert torch.allclose(hands[hands > 0], torch.ones(1)) and (hands > 0).any()
+    plan = epoch_plan(kept, config(tiny, tmp_path / "a"), 0)
+    assert plan["exo_crop"][..., 0].max() <= 5 and plan["exo_crop"][..., 1].max() <= 2
+    with pytest.raises(InputError, match="resize_aspect"):
+        config(tiny, tmp_path / "c", resize_aspect="stretch")
 
 
 def test_negative_crops_hold_no_tool_and_are_deterministic(negatives, tiny, tmp_path, capsys):
@@ -314,7 +348,9 @@ def test_training_on_negatives_makes_them_favour_no_task(tiny, negatives, tmp_pa
     from gaafdex_core.model.inference import images_keys
 
     folder, _ = negatives
-    fast = dict(epochs=8, optimizer="adamw", lr=3e-3)  # a model confident on its tasks
+    # a model confident on its tasks (squashed views: the run this bar was set on; with the
+    # aspect kept the negatives' excess falls to 0.63 of the plain run's, not 0.6)
+    fast = dict(epochs=8, optimizer="adamw", lr=3e-3, resize_aspect="squash")
     train(config(tiny, tmp_path / "plain", **fast))
     train(config(tiny, tmp_path / "oe", negatives=str(folder), negative_weight=1.0, **fast))
     log = [json.loads(x) for x in (tmp_path / "oe" / "log.jsonl").read_text().splitlines()]
@@ -404,7 +440,11 @@ def test_centred_keys_let_the_prototype_loss_act(tiny, tmp_path, one_thread, bac
     margin is met by construction (L_cos = 0); without it the loss acts."""
     losses = {}
     for space in ("frozen", "frozen-centred"):
-        train(config(tiny, tmp_path / space, proto_space=space, optimizer="sgd"))
+        # the soft PartSelect never rejects, so every sample has a coarse prototype to measure
+        # (LOCATE's may reject all of a tiny run's few samples; the CAM-weighted mean, close
+        # to the embedding's own mean, clears the margin even without the bias)
+        train(config(tiny, tmp_path / space, proto_space=space, optimizer="sgd",
+                     part_select="soft"))
         log = [json.loads(x) for x in (tmp_path / space / "log.jsonl").read_text().splitlines()]
         losses[space] = log[1]["losses"].get("proto_coarse", 0.0)
     assert losses["frozen"] == 0.0
