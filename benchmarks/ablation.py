@@ -1,19 +1,18 @@
 """Benchmark: the paper's ablations and hyper-parameter study, reproduced on synthetic data.
 
-``python benchmarks/ablation.py [--per-pair 8] [--epochs 5] [--seeds 0 1]
-[--figure docs/ablation.png]`` trains GAAF-Dex at the paper's defaults (TrainConfig: LOCATE's
-optimiser and MLP) on a reduced synthetic benchmark and changes one thing per run: w/o
-PartSelect (the plain CAM prototype), w/o the concentration loss (λc = 0), L_cos on the keys
-less their bias (``frozen-centred``) or in the projected space (ours), our first optimiser
-reading (one plain SGD group) and our MLP, squashed images, the concentration loss averaged
-over the classes, k-means++ with 20 iterations, AdamW, all of our departures at once
+``python benchmarks/ablation.py [--per-pair 8] [--epochs 5] [--seeds 0 1] [--headline]
+[--figure docs/ablation.png]`` trains GAAF-Dex at the defaults (TrainConfig: the paper's
+recipe, LOCATE's optimiser, MLP, image pipeline and k-means, L_cos on the keys less their
+bias) on a reduced synthetic benchmark and changes one thing per run: L_cos on the frozen
+keys with their bias (the paper's letter, where L_cos is zero by construction), w/o PartSelect
+(the plain CAM prototype) in either space, w/o the concentration loss (λc = 0), L_cos in the
+projected space (ours), one plain SGD group, our MLP, squashed images, the concentration loss
+averaged over the classes, k-means++ with 20 iterations, AdamW, all of our departures at once
 (``OUR_RECIPE`` but the image size); "w/o the fine branch" is the coarse map of the full run
 (LOCATE-style). The headline runs (``HEADLINE``) are trained once per ``--seeds`` seed (the
 training seed; the data stay seed 0) and reported as the mean with each seed's value, so the
 noise level is in the table; the rest use the first seed. Then the study of the fine ROI
-radius r, FuncExtract's τ and PartSelect's K, which act only through L_cos: with the paper's
-frozen keys L_cos stays at zero on our data (every cosine is above 1 − α), so the study is
-run where it acts, in the projected space.
+radius r, FuncExtract's τ and PartSelect's K, around the full run.
 Each run is scored on the dataset's own test split by the published protocol (both maps at
 the crop size): KLD/SIM/NSS and gesture AA. A run whose ``best`` checkpoint is already in
 ``--work`` with the same settings is not trained again.
@@ -27,10 +26,11 @@ Prints the tables (Markdown) and writes the figure (r, τ, K against KLD/SIM/NSS
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import tempfile
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -44,50 +44,57 @@ TAUS = (0.7, 0.9, 0.99)
 KS = (2, 3, 5)
 
 
-FULL, PROJECTED = "full (the paper's defaults)", "L_cos in the projected space"
+FULL, PROJECTED = "full (the defaults)", "L_cos in the projected space (ours)"
+FROZEN = "L_cos on the frozen keys, bias included (the paper's letter: it cannot act)"
+FROZEN_CAM = "w/o PartSelect, on the frozen keys"
 NO_PARTSELECT, NO_CONCENTRATION = "w/o PartSelect (CAM prototype)", "w/o concentration loss"
-CENTRED = "L_cos on the keys less their bias (`--proto-space frozen-centred`)"
 PLAIN_SGD = "one plain SGD group, no schedule (`--optimizer sgd`)"
 OUR_MLP = "our MLP (`--mlp ours`)"
 SQUASH = "images squashed to a square (`--resize-aspect squash`, ours before)"
 MEAN_CONCENTRATION = "concentration loss averaged over the classes (LOCATE's code: λc / 6)"
-KMEANS_OURS = "k-means++, at most 20 iterations (ours before), keys less their bias"
+KMEANS_OURS = "k-means++, at most 20 iterations (ours before)"
 ADAMW = "AdamW, lr 5e-4, weight decay 1e-4 (ours)"
-HEADLINE = (FULL, NO_PARTSELECT, NO_CONCENTRATION, CENTRED, PROJECTED, PLAIN_SGD, OUR_MLP,
-            SQUASH, MEAN_CONCENTRATION, KMEANS_OURS)
+HEADLINE = (FULL, FROZEN, NO_PARTSELECT, FROZEN_CAM, NO_CONCENTRATION, PROJECTED, PLAIN_SGD,
+            OUR_MLP, SQUASH, MEAN_CONCENTRATION, KMEANS_OURS)
 
 
 def runs(scale: float) -> dict[str, dict[str, Any]]:
-    """Each run's changes to the paper's defaults (r scaled from 448 to the input)."""
+    """Each run's changes to the defaults (r scaled from 448 to the input)."""
     ours = {k: v for k, v in OUR_RECIPE.items() if k not in ("image_size", "resize")}  # r: at 224
-    study = {"proto_space": "projected"}
     adamw = {k: OUR_RECIPE[k] for k in ("optimizer", "lr", "weight_decay")}
     out: dict[str, dict[str, Any]] = {
         FULL: {},
+        FROZEN: {"proto_space": "frozen"},
         NO_PARTSELECT: {"part_select": "cam"},
+        FROZEN_CAM: {"proto_space": "frozen", "part_select": "cam"},
         NO_CONCENTRATION: {"lam": 0.0},
-        CENTRED: {"proto_space": "frozen-centred"},
-        PROJECTED: study,
+        PROJECTED: {"proto_space": "projected"},
         PLAIN_SGD: {"optimizer": "sgd"},
         OUR_MLP: {"mlp": "ours"},
         SQUASH: {"resize_aspect": "squash"},
         MEAN_CONCENTRATION: {"lam": 0.07 / 6},
-        KMEANS_OURS: {"proto_space": "frozen-centred", "kmeans_init": "k-means++",
-                      "kmeans_iters": 20},  # k-means acts only where L_cos does
+        KMEANS_OURS: {"kmeans_init": "k-means++", "kmeans_iters": 20},
         ADAMW: adamw,
-        f"{PROJECTED} + AdamW": {**study, **adamw},
         "ours (every departure)": ours,
     }
     for r in R_AT_448:
         if r != 60.0:
-            out[f"r = {r:g} px"] = {**study, "roi_radius_px": r * scale}
+            out[f"r = {r:g} px"] = {"roi_radius_px": r * scale}
     for tau in TAUS:
         if tau != 0.9:
-            out[f"τ = {tau:g}"] = {**study, "tau": tau}
+            out[f"τ = {tau:g}"] = {"tau": tau}
     for k in KS:
         if k != 3:
-            out[f"K = {k}"] = {**study, "kmeans_k": k}
+            out[f"K = {k}"] = {"kmeans_k": k}
     return out
+
+
+def run_folder(runs_root: Path, cfg: TrainConfig) -> Path:
+    """A run's folder, named by its settings (so a row that repeats another's is not trained
+    twice, and a renamed row keeps its run)."""
+    settings = {k: v for k, v in asdict(cfg).items() if k != "out"}
+    digest = hashlib.sha1(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:12]
+    return runs_root / f"{digest}_seed{cfg.seed}"
 
 
 def run_all(work: Path, *, per_pair: int, epochs: int, image_size: int, resize: int,
@@ -107,14 +114,13 @@ def run_all(work: Path, *, per_pair: int, epochs: int, image_size: int, resize: 
         per_seed = {}
         for seed in seeds if name in HEADLINE else seeds[:1]:
             t0 = time.perf_counter()
-            stem = "".join(c if c.isalnum() else "_" for c in name)
-            folder = work / "runs" / f"{stem}_seed{seed}"
             settings = {"image_size": image_size, "resize": resize, "epochs": epochs,
                         "val_every": max(2, min(10, per_pair // 2)),
                         "roi_radius_px": 60.0 * scale, "bf16": False, "progress": False,
                         "seed": seed, **change}
-            cfg = TrainConfig(data=str(data), out=str(folder), cache=str(work / "cache"),
-                              **settings)
+            cfg = TrainConfig(data=str(data), out="", cache=str(work / "cache"), **settings)
+            folder = run_folder(work / "runs", cfg)
+            cfg = replace(cfg, out=str(folder))
             done = folder / "best.json"
             if not (done.exists() and json.loads(done.read_text()).get("train_config")
                     == asdict(cfg) and len(list(folder.glob("epoch_*.json"))) == epochs):
@@ -165,11 +171,11 @@ def tables(results: dict[str, Any]) -> str:
         if name == FULL:
             lines.append(row("w/o the fine branch (its coarse map)", r, "coarse"))
             lines.append(row("centred Gaussian prior", r, "prior", aa=False))
-    lines += ["", "Hyper-parameters, with L_cos in the projected space (its base run: r = 60 "
-              "px at 448, τ = 0.9, K = 3; first seed):", "", *head]
-    if PROJECTED in results:
-        base = results[PROJECTED]["seeds"]
-        lines.append(row(f"{PROJECTED} (base)", next(iter(base.values()))))
+    lines += ["", "Hyper-parameters, around the full run (r = 60 px at 448, τ = 0.9, K = 3; "
+              "first seed):", "", *head]
+    if FULL in results:
+        base = results[FULL]["seeds"]
+        lines.append(row(f"{FULL} (base)", next(iter(base.values()))))
     for name, r in results.items():
         if name.startswith(("r =", "τ =", "K =")):
             lines.append(row(name, r))
@@ -183,7 +189,7 @@ def figure(results: dict[str, Any], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    name = PROJECTED
+    name = FULL
     base = next(iter(results[name]["seeds"].values()))  # the first seed's, as the study's
     studies: list[tuple[str, list[tuple[float, str]]]] = [
         ("r (px at 448)", [(r, name if r == 60.0 else f"r = {r:g} px") for r in R_AT_448]),
@@ -205,7 +211,7 @@ def figure(results: dict[str, Any], path: Path) -> None:
                 ax.set_ylabel(metric)
             if i == 3:
                 ax.set_xlabel(label)
-    fig.suptitle("GAAF-Dex on synthetic data (L_cos in the projected space): the fine ROI "
+    fig.suptitle("GAAF-Dex on synthetic data (the defaults): the fine ROI "
                  "radius r, FuncExtract's τ, PartSelect's K")
     fig.tight_layout()
     fig.savefig(path, dpi=90)
@@ -239,7 +245,7 @@ def main() -> None:
           f"{args.image_size})")
     if args.json:
         args.json.write_text(json.dumps(results, indent=1))
-    if PROJECTED in results:
+    if FULL in results and any(n.startswith(("r =", "τ =", "K =")) for n in results):
         figure(results, args.figure)
         print(f"figure: {args.figure}")
 

@@ -5,8 +5,9 @@ there are), each in a random cached view and random crop (:mod:`gaafdex_core.tra
 Losses (DESIGN.md §5): task cross-entropy on the exocentric, coarse-egocentric and fine
 branches; L_cos, the cosine-margin loss (α) of the coarse embedding MAP(P_ego, F_ego) to
 PartSelect's prototype and of the fine embedding to the fingertip prototype, from epoch
-``proto_from_epoch`` on, in the feature space ``proto_space`` (the paper's: the frozen
-backbone keys); the concentration loss (λc) of both egocentric maps; the gesture
+``proto_from_epoch`` on, in the feature space ``proto_space`` (the default: the paper's frozen
+backbone keys less the key projection's bias, without which L_cos is zero by construction);
+the concentration loss (λc) of both egocentric maps; the gesture
 cross-entropy. The checkpoint kept as ``best`` is the one with the lowest validation loss
 (the weakly supervised losses — task and gesture cross-entropy — on held-out training
 images): the test split is only ever evaluated, never used to choose.
@@ -113,9 +114,9 @@ def train_step(model: torch.nn.Module, heads: GAAFDexHeads, data: TrainData, pla
     }
     if epoch >= cfg.proto_from_epoch:
         g = torch.Generator(device="cpu").manual_seed(int(plan["kmeans_seed"]) + int(idx[0]))
-        if cfg.proto_space == "frozen":  # the paper's: pooled from the backbone's keys
+        if cfg.proto_space == "frozen":  # the paper's letter: the backbone's keys as they are
             ego_space, exo_space = ego_keys.float(), exo_keys.float()
-        elif cfg.proto_space == "frozen-centred":  # the keys less the key bias
+        elif cfg.proto_space == "frozen-centred":  # the default: the keys less the key bias
             assert data.key_bias is not None
             bias = data.key_bias.to(dev)[None, :, None, None]
             ego_space, exo_space = ego_keys.float() - bias, exo_keys.float() - bias

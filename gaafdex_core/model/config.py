@@ -90,10 +90,12 @@ class TrainConfig:
                                   "classes' maps) | task (ours: the task's map only)",
                                   choices=CONCENTRATIONS)
     proto_from_epoch: int = _setting(1, "first epoch (from 0) with the prototype losses")
-    proto_space: str = _setting("frozen", "features L_cos pools and compares: frozen (the "
-                                "paper's: the backbone keys) | frozen-centred (the keys less "
-                                "the key projection's bias, which moves no attention weight) | "
-                                "projected (ours: the centred output of the trainable MLP)",
+    proto_space: str = _setting("frozen-centred", "features L_cos pools and compares: "
+                                "frozen-centred (the paper's frozen keys less the key "
+                                "projection's bias, which moves no attention weight: with it "
+                                "L_cos is zero by construction, docs/decisions.md) | frozen "
+                                "(the keys, bias included: the paper's letter) | projected "
+                                "(ours: the centred output of the trainable MLP)",
                                 choices=PROTO_SPACES)
     part_select: str = _setting("locate", "PartSelect: locate (the paper's) | soft (ours) | "
                                 "cam (no PartSelect: the CAM-weighted mean)",
