@@ -17,6 +17,7 @@ cropped with the features.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -93,9 +94,10 @@ def validation_split(ego: list[FAHImage], every: int) -> tuple[list[FAHImage], l
 
 
 def exo_roi_weights(exo: list[FAHImage], cfg: TrainConfig, size: tuple[int, int],
-                    cells: tuple[int, int]) -> torch.Tensor:
+                    cells: tuple[int, int], image_sizes: dict[Path, tuple[int, int]]
+                    ) -> torch.Tensor:
     """Each exocentric view's fine ROI weights on its cached grid (N×V×h×w; ``size`` the
-    view's (W, H) pixels, ``cells`` its (w, h) cells)."""
+    view's (W, H) pixels, ``cells`` its (w, h) cells, ``image_sizes`` each image's (w, h))."""
     W, H = size
     out = torch.zeros((len(exo), cfg.views, cells[1], cells[0]), dtype=torch.float32)
     fx = FuncExtractConfig(rule=cfg.func_rule, tau=cfg.tau,  # type: ignore[arg-type]
@@ -104,7 +106,7 @@ def exo_roi_weights(exo: list[FAHImage], cfg: TrainConfig, size: tuple[int, int]
         tip = func_extract(read_landmarks(im.landmarks_path), fx).tip  # None without a hand
         if tip is None:
             continue
-        w, h = image_size(im.path)
+        w, h = image_sizes[im.path]
         x, y = (tip[0] + 0.5) * W / w - 0.5, (tip[1] + 0.5) * H / h - 0.5
         for v in range(cfg.views):
             vx = W - 1 - x if v == 1 else x
@@ -123,10 +125,11 @@ def prepare(cfg: TrainConfig, backbone: ViT | None = None) -> tuple[TrainData, V
     root = Path(cfg.cache) if cfg.cache else cache_dir() / "features"
     rank, world = rank_world()
     patch = backbone.patch_size
+    sizes = {im.path: image_size(im.path) for im in ds.exo + ds.ego}  # headers, read once
     if cfg.resize == cfg.image_size:  # no crop: the input square
         size = (cfg.image_size, cfg.image_size)
     else:
-        aspect = (median_aspect([im.path for im in ds.exo + ds.ego])
+        aspect = (median_aspect(sizes.values())
                   if cfg.resize_aspect == "keep" else None)
         size = cached_size(cfg.resize, patch, aspect)
     full, crop = (size[0] // patch, size[1] // patch), crop_cells(cfg.image_size, patch)
@@ -154,7 +157,7 @@ def prepare(cfg: TrainConfig, backbone: ViT | None = None) -> tuple[TrainData, V
         feats(ego, size, cfg.views, "egocentric features"),
         feats(val, cfg.image_size, 1, "validation features"),
         feats(ds.test, cfg.image_size, 1, "test features"),
-        exo_roi_weights(ds.exo, cfg, size, full),
+        exo_roi_weights(ds.exo, cfg, size, full, sizes),
         torch.tensor([TASKS.index(im.task) for im in ds.exo]),
         torch.tensor([TASKS.index(im.task) for im in ego]),
         torch.tensor([im.gesture for im in ego]),
@@ -234,9 +237,9 @@ def crop_offsets(room: tuple[int, int], shape: tuple[int, ...], g: torch.Generat
                         torch.randint(room[1], shape, generator=g)], dim=-1)
 
 
-def median_aspect(paths: list[Path]) -> float:
-    """The median W / H of the images (read from their headers)."""
-    return float(np.median([w / h for w, h in (image_size(p) for p in paths)]))
+def median_aspect(sizes: Iterable[tuple[int, int]]) -> float:
+    """The median W / H of images of these (w, h) sizes."""
+    return float(np.median([w / h for w, h in sizes]))
 
 
 def extra_batch(plan: dict, key: str, step: int, size: int) -> torch.Tensor:

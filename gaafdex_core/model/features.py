@@ -71,9 +71,14 @@ def crop_grid(x: torch.Tensor, offsets: torch.Tensor, cells: int) -> torch.Tenso
                         for b, (ox, oy) in enumerate(offsets.tolist())])
 
 
+def width_height(size: int | tuple[int, int]) -> tuple[int, int]:
+    """(W, H) of a view size given as S (a square) or (W, H)."""
+    return (size, size) if isinstance(size, int) else (size[0], size[1])
+
+
 def view_image(rgb: np.ndarray, size: int | tuple[int, int], view: int) -> np.ndarray:
     """The S×S (or W×H, ``size`` = (W, H)) input of one view of an image."""
-    w, h = (size, size) if isinstance(size, int) else size
+    w, h = width_height(size)
     out = cv2.resize(rgb, (w, h), interpolation=cv2.INTER_AREA)
     return np.ascontiguousarray(out[:, ::-1]) if view == 1 else out
 
@@ -94,7 +99,7 @@ def extract_features(backbone: ViT, paths: Sequence[Path], *, size: int | tuple[
                      progress: bool = False, desc: str = "features") -> FeatureSet:
     """Run the backbone over every image and view (``size``: S, or (W, H))."""
     n = len(paths)
-    w, h = (size, size) if isinstance(size, int) else size
+    w, h = width_height(size)
     gw, gh = w // backbone.patch_size, h // backbone.patch_size
     keys = torch.zeros((n, views, backbone.dim, gh, gw), dtype=torch.float16)
     att = torch.zeros((n, views, backbone.heads, gh, gw), dtype=torch.float16)
@@ -125,9 +130,9 @@ def extract_features(backbone: ViT, paths: Sequence[Path], *, size: int | tuple[
 
 def _cache_key(backbone_id: str, paths: Sequence[Path], size: int | tuple[int, int],
                views: int) -> str:
-    if not isinstance(size, int) and size[0] == size[1]:
-        size = size[0]  # a square is keyed as before
-    h = hashlib.sha1(json.dumps([backbone_id, size, views, "attention-per-head"]).encode())
+    w, ht = width_height(size)
+    key_size = w if w == ht else [w, ht]  # a square is keyed as before
+    h = hashlib.sha1(json.dumps([backbone_id, key_size, views, "attention-per-head"]).encode())
     for p in paths:
         st = p.stat()
         h.update(f"{p.resolve()}:{st.st_size}:{st.st_mtime_ns}".encode())
