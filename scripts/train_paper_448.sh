@@ -9,7 +9,8 @@
 # Each part appends to docs/paper_448.log (the run's per-epoch log lines and the parts' start
 # and end), so the log travels with the repository; WORK keeps the data, the feature cache
 # (~4 GB) and the run. The schedule is a function of the epoch, so a run made of parts ends
-# where an uninterrupted one does.
+# where an uninterrupted one does. The feature cache is saved in blocks of 64 images as it is
+# computed, so a part stopped while caching (killed, or the session's end) resumes there.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh

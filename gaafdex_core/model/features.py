@@ -2,7 +2,8 @@
 
 Because the backbone is frozen, training only ever needs its keys and CLS attention (per
 head) for each image and view; they are stored as fp16 safetensors keyed by the backbone,
-input size, views and the images' paths, sizes and modification times.
+input size, views and the images' paths, sizes and modification times. An extraction is
+saved in blocks as it goes, so one that is stopped (a session's end) resumes where it was.
 Views: 0 = the image resized to S×S (or W×H); 1 = view 0 flipped left–right.
 
 The paper's training images are resized to 512 and randomly cropped to 448; with a frozen
@@ -19,6 +20,7 @@ import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -28,6 +30,7 @@ from gaafdex_core.io import atomic_write, read_color
 from gaafdex_core.model.backbone import ViT, normalise
 
 VIEWS = ("plain", "flip")
+BLOCK_IMAGES = 64  # images per saved block of an extraction (its resume granularity)
 
 
 @dataclass
@@ -96,16 +99,18 @@ def backbone_outputs(backbone: ViT, images: Sequence[np.ndarray], device: str,
 
 def extract_features(backbone: ViT, paths: Sequence[Path], *, size: int | tuple[int, int],
                      views: int, device: str = "cpu", batch_size: int = 8,
-                     progress: bool = False, desc: str = "features") -> FeatureSet:
-    """Run the backbone over every image and view (``size``: S, or (W, H))."""
+                     progress: bool = False, desc: str = "features", bar: Any = None
+                     ) -> FeatureSet:
+    """Run the backbone over every image and view (``size``: S, or (W, H); ``bar``: a tqdm
+    bar to advance instead of opening one)."""
     n = len(paths)
     w, h = width_height(size)
     gw, gh = w // backbone.patch_size, h // backbone.patch_size
     keys = torch.zeros((n, views, backbone.dim, gh, gw), dtype=torch.float16)
     att = torch.zeros((n, views, backbone.heads, gh, gw), dtype=torch.float16)
     jobs = [(i, v) for i in range(n) for v in range(views)]
-    bar = None
-    if progress:
+    own_bar = bar is None and progress
+    if own_bar:
         from tqdm import tqdm
 
         bar = tqdm(total=len(jobs), unit="view", desc=desc)
@@ -123,7 +128,7 @@ def extract_features(backbone: ViT, paths: Sequence[Path], *, size: int | tuple[
             att[i, v] = a[j].cpu().half()
         if bar is not None:
             bar.update(len(chunk))
-    if bar is not None:
+    if own_bar:
         bar.close()
     return FeatureSet(keys, att)
 
@@ -141,20 +146,68 @@ def _cache_key(backbone_id: str, paths: Sequence[Path], size: int | tuple[int, i
 
 def cached_features(backbone: ViT, backbone_id: str, paths: Sequence[Path], *,
                     size: int | tuple[int, int], views: int, cache_root: Path,
-                    device: str = "cpu", progress: bool = False, desc: str = "features"
-                    ) -> FeatureSet:
-    """:func:`extract_features`, read from ``cache_root`` when already computed."""
-    from safetensors.torch import load_file, save_file
+                    device: str = "cpu", progress: bool = False, desc: str = "features",
+                    block: int = BLOCK_IMAGES) -> FeatureSet:
+    """:func:`extract_features`, read from ``cache_root`` when already computed.
 
-    path = Path(cache_root) / f"{_cache_key(backbone_id, paths, size, views)}.safetensors"
-    if path.exists():
-        try:
-            t = load_file(str(path))
-            return FeatureSet(t["keys"], t["attention"])
-        except (OSError, RuntimeError, KeyError):
-            path.unlink(missing_ok=True)
-    feats = extract_features(backbone, paths, size=size, views=views, device=device,
-                             progress=progress, desc=desc)
+    It is computed in blocks of ``block`` images, each saved as it is done (in
+    ``<key>.blocks/``), so an extraction that is stopped resumes at its last whole block; the
+    blocks are joined into ``<key>.safetensors`` at the end and removed."""
+    from safetensors.torch import save_file
+
+    key = _cache_key(backbone_id, paths, size, views)
+    path = Path(cache_root) / f"{key}.safetensors"
+    whole = _read_block(path, len(paths), views)
+    if whole is not None:
+        return whole
+    path.unlink(missing_ok=True)  # unreadable: computed again
+    blocks_dir = Path(cache_root) / f"{key}.blocks"
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(paths) * views, unit="view", desc=desc)
+    parts: list[FeatureSet] = []
+    for start in range(0, len(paths), block):
+        chunk = paths[start:start + block]
+        part_path = blocks_dir / f"{start:07d}_{len(chunk)}.safetensors"
+        part = _read_block(part_path, len(chunk), views)
+        if part is None:
+            part = extract_features(backbone, chunk, size=size, views=views, device=device,
+                                    bar=bar)
+            blocks_dir.mkdir(parents=True, exist_ok=True)
+            _write(part_path, part, save_file)
+        elif bar is not None:
+            bar.update(len(chunk) * views)
+        parts.append(part)
+    if bar is not None:
+        bar.close()
+    feats = parts[0] if len(parts) == 1 else FeatureSet(
+        torch.cat([p.keys for p in parts]), torch.cat([p.attention for p in parts]))
+    del parts
+    _write(path, feats, save_file)
+    if blocks_dir.exists():
+        for f in blocks_dir.iterdir():
+            f.unlink()
+        blocks_dir.rmdir()
+    return feats
+
+
+def _read_block(path: Path, n: int, views: int) -> FeatureSet | None:
+    """Saved features, or None when missing, unreadable or not n images × views."""
+    from safetensors import SafetensorError
+    from safetensors.torch import load_file
+
+    if not path.exists():
+        return None
+    try:
+        t = load_file(str(path))
+        feats = FeatureSet(t["keys"], t["attention"])
+    except (OSError, RuntimeError, KeyError, SafetensorError):
+        return None
+    return feats if feats.keys.shape[:2] == (n, views) else None
+
+
+def _write(path: Path, feats: FeatureSet, save_file: Any) -> None:
     tensors = {"keys": feats.keys.contiguous(), "attention": feats.attention.contiguous()}
     atomic_write(path, lambda tmp: save_file(tensors, str(tmp)))
-    return feats
