@@ -25,7 +25,11 @@ RESUME=()
 before=$( [ -f "$WORK/run/log.jsonl" ] && wc -l < "$WORK/run/log.jsonl" || echo 0)
 echo "# part: until epoch $UNTIL ${RESUME[*]:-(new run)}, started $(date -u +%FT%TZ) on $(
   lscpu | sed -n 's/^Model name: *//p' | head -1), $(nproc) cores" >> "$LOG"
+append_log() {  # this part's epochs, then how it ended
+  [ -f "$WORK/run/log.jsonl" ] && tail -n +"$((before + 1))" "$WORK/run/log.jsonl" >> "$LOG"
+  echo "# part $1 $(date -u +%FT%TZ)" >> "$LOG"
+}
+trap 'append_log "stopped by a signal (it resumes from its last whole epoch or cache block)"; exit 143' TERM INT
 .venv/bin/gaafdex train --data "$WORK/data" --out "$WORK/run" --cache "$WORK/cache" --fp32 \
   --epochs "$UNTIL" --quiet "${RESUME[@]}"
-tail -n +"$((before + 1))" "$WORK/run/log.jsonl" >> "$LOG"
-echo "# part ended $(date -u +%FT%TZ)" >> "$LOG"
+append_log ended
