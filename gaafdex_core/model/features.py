@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import shutil
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -153,8 +154,6 @@ def cached_features(backbone: ViT, backbone_id: str, paths: Sequence[Path], *,
     It is computed in blocks of ``block`` images, each saved as it is done (in
     ``<key>.blocks/``), so an extraction that is stopped resumes at its last whole block; the
     blocks are joined into ``<key>.safetensors`` at the end and removed."""
-    from safetensors.torch import save_file
-
     key = _cache_key(backbone_id, paths, size, views)
     path = Path(cache_root) / f"{key}.safetensors"
     whole = _read_block(path, len(paths), views)
@@ -176,7 +175,7 @@ def cached_features(backbone: ViT, backbone_id: str, paths: Sequence[Path], *,
             part = extract_features(backbone, chunk, size=size, views=views, device=device,
                                     bar=bar)
             blocks_dir.mkdir(parents=True, exist_ok=True)
-            _write(part_path, part, save_file)
+            _write(part_path, part)
         elif bar is not None:
             bar.update(len(chunk) * views)
         parts.append(part)
@@ -185,11 +184,8 @@ def cached_features(backbone: ViT, backbone_id: str, paths: Sequence[Path], *,
     feats = parts[0] if len(parts) == 1 else FeatureSet(
         torch.cat([p.keys for p in parts]), torch.cat([p.attention for p in parts]))
     del parts
-    _write(path, feats, save_file)
-    if blocks_dir.exists():
-        for f in blocks_dir.iterdir():
-            f.unlink()
-        blocks_dir.rmdir()
+    _write(path, feats)
+    shutil.rmtree(blocks_dir, ignore_errors=True)  # another process may be removing it too
     return feats
 
 
@@ -208,6 +204,8 @@ def _read_block(path: Path, n: int, views: int) -> FeatureSet | None:
     return feats if feats.keys.shape[:2] == (n, views) else None
 
 
-def _write(path: Path, feats: FeatureSet, save_file: Any) -> None:
+def _write(path: Path, feats: FeatureSet) -> None:
+    from safetensors.torch import save_file
+
     tensors = {"keys": feats.keys.contiguous(), "attention": feats.attention.contiguous()}
     atomic_write(path, lambda tmp: save_file(tensors, str(tmp)))

@@ -27,19 +27,19 @@ def test_a_stopped_extraction_resumes_at_its_last_whole_block(images, tmp_path, 
     assert want.keys.shape == (5, 2, vit.dim, 2, 3)
     real, calls, stop = features.extract_features, [], [True]
 
-    class SessionEnded(Exception):
+    class SessionEndedError(Exception):
         pass
 
     def stops_at_the_third_block(*args, **kw):
         calls.append(len(args[1]))
         if stop and len(calls) == 3:
             stop.clear()
-            raise SessionEnded  # the session ends mid-block
+            raise SessionEndedError  # the session ends mid-block
         return real(*args, **kw)
 
     monkeypatch.setattr(features, "extract_features", stops_at_the_third_block)
     kw = dict(size=size, views=2, cache_root=tmp_path, block=2)
-    with pytest.raises(SessionEnded):
+    with pytest.raises(SessionEndedError):
         features.cached_features(vit, "vits14", images, **kw)
     blocks_dir = next(tmp_path.glob("*.blocks"))
     blocks = sorted(p.name for p in blocks_dir.iterdir())
