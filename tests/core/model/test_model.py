@@ -348,9 +348,10 @@ def test_training_on_negatives_makes_them_favour_no_task(tiny, negatives, tmp_pa
     from gaafdex_core.model.inference import images_keys
 
     folder, _ = negatives
-    # a model confident on its tasks (squashed views: the run this bar was set on; with the
-    # aspect kept the negatives' excess falls to 0.63 of the plain run's, not 0.6)
-    fast = dict(epochs=8, optimizer="adamw", lr=3e-3, resize_aspect="squash")
+    # a model confident on its tasks; without BatchNorm in P(): a tiny run's running
+    # statistics are far from its batches', so in eval mode with them the negatives' excess
+    # is noise (0.5 to 3 times the plain run's, by thread count and image pipeline)
+    fast = dict(epochs=8, optimizer="adamw", lr=3e-3, norm=False)
     train(config(tiny, tmp_path / "plain", **fast))
     train(config(tiny, tmp_path / "oe", negatives=str(folder), negative_weight=1.0, **fast))
     log = [json.loads(x) for x in (tmp_path / "oe" / "log.jsonl").read_text().splitlines()]
@@ -371,7 +372,7 @@ def test_training_on_negatives_makes_them_favour_no_task(tiny, negatives, tmp_pa
         excess[run] = [float(outlier_exposure_loss(out[k])) - uniform
                        for k in ("coarse_logits", "fine_logits")]
     print(excess)
-    assert sum(excess["oe"]) < 0.6 * sum(excess["plain"]), excess
+    assert sum(excess["oe"]) < 0.2 * sum(excess["plain"]), excess
 
 
 def test_task_score_rules():
