@@ -41,7 +41,8 @@ class Scene(NamedTuple):
     """One benchmark scene: the task, the tool, the capture, the task's GT heatmap, the
     object candidates, the index of the one holding most of the GT heat (the tool; None when
     no candidate holds any) and whether the tool is a scan; ``off_region``: each pixel's
-    distance from the GT region (where the GT is at least half its maximum; 0 on it)."""
+    distance from the GT region (where the GT is at least half its maximum; 0 on it);
+    ``tool_mask``: the tool's pixels."""
 
     task: str
     tool: str
@@ -51,6 +52,7 @@ class Scene(NamedTuple):
     targets: list[Target]
     best: int | None
     scanned: bool
+    tool_mask: np.ndarray
 
 
 def scenes(repeats: int, seed: int, *, clutter: tuple[int, int] = (0, 0), look: str = "plain",
@@ -73,7 +75,7 @@ def scenes(repeats: int, seed: int, *, clutter: tuple[int, int] = (0, 0), look: 
             yield Scene(task, tool, capture, gt, off_region,
                         [Target.of(o) for o in found.objects],
                         None if held is None else held.id,
-                        bool(ego.tool.meta.get("scanned")))
+                        bool(ego.tool.meta.get("scanned")), ego.tool_mask)
 
 
 Row = tuple[float, float, float, bool, bool, float]

@@ -144,17 +144,22 @@ def find_objects(capture: RGBDCapture, params: ObjectParams = DEFAULT_PARAMS) ->
         raise InputError(capture.depth_source or capture.source, "depth",
                          "valid depth to find objects in", "no valid pixel")
     plane = find_support_plane(capture, pts, flat, params)
+    H, W = capture.height, capture.width
+    low_px = np.zeros((H, W), dtype=bool)  # lower than the inlier distance, above the noise
     if plane is not None:
         h = plane.height(pts)
-        keep = (h > plane.distance_m) & (h <= params.max_height_m)
+        keep = (h > object_height(plane, params)) & (h <= params.max_height_m)
         inliers = np.abs(h) <= plane.distance_m
         basis = _plane_basis(plane.normal)
         plane_uv = pts[inliers] @ basis.T
         keep[keep] = _footprint(pts[keep] @ basis.T, plane_uv, 2 * params.voxel_m)
+        if params.object_sigmas:
+            low = keep & (h <= plane.distance_m)
+            low_px.flat[flat[low]] = True
+            keep &= ~low
     else:
         keep = np.ones(len(pts), dtype=bool)
     obj_flat, obj_pts = flat[keep], pts[keep]
-    H, W = capture.height, capture.width
     labels = np.full(H * W, -1, dtype=np.int32)
     if len(obj_pts):
         if params.method in ("dbscan", "hybrid"):
@@ -172,16 +177,18 @@ def find_objects(capture: RGBDCapture, params: ObjectParams = DEFAULT_PARAMS) ->
         return float(max(_centre_extent(pts[lookup[np.flatnonzero(m & capture.valid_depth)]],
                                         plane)[1][:2]))
 
-    if params.method == "hybrid":  # a cluster too large for one tool: split at edges
-        split = []
+    if params.method == "hybrid":  # every cluster (or one too large for a tool) split at
+        split = []                 # edges, and joined again where the cut was within one
         for m in parts:
-            if size_of(m) <= params.max_object_m:
+            if not params.cut_every_cluster and size_of(m) <= params.max_object_m:
                 split.append(m)
                 continue
-            split += _rejoin(_component_labels(capture, m, params), size_of, params)
+            split += _fill(_rejoin(_component_labels(capture, m, params), size_of, params), m)
         parts = split
     parts = [m for m in parts if int(m.sum()) >= params.min_pixels
              and solidity(m, capture.valid_depth) >= params.min_solidity]
+    if low_px.any():
+        parts += _flat_objects(parts, low_px, capture, size_of, params)
     parts = _merge_contained(parts, pts, lookup, plane, capture, params)
     if plane is not None:
         parts = _merge_rims(parts, pts, lookup, plane, capture, params)
@@ -198,6 +205,61 @@ def find_objects(capture: RGBDCapture, params: ObjectParams = DEFAULT_PARAMS) ->
         box = (int(us.min()), int(vs.min()), int(us.max()) + 1, int(vs.max()) + 1)
         objects.append(ObjectCandidate(i, box, closed, centre, extent, int(m_valid.sum())))
     return SceneObjects(plane, objects, params)
+
+
+def object_height(plane: SupportPlane, params: ObjectParams) -> float:
+    """The height above the plane from which a point is of an object: the plane's inlier
+    distance, or with ``object_sigmas`` that many times the plane's measured noise (at least
+    ``plane_distance_min_m``), so that a knife or scissors lying flat, lower than the inlier
+    distance, stand out of the table."""
+    if not params.object_sigmas:
+        return plane.distance_m
+    return max(params.plane_distance_min_m, params.object_sigmas * plane.noise_m)
+
+
+def _flat_objects(parts: list[np.ndarray], low_px: np.ndarray, capture: RGBDCapture,
+                  size_of: Callable[[np.ndarray], float], params: ObjectParams
+                  ) -> list[np.ndarray]:
+    """The objects lying flat (a knife, scissors): among the pixels lower than the plane's
+    inlier distance but above its noise (``low_px``, with ``object_sigmas``) and the
+    candidates', cut at depth jumps and concave creases (:func:`_component_labels`: where
+    one object meets another or the table), each piece that holds no candidate's pixel, is
+    solid and fits one tool. The low pixels of a piece that holds a candidate (its foot)
+    stay out of it."""
+    taller = np.zeros(low_px.shape, dtype=bool)
+    for m in parts:
+        taller |= m
+    pieces = _component_labels(capture, low_px | taller, params)
+    held = np.unique(pieces[taller & (pieces >= 0)])
+    out = []
+    for piece in np.unique(pieces[pieces >= 0]):
+        m = pieces == piece
+        if (piece not in held and int(m.sum()) >= params.min_pixels
+                and solidity(m, capture.valid_depth) >= params.min_solidity
+                and size_of(m) <= params.max_object_m):
+            out.append(m)
+    return out
+
+
+def _fill(pieces: list[np.ndarray], cluster: np.ndarray) -> list[np.ndarray]:
+    """The pieces of a cut cluster grown over the cluster's pixels that the cut left out (its
+    edges, parts too small to keep), each pixel to the piece it is reached from first; one
+    piece, or none, is the whole cluster."""
+    if len(pieces) <= 1:
+        return [cluster]
+    lab = np.zeros(cluster.shape, np.uint16)
+    for i, m in enumerate(pieces):
+        lab[m] = i + 1
+    free = cluster & (lab == 0)
+    kernel = np.ones((3, 3), np.uint8)
+    while free.any():
+        reach = cv2.dilate(lab, kernel)
+        new = free & (reach > 0)
+        if not new.any():
+            break
+        lab[new] = reach[new]
+        free &= ~new
+    return [lab == i + 1 for i in range(len(pieces))]
 
 
 def _rejoin(sub: np.ndarray, size_of: Callable[[np.ndarray], float], params: ObjectParams

@@ -118,4 +118,6 @@ def find_support_plane(capture: RGBDCapture, pts: np.ndarray, flat: np.ndarray,
     n, d, inliers = planes[0] if up is None else max(planes, key=lambda p: float(p[0] @ up))
     mask = np.zeros(capture.height * capture.width, dtype=bool)
     mask[flat[inliers]] = True
-    return SupportPlane(n, d, mask.reshape(capture.height, capture.width), distance)
+    h = pts[inliers] @ n + d
+    noise = 1.4826 * float(np.median(np.abs(h - np.median(h))))
+    return SupportPlane(n, d, mask.reshape(capture.height, capture.width), distance, noise)

@@ -26,6 +26,7 @@ class ObjectParams:
     min_plane_fraction: float = 0.15
     max_planes: int = 3
     max_height_m: float = 0.4
+    object_sigmas: float = 3.0  # 0: objects above the plane's inlier distance; else k × noise
     eps_m: float = 0.012
     min_points: int = 8
     min_pixels: int = 200
@@ -34,6 +35,7 @@ class ObjectParams:
     crease_deg: float = 25.0
     normal_scale_px: int = 3
     max_object_m: float = 0.3
+    cut_every_cluster: bool = True  # False: only a cluster wider than max_object_m
     max_candidate_m: float = 0.6
     contained_fraction: float = 0.6
     max_points: int = 200_000  # the plane fit's sample after downsampling
@@ -47,6 +49,10 @@ class ObjectParams:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and np.isfinite(value) and value > 0):
                 raise InputError(None, name, "a positive number", value)
+        sig = self.object_sigmas
+        if isinstance(sig, bool) or not (isinstance(sig, int | float) and np.isfinite(sig)
+                                         and sig >= 0):
+            raise InputError(None, "object_sigmas", "a number ≥ 0 (0: off)", sig)
         for name in ("min_points", "min_pixels", "max_points", "normal_scale_px", "max_planes"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
@@ -66,6 +72,7 @@ class SupportPlane:
     d: float
     mask: np.ndarray  # H×W bool
     distance_m: float
+    noise_m: float = 0.0  # the robust spread (1.4826 × MAD) of its inliers' heights
 
     def height(self, points: np.ndarray) -> np.ndarray:
         """Signed height of camera-frame points above the plane (positive towards the
@@ -139,7 +146,8 @@ class SceneObjects:
         plane = None if self.plane is None else {
             "normal": [float(x) for x in self.plane.normal], "d": float(self.plane.d),
             "inlier_pixels": int(self.plane.mask.sum()),
-            "distance_m": float(self.plane.distance_m)}
+            "distance_m": float(self.plane.distance_m),
+            "noise_m": float(self.plane.noise_m)}
         return {"plane": plane, "objects": [o.to_json() for o in self.objects],
                 "params": asdict(self.params)}
 

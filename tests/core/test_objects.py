@@ -6,9 +6,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
-from fakes import tabletop
+from fakes import TABLETOP_INTRINSICS, _part, tabletop
 from real import ANNOTATIONS as ANNOTATIONS_FILE  # benchmarks/real.py (pytest: pythonpath)
 
 from gaafdex_core.capture import RGBDCapture, import_capture
@@ -17,6 +18,7 @@ from gaafdex_core.errors import InputError
 from gaafdex_core.evaluate_real import iou
 from gaafdex_core.objects import ObjectParams, find_objects, render_objects
 from gaafdex_core.objects.candidates import _rejoin
+from gaafdex_core.render import look_at, render
 
 ANNOTATIONS = json.loads(ANNOTATIONS_FILE.read_text())
 def _best(scene, mask: np.ndarray) -> tuple[float, int]:
@@ -166,3 +168,52 @@ def test_a_cut_cluster_is_joined_again_most_compact_first_within_one_tool() -> N
     assert sum(int(m.sum()) for m in parts) == sub.size
     assert len(_rejoin(sub, size_of, ObjectParams(max_object_m=1.0))) == 1
     assert len(_rejoin(sub, size_of, ObjectParams(max_object_m=0.01))) == 4
+
+
+def _table_with(*objects: tuple[str, tuple[float, ...], tuple[float, float, float]],
+                noise_m: float = 0.0) -> tuple[RGBDCapture, list[np.ndarray]]:
+    """The tabletop's table and wall with these objects (kind, size, centre) on it, seen
+    from 0.55 m, depth noise ``noise_m`` (σ); the capture and each object's pixel mask."""
+    parts = [_part("box", (0.9, 1.2, 0.02), (0.0, 0.0, -0.01), (0.5, 0.5, 0.5)),
+             _part("box", (0.02, 1.6, 1.0), (-0.5, 0.0, 0.3), (0.6, 0.5, 0.7))]
+    parts += [_part(kind, size, at, (0.8, 0.3, 0.2)) for kind, size, at in objects]
+    T = look_at((0.45, 0.0, 0.35), (0.0, 0.02, 0.03))
+    r = render(parts, TABLETOP_INTRINSICS, T)
+    depth = r.depth_m.astype(np.float32)
+    depth += np.random.default_rng(0).normal(0.0, noise_m, depth.shape).astype(np.float32)
+    cap = RGBDCapture(r.color, depth, TABLETOP_INTRINSICS, T, capture_id="table")
+    return cap, [r.part == 2 + i for i in range(len(objects))]
+
+
+def test_an_object_lying_flat_below_the_inlier_distance_is_found() -> None:
+    """A 7 mm slab (a knife lying flat) beside a can, 1 mm depth noise: the plane's inlier
+    distance (2 % of 0.6 m, 12 mm) hides it; 3 × the measured noise does not."""
+    cap, (slab, can) = _table_with(("box", (0.03, 0.20, 0.007), (0.05, -0.05, 0.0035)),
+                                   ("cylinder", (0.035, 0.11), (-0.05, 0.12, 0.055)),
+                                   noise_m=0.001)
+    scene = find_objects(cap)
+    assert scene.plane is not None
+    assert scene.plane.noise_m == pytest.approx(0.001, rel=0.3)
+    assert scene.plane.distance_m > 0.01
+    assert _best(scene, slab)[0] > 0.6
+    assert _best(scene, can)[0] > 0.8
+    before = find_objects(cap, ObjectParams(object_sigmas=0.0))
+    assert _best(before, slab)[0] < 0.2
+    assert _best(before, can)[0] > 0.8
+    with pytest.raises(InputError, match="object_sigmas"):
+        ObjectParams(object_sigmas=-1.0)
+
+
+def test_objects_a_depth_shadow_separates_are_two_candidates() -> None:
+    """Two boxes side by side with the sensor's shadow between them (no depth): one DBSCAN
+    cluster, narrower than one tool; cut at the depth edges, they are two candidates."""
+    cap, (tall, low) = _table_with(("box", (0.08, 0.06, 0.12), (0.0, -0.04, 0.06)),
+                                   ("box", (0.08, 0.07, 0.05), (0.0, 0.025, 0.025)))
+    shadow = (cv2.dilate(tall.astype(np.uint8), np.ones((9, 9), np.uint8)) > 0) & low
+    cap.depth_m[shadow & ~cv2.erode(low.astype(np.uint8), np.ones((9, 9), np.uint8)
+                                    ).astype(bool)] = np.nan
+    scene = find_objects(cap)
+    assert _best(scene, tall)[0] > 0.7 and _best(scene, low)[0] > 0.6
+    assert sum(1 for o in scene.objects if (o.mask & (tall | low)).sum() > 50) == 2
+    before = find_objects(cap, ObjectParams(cut_every_cluster=False))
+    assert sum(1 for o in before.objects if (o.mask & (tall | low)).sum() > 50) == 1
