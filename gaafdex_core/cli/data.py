@@ -212,8 +212,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     obj.add_argument("capture", help="capture folder or any importable source")
     obj.add_argument("--frame", type=int, default=0, help="frame of a multi-frame source")
     obj.add_argument("--method", default="hybrid", choices=("hybrid", "dbscan", "components"),
-                     help="hybrid (default: DBSCAN, clusters too large for one tool split at "
-                     "depth edges) | dbscan | components")
+                     help="hybrid (default: DBSCAN clusters split at depth edges and joined "
+                     "again within one tool) | dbscan | components")
     obj.add_argument("--render", metavar="OUT.png", help="draw the plane and the candidates")
     obj.add_argument("--json", action="store_true")
     obj.set_defaults(func=cmd_objects)

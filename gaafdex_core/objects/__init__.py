@@ -13,16 +13,21 @@ and the square crops around them that the model sees.
    ``max_height_m``, whose foot on the plane falls inside the plane's own footprint (the
    convex hull of its inliers, on a grid in the plane: a tabletop's objects stand on it;
    walls and people behind the table's edge do not). With no support plane, every point is
-   a candidate point.
+   a candidate point. Points above ``object_sigmas`` × the plane's measured noise (its
+   inliers' robust spread, at least ``plane_distance_min_m``) but within the inlier
+   distance are *low*: step 3 finds the objects lying flat among them.
 3. Candidates, by ``method``: ``dbscan`` (Open3D's DBSCAN on the object points
    voxel-downsampled at ``voxel_m``, ``eps_m`` apart, every pixel then taking its voxel's
    label); ``components`` (connected components of the object pixels in the image, cut where
    neighbouring depths jump by more than ``edge_rel`` × depth or the surface folds inwards
    by more than ``crease_deg``, a concave crease where one object meets another);
-   ``hybrid`` (the default): DBSCAN, and a cluster wider than ``max_object_m`` (more than
-   one hand-held tool: objects that touch) cut into components and neighbouring parts
-   joined again, the most compact join first, while the join fits ``max_object_m``
-   (:func:`_rejoin`: a cut through one object is undone). Parts under ``min_pixels``
+   ``hybrid`` (the default): DBSCAN, and every cluster (``cut_every_cluster``; else only
+   one wider than ``max_object_m``, more than one hand-held tool) cut into components and
+   neighbouring parts joined again, the most compact join first, while the join fits
+   ``max_object_m`` (:func:`_rejoin`: a cut through one object is undone; parts the sensor's
+   shadow separates stay apart). With ``object_sigmas``, the low points and the candidates
+   cut into components, and each piece that holds no candidate is one more (a knife lying
+   flat, :func:`_flat_objects`). Parts under ``min_pixels``
    are noise, and so are parts whose pixels are mostly isolated (under ``min_solidity`` of
    them with at least 5 of their 8 neighbours in the part or without depth,
    :func:`solidity`: a wall at the table's back edge has its feet on the footprint's
@@ -35,9 +40,9 @@ and the square crops around them that the model sees.
    shiny or dark surfaces).
 
 Failure modes (docs/objects.md): objects that touch, in 3-D, closer than ``eps_m`` become one
-candidate (a mug against a bottle); thin objects lying flat (a knife, a cable) are within the
-plane's inlier distance and are not found; an object larger than the table's visible part
-is cut at the footprint.
+candidate (a mug against a bottle); objects lying flat lower than 3 × the depth noise (a
+blade, a cable) are not found; an object larger than the table's visible part is cut at the
+footprint.
 
 The jobs, one module each: :mod:`~gaafdex_core.objects.scene` (the values: parameters, the
 plane, candidates, a drawing), :mod:`~gaafdex_core.objects.plane` (step 1),
