@@ -35,20 +35,21 @@ def _dbscan_labels(pts: np.ndarray, params: ObjectParams) -> np.ndarray:
     return labels[inverse]
 
 
-def _normals(capture: RGBDCapture, z: np.ndarray, scale: int
+def _normals(capture: RGBDCapture, z: np.ndarray, scale: int, origin: tuple[int, int] = (0, 0)
              ) -> tuple[np.ndarray, np.ndarray]:
-    """H×W×3 camera-frame points and unit normals (towards the camera; NaN without depth)
-    of depth ``z`` from central differences ``scale`` pixels apart of the box-filtered
-    point map."""
+    """Camera-frame points and unit normals (towards the camera; NaN without depth) of depth
+    ``z`` — the capture's window whose top-left pixel is ``origin`` (u, v) — from central
+    differences ``scale`` pixels apart of the box-filtered point map."""
     K = capture.intrinsics
-    H, W = capture.height, capture.width
+    H, W = z.shape
     valid = np.isfinite(z).astype(np.float32)
     zz = np.nan_to_num(z, nan=0.0).astype(np.float32)
     k = (2 * scale + 1, 2 * scale + 1)
     wsum = cv2.boxFilter(valid, -1, k, normalize=False)
     zs = cv2.boxFilter(zz, -1, k, normalize=False) / np.maximum(wsum, 1e-6)
     zs[~np.isfinite(z)] = np.nan
-    u, v = np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32))
+    u, v = np.meshgrid(np.arange(W, dtype=np.float32) + origin[0],
+                       np.arange(H, dtype=np.float32) + origin[1])
     P = np.stack([(u - K.cx) / K.fx * zs, (v - K.cy) / K.fy * zs, zs], axis=-1)
     du = np.full_like(P, np.nan)
     dv = np.full_like(P, np.nan)
@@ -65,9 +66,27 @@ def _component_labels(capture: RGBDCapture, object_px: np.ndarray, params: Objec
     """H×W int32 labels (−1 none): connected components of ``object_px`` split at depth
     jumps (more than ``edge_rel`` × depth between neighbours) and at concave creases (the
     surface normals of neighbours ``normal_scale_px`` apart turning towards each other by
-    more than ``crease_deg``), where one object meets another or the table."""
-    z = np.where(object_px, capture.depth_m, np.float32(np.nan)).astype(np.float32)
-    P, n = _normals(capture, z, params.normal_scale_px)
+    more than ``crease_deg``), where one object meets another or the table. Computed on the
+    window of ``object_px``'s box (with a margin wider than the normals' reach): the same
+    labels as on the whole image, at the cost of the object's size."""
+    out = np.full(object_px.shape, -1, dtype=np.int32)
+    vs, us = np.nonzero(object_px)
+    if len(vs) == 0:
+        return out
+    s = params.normal_scale_px
+    margin = 2 * s + 2
+    v0, u0 = max(int(vs.min()) - margin, 0), max(int(us.min()) - margin, 0)
+    v1 = min(int(vs.max()) + margin + 1, object_px.shape[0])
+    u1 = min(int(us.max()) + margin + 1, object_px.shape[1])
+    window = object_px[v0:v1, u0:u1]
+    z = np.where(window, capture.depth_m[v0:v1, u0:u1], np.float32(np.nan)).astype(np.float32)
+    out[v0:v1, u0:u1] = _window_labels(*_normals(capture, z, s, (u0, v0)), window, params)
+    return out
+
+
+def _window_labels(P: np.ndarray, n: np.ndarray, object_px: np.ndarray, params: ObjectParams
+                   ) -> np.ndarray:
+    """:func:`_component_labels` on a window's points ``P`` and normals ``n``."""
     z = P[..., 2]
     H, W = z.shape
     edge = ~np.isfinite(z)
