@@ -36,6 +36,7 @@ from crops import scenes  # benchmarks/crops.py: the synthetic scenes and their 
 from gaafdex_core.data.real import load_real_annotations, region_mask
 from gaafdex_core.evaluate_real import image_capture, iou
 from gaafdex_core.objects import ObjectParams, find_objects
+from gaafdex_core.objects.scene import mask_box
 
 #: the settings compared: the defaults, each change of issue 33 alone, and the others
 SETTINGS = {
@@ -47,12 +48,6 @@ SETTINGS = {
     "components": ObjectParams(method="components"),
     "dbscan": ObjectParams(method="dbscan"),
 }
-
-
-def mask_box(mask: np.ndarray) -> tuple[int, int, int, int]:
-    """A mask's box (u0, v0, u1, v1), end exclusive."""
-    vs, us = np.nonzero(mask)
-    return int(us.min()), int(vs.min()), int(us.max()) + 1, int(vs.max()) + 1
 
 
 def main() -> None:

@@ -22,6 +22,7 @@ from gaafdex_core.objects.scene import (
     ObjectParams,
     SceneObjects,
     SupportPlane,
+    mask_box,
 )
 
 
@@ -110,12 +111,25 @@ def _window_labels(P: np.ndarray, n: np.ndarray, object_px: np.ndarray, params: 
     small = np.flatnonzero(sizes < params.min_pixels)
     lab[np.isin(lab, small)] = -1
     # the edge pixels of the objects take a neighbouring component's label
-    for _ in range(2 * s + 1):
-        rest = object_px & (lab < 0)
-        if not rest.any():
+    return _grow((lab + 1).astype(np.uint16), object_px, 2 * s + 1).astype(np.int32) - 1
+
+
+def _grow(lab: np.ndarray, into: np.ndarray, steps: int | None = None) -> np.ndarray:
+    """``lab`` (uint16, 0: none) grown a pixel a step over the pixels of ``into`` it does
+    not label, each to the label that reaches it first (of two at once, the larger); at most
+    ``steps`` steps, else until no more is reached."""
+    lab = lab.copy()
+    free = into & (lab == 0)
+    kernel = np.ones((3, 3), np.uint8)
+    step = 0
+    while free.any() and (steps is None or step < steps):
+        reach = cv2.dilate(lab, kernel)
+        new = free & (reach > 0)
+        if not new.any():
             break
-        grown = cv2.dilate((lab + 1).astype(np.uint16), np.ones((3, 3), np.uint8))
-        lab[rest] = grown[rest].astype(np.int32) - 1
+        lab[new] = reach[new]
+        free &= ~new
+        step += 1
     return lab
 
 
@@ -220,9 +234,8 @@ def find_objects(capture: RGBDCapture, params: ObjectParams = DEFAULT_PARAMS) ->
         p = pts[lookup[np.flatnonzero(m_valid)]]
         centre, extent = _centre_extent(p, plane)
         closed = _close_mask(m, capture)
-        vs, us = np.nonzero(closed)
-        box = (int(us.min()), int(vs.min()), int(us.max()) + 1, int(vs.max()) + 1)
-        objects.append(ObjectCandidate(i, box, closed, centre, extent, int(m_valid.sum())))
+        objects.append(ObjectCandidate(i, mask_box(closed), closed, centre, extent,
+                                       int(m_valid.sum())))
     return SceneObjects(plane, objects, params)
 
 
@@ -269,15 +282,7 @@ def _fill(pieces: list[np.ndarray], cluster: np.ndarray) -> list[np.ndarray]:
     lab = np.zeros(cluster.shape, np.uint16)
     for i, m in enumerate(pieces):
         lab[m] = i + 1
-    free = cluster & (lab == 0)
-    kernel = np.ones((3, 3), np.uint8)
-    while free.any():
-        reach = cv2.dilate(lab, kernel)
-        new = free & (reach > 0)
-        if not new.any():
-            break
-        lab[new] = reach[new]
-        free &= ~new
+    lab = _grow(lab, cluster)
     return [lab == i + 1 for i in range(len(pieces))]
 
 

@@ -63,6 +63,12 @@ class ObjectParams:
 DEFAULT_PARAMS = ObjectParams()
 
 
+def mask_box(mask: np.ndarray) -> tuple[int, int, int, int]:
+    """A non-empty mask's box (u0, v0, u1, v1) in pixels, end exclusive."""
+    vs, us = np.nonzero(mask)
+    return int(us.min()), int(vs.min()), int(us.max()) + 1, int(vs.max()) + 1
+
+
 @dataclass(frozen=True, eq=False)
 class SupportPlane:
     """The support surface: unit ``normal`` (camera frame, towards the camera) and offset
