@@ -14,7 +14,8 @@ best mask IoU (synthetic) and the median seconds per capture; with ``--choose`` 
 follows from the candidates, as ``gaafdex predict CAPTURE --task T --tool NAME`` with no
 object: how often the chosen candidate is the tool (box IoU ≥ 0.5; real: an annotated object
 of that tool) and the contact lands on the task's region (synthetic: where the GT heat is at
-least half its maximum; real: the annotated region), with the shipped demo checkpoint.
+least half its maximum; real: the annotated region, ``evaluate_real.proposal_outcome``, as
+``gaafdex evaluate --real`` scores it), with the shipped demo checkpoint.
 Prints a Markdown table.
 
 Settings (``--settings``, :data:`SETTINGS`): the defaults (``hybrid``, objects from 3 × the
@@ -33,8 +34,8 @@ from pathlib import Path
 import numpy as np
 from crops import scenes  # benchmarks/crops.py: the synthetic scenes and their tool
 
-from gaafdex_core.data.real import load_real_annotations, region_mask
-from gaafdex_core.evaluate_real import image_capture, iou
+from gaafdex_core.data.real import load_real_annotations
+from gaafdex_core.evaluate_real import RECALL_IOU, image_capture, iou, proposal_outcome
 from gaafdex_core.objects import ObjectParams, find_objects
 from gaafdex_core.objects.scene import mask_box
 
@@ -86,18 +87,17 @@ def main() -> None:
             best = max((iou(o.box, gt_box) for o in found.objects), default=0.0)
             best_mask = max((float((o.mask & gt_mask).sum() / (o.mask | gt_mask).sum())
                              for o in found.objects), default=0.0)
-            stats[name]["syn_hit"].append(float(best >= 0.5))
+            stats[name]["syn_hit"].append(float(best >= RECALL_IOU))
             stats[name]["syn_iou"].append(best_mask)
             stats[name]["syn_n"].append(len(found.objects))
             if predictor is not None and found.objects:
                 prop = predictor.predict(sc.capture, sc.task, objects=found, tool=sc.tool)[0]
                 u, v = prop.grasp.contact_pixel
                 box = (prop.object or {}).get("box") or (0, 0, 0, 0)
-                stats[name]["syn_chosen"].append(float(iou(box, gt_box) >= 0.5))
+                stats[name]["syn_chosen"].append(float(iou(box, gt_box) >= RECALL_IOU))
                 stats[name]["syn_contact"].append(float(sc.off_region[v, u] == 0))
     images = [im for im in load_real_annotations(args.annotations, shared)
               if im.depth is not None]
-    n_real = 0
     for im in images:
         capture = image_capture(im, shared)
         for name, params in settings.items():
@@ -107,20 +107,15 @@ def main() -> None:
             stats[name]["real_n"].append(len(found.objects))
             for obj in im.objects:
                 best = max((iou(o.box, obj.box) for o in found.objects), default=0.0)
-                stats[name]["real_hit"] += [float(best >= 0.5)] * len(obj.regions)
+                stats[name]["real_hit"] += [float(best >= RECALL_IOU)] * len(obj.regions)
                 if predictor is None or not found.objects:
                     continue
                 for task in obj.regions:
                     prop = predictor.predict(capture, task, objects=found, tool=obj.tool)[0]
-                    u, v = prop.grasp.contact_pixel
-                    box = (prop.object or {}).get("box") or (0, 0, 0, 0)
-                    same = [o for o in im.objects if o.tool == obj.tool
-                            and iou(box, o.box) >= 0.5]
-                    stats[name]["real_chosen"].append(float(bool(same)))
-                    on = any(region_mask(r, im.size)[v, u] for o in same
-                             for t_, r in o.regions.items() if t_ == task)
-                    stats[name]["real_contact"].append(float(on))
-        n_real = len(stats[next(iter(settings))]["real_hit"])
+                    ok, hit = proposal_outcome(im, obj.tool, task, prop)
+                    stats[name]["real_chosen"].append(float(ok))
+                    stats[name]["real_contact"].append(float(hit))
+    n_real = len(stats[next(iter(settings))]["real_hit"])
     print(f"{n_syn} synthetic scenes (clutter {args.clutter[0]}–{args.clutter[1]}, look "
           f"{args.look}, seed {args.seed}); {len(images)} real_adapt images with depth, "
           f"{n_real} cases\n")

@@ -122,14 +122,9 @@ def evaluate_images(predictor: Predictor, images: Sequence[RealImage], shared: s
                         proposals[task, obj.tool] = predictor.predict(
                             cap, task, objects=found, tool=obj.tool)[0]
                     proposal = proposals[task, obj.tool]
-                    cu, cv = proposal.grasp.contact_pixel
-                    box = (proposal.object or {}).get("box") or [0, 0, 0, 0]
-                    overlap = [iou(box, o.box) for o in im.objects]
-                    best = int(np.argmax(overlap))
-                    ok, hit = _same_tool(im, obj.tool, task, best, (cu, cv))
-                    ok = ok and overlap[best] >= RECALL_IOU
+                    ok, hit = proposal_outcome(im, obj.tool, task, proposal)
                     cand.update(candidates_found=len(found.objects), cand_choice_ok=ok,
-                                cand_contact=[cu, cv], cand_hit=ok and hit)
+                                cand_contact=list(proposal.grasp.contact_pixel), cand_hit=hit)
                 mask = region_mask(region, im.size)
                 mine = maps[k]
                 fine = _fine(predictor, cap, targets[k], obj.tool, task, mine)
@@ -188,6 +183,19 @@ def _fine(predictor: Predictor, cap: RGBDCapture, target: Target, tool: str, tas
     memory's where it holds the tool and task, else the heads'."""
     remembered = predictor.memory_map(cap, target, tool, task)
     return maps["fine"] if remembered is None else remembered
+
+
+def proposal_outcome(im: RealImage, tool: str, task: str, proposal: Any
+                     ) -> tuple[bool, bool]:
+    """Whether a proposal made with no object given chose a ``tool`` (the annotated object
+    its object's box overlaps most is one, with box IoU ≥ :data:`RECALL_IOU`), and whether
+    its contact then lies on that object's region for ``task``."""
+    box = (proposal.object or {}).get("box") or [0, 0, 0, 0]
+    overlap = [iou(box, o.box) for o in im.objects]
+    best = int(np.argmax(overlap))
+    ok, hit = _same_tool(im, tool, task, best, tuple(proposal.grasp.contact_pixel))
+    ok = ok and overlap[best] >= RECALL_IOU
+    return ok, ok and hit
 
 
 def _same_tool(im: RealImage, tool: str, task: str, j: int, contact: tuple[int, int]
