@@ -18,9 +18,10 @@ least half its maximum; real: the annotated region, ``evaluate_real.proposal_out
 ``gaafdex evaluate --real`` scores it), with the shipped demo checkpoint.
 Prints a Markdown table.
 
-Settings (``--settings``, :data:`SETTINGS`): the defaults (``hybrid``, objects from 3 × the
-plane's measured noise, every DBSCAN cluster cut at depth edges and joined again within one
-tool), the two changes of issue 33 each alone, the defaults before them, ``components`` and
+Settings (``--settings``, :data:`SETTINGS`): the defaults (``hybrid``, the plane objects
+stand on, objects from 3 × the plane's measured noise, every DBSCAN cluster cut at depth
+edges and joined again within one tool), the largest plane as the support, the two other
+changes of issue 33 each alone, the defaults before them, ``components`` and
 ``dbscan``.
 """
 
@@ -42,6 +43,7 @@ from gaafdex_core.objects.scene import mask_box
 #: the settings compared: the defaults, each change of issue 33 alone, and the others
 SETTINGS = {
     "defaults": ObjectParams(),
+    "largest plane (no standing objects)": ObjectParams(support="largest"),
     "before (no low objects, only wide clusters cut)": ObjectParams(object_sigmas=0.0,
                                                                      cut_every_cluster=False),
     "low objects only": ObjectParams(cut_every_cluster=False),

@@ -1,14 +1,16 @@
 """Objects in a capture: the support surface found in the depth, the object candidates on it,
 and the square crops around them that the model sees.
 
-1. The capture's valid depth is back-projected; the support plane is the largest plane that
-   RANSAC finds in a voxel-downsampled copy of the cloud (our own, seeded: Open3D's
-   ``segment_plane`` runs in parallel and is not repeatable)
-   (inlier distance ``plane_distance_rel`` × the median depth, at least
-   ``plane_distance_min_m``: a RealSense D435's depth noise grows with depth). It is kept
-   only when it holds ``min_plane_fraction`` of the points; of up to ``max_planes`` such
-   planes, the one whose normal is nearest to up when the capture's pose tells up (a table,
-   not the wall behind it), else the largest.
+1. The capture's valid depth is back-projected; RANSAC finds up to ``max_planes`` planes in
+   a voxel-downsampled copy of the cloud, the largest first (our own, seeded: Open3D's
+   ``segment_plane`` runs in parallel and is not repeatable; inlier distance
+   ``plane_distance_rel`` × the median depth, at least ``plane_distance_min_m``: a RealSense
+   D435's depth noise grows with depth). The largest must hold ``min_plane_fraction`` of the
+   points, a later one ``min_support_fraction``. The support is the plane that objects stand
+   on (``support="standing"``, :func:`~gaafdex_core.objects.plane.standing_pixels`: a small
+   desk, not the floor around it); when nothing stands on any, or with
+   ``support="largest"``, the one whose normal is nearest to up when the capture's pose
+   tells up (a table, not the wall behind it), else the largest.
 2. Object points are those above the plane by more than the inlier distance and at most
    ``max_height_m``, whose foot on the plane falls inside the plane's own footprint (the
    convex hull of its inliers, on a grid in the plane: a tabletop's objects stand on it;

@@ -13,6 +13,8 @@ from gaafdex_core.capture import RGBDCapture
 from gaafdex_core.errors import InputError
 
 METHODS = ("hybrid", "dbscan", "components")
+#: how the support plane is chosen among the planes found (:func:`find_support_plane`)
+SUPPORTS = ("standing", "largest")
 
 
 @dataclass(frozen=True)
@@ -25,6 +27,9 @@ class ObjectParams:
     plane_distance_min_m: float = 0.004
     min_plane_fraction: float = 0.15
     max_planes: int = 3
+    support: str = "standing"  # "largest": the largest plane (nearest to up with a pose)
+    min_support_fraction: float = 0.02  # a smaller plane's share to compete as the support
+    contact_m: float = 0.03  # an object stands on a plane: its lowest point this close
     max_height_m: float = 0.4
     object_sigmas: float = 3.0  # 0: objects above the plane's inlier distance; else k × noise
     eps_m: float = 0.012
@@ -44,8 +49,11 @@ class ObjectParams:
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise InputError(None, "method", f"one of {', '.join(METHODS)}", self.method)
+        if self.support not in SUPPORTS:
+            raise InputError(None, "support", f"one of {', '.join(SUPPORTS)}", self.support)
         for name in ("voxel_m", "plane_distance_rel", "plane_distance_min_m", "max_height_m",
-                     "eps_m", "edge_rel", "crease_deg", "min_solidity"):
+                     "eps_m", "edge_rel", "crease_deg", "min_solidity", "min_support_fraction",
+                     "contact_m"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and np.isfinite(value) and value > 0):
                 raise InputError(None, name, "a positive number", value)

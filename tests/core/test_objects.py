@@ -217,3 +217,52 @@ def test_objects_a_depth_shadow_separates_are_two_candidates() -> None:
     assert sum(1 for o in scene.objects if (o.mask & (tall | low)).sum() > 50) == 2
     before = find_objects(cap, ObjectParams(cut_every_cluster=False))
     assert sum(1 for o in before.objects if (o.mask & (tall | low)).sum() > 50) == 1
+
+
+def _desk_beside_a_chair() -> tuple[RGBDCapture, np.ndarray]:
+    """A small desk (0.5 × 0.4 m, 0.72 m high) with a bottle on it, a chair beside it, on a
+    floor that fills most of the image, seen from above and in front; the capture (no pose)
+    and the bottle's pixel mask."""
+    legs = [(x, y) for x in (-0.22, 0.22) for y in (-0.17, 0.17)]
+    parts = [_part("box", (4.0, 4.0, 0.02), (0.0, 0.0, -0.01), (0.45, 0.4, 0.35)),
+             _part("box", (0.5, 0.4, 0.03), (0.0, 0.0, 0.705), (0.6, 0.45, 0.3)),
+             _part("cylinder", (0.035, 0.2), (0.0, 0.05, 0.82), (0.8, 0.3, 0.2))]
+    parts += [_part("box", (0.04, 0.04, 0.69), (x, y, 0.345), (0.3, 0.3, 0.3)) for x, y in legs]
+    parts += [_part("box", (0.4, 0.4, 0.04), (0.2, 0.6, 0.45), (0.2, 0.3, 0.6))]
+    parts += [_part("box", (0.04, 0.04, 0.43), (0.2 + 0.8 * x, 0.6 + y, 0.215), (0.2, 0.3, 0.6))
+              for x, y in legs]
+    r = render(parts, TABLETOP_INTRINSICS, look_at((1.0, -0.3, 1.45), (0.0, 0.1, 0.6)))
+    cap = RGBDCapture(r.color, r.depth_m.astype(np.float32), TABLETOP_INTRINSICS, np.eye(4),
+                      capture_id="desk")
+    return cap, r.part == 2
+
+
+def test_the_support_is_the_plane_objects_stand_on_not_the_largest() -> None:
+    """The floor is the largest plane, but nothing stands on it that is not furniture (the
+    desk's legs rise to the desk, the chair's seat is cut by no plane) — the bottle stands
+    on the desk; so the desk is the support and the bottle a candidate."""
+    cap, bottle = _desk_beside_a_chair()
+    scene = find_objects(cap)
+    assert scene.plane is not None
+    assert scene.plane.mask.sum() < 0.2 * cap.valid_depth.sum()  # the desk, not the floor
+    assert _best(scene, bottle)[0] > 0.8
+    largest = find_objects(cap, ObjectParams(support="largest"))
+    assert largest.plane is not None and largest.plane.mask.sum() > 0.6 * cap.valid_depth.sum()
+    assert _best(largest, bottle)[0] < 0.1
+    with pytest.raises(InputError, match="support"):
+        ObjectParams(support="biggest")
+
+
+def test_a_box_top_is_no_support_when_the_box_stands_on_the_table() -> None:
+    """A wide flat box with a can on its top, and a second can on the table: the box's top is
+    a plane that a can stands on, but it lies on the table's objects; the table stays the
+    support, and the can on the table is found."""
+    cap, (_, _, can) = _table_with(
+        ("box", (0.25, 0.3, 0.05), (0.05, -0.1, 0.025)),
+        ("cylinder", (0.035, 0.11), (0.05, -0.1, 0.105)),
+        ("cylinder", (0.035, 0.11), (0.0, 0.2, 0.055)))
+    scene = find_objects(cap)
+    largest = find_objects(cap, ObjectParams(support="largest"))
+    assert scene.plane is not None and largest.plane is not None
+    assert np.array_equal(scene.plane.mask, largest.plane.mask)
+    assert _best(scene, can)[0] > 0.8
