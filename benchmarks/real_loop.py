@@ -5,7 +5,7 @@ train --corrections``), scored on real images they did not see.
 
 ``python benchmarks/real_loop.py [--shared ../shared] [--work DIR] [--mode loso curve ship]
 [--arms demo memory fine-tuned …] [--ks 0 5 10 20 all] [--seeds 0 1 2] [--epochs 3]
-[--lr 2e-4] [--weight 4] [--synthetic] [--json OUT]``
+[--lr 2e-4] [--weight 4] [--exo data/real/exocentric.json] [--synthetic] [--json OUT]``
 
 - ``loso``: per source, the memory of (and the fine-tune on) the annotations of every other
   source, scored on the source's images (leave one source out), against the demo;
@@ -20,12 +20,14 @@ train --corrections``), scored on real images they did not see.
 
 Each fine-tune starts from the demo, with its own recipe (its ``train_config``), a weak
 synthetic set beside the corrections (``--weak-per-pair`` per pair, cluttered real-look with
-the scanned YCB drill, seed 0; kept in ``--work``), ``--epochs`` epochs, the last epoch kept
-(no selection on the scored images); ``--synthetic`` also scores it on the synthetic test
-split of docs/model_eval.md (the ship rule's bounds). Scores: contact on the region with the
-tool's box (the fine map's peak), KLD / SIM / NSS against the dense GT, the gesture (the real
-validation's "box" columns, :func:`gaafdex_core.evaluate_real.evaluate_images`). real_adapt's
-images only; the reference captures are not used.
+the scanned YCB drill, seed 0; kept in ``--work``; with ``--exo``, the real exocentric
+photos added to its exocentric split, MediaPipe's landmarks beside them), ``--epochs``
+epochs, the last epoch kept (no selection on the scored images); ``--synthetic`` also scores
+it on the synthetic test split of docs/model_eval.md (the ship rule's bounds). Scores:
+contact on the region with the tool's box (the fine map's peak), KLD / SIM / NSS against the
+dense GT, the gesture (the real validation's "box" columns,
+:func:`gaafdex_core.evaluate_real.evaluate_images`). real_adapt's images only; the reference
+captures are not used.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import tempfile
 import time
 from collections.abc import Sequence
@@ -49,6 +52,7 @@ from gaafdex_core.data.real import (
     leave_one_source_out,
     load_real_annotations,
 )
+from gaafdex_core.data.real_exo import load_real_exocentric, write_exocentric
 from gaafdex_core.data.synth.dataset import SELECTION_SEED, TEST_SEED, generate_dataset
 from gaafdex_core.evaluate import evaluate
 from gaafdex_core.evaluate_real import evaluate_images, summarise
@@ -77,6 +81,18 @@ def weak_data(work: Path, per_pair: int) -> Path:
     if not (out / "Seen").is_dir():
         generate_dataset(out, per_pair=per_pair, seed=0, clutter=(2, 6), look="real",
                          scans=(SCAN,), progress=False)
+    return out
+
+
+def weak_with_exo(weak: Path, photos: Path, shared: Path, work: Path) -> Path:
+    """The weak set with the real exocentric photos of ``photos`` in its exocentric split
+    (``gaafdex real exo``): a copy of hard links beside it, made once."""
+    out = work / "with_real_exo" / weak.name
+    if not (out / "Seen").is_dir():
+        shutil.copytree(weak, out, copy_function=os.link)
+        n, found = write_exocentric(load_real_exocentric(photos, shared), shared, out)
+        print(f"{n} real exocentric photos added to the weak set, {found} with a hand",
+              flush=True)
     return out
 
 
@@ -253,6 +269,8 @@ def main() -> None:
     ap.add_argument("--lr", type=float, default=2e-4)
     ap.add_argument("--weight", type=float, default=4.0, help="the corrections' loss weight")
     ap.add_argument("--weak-per-pair", type=int, default=8)
+    ap.add_argument("--exo", metavar="PHOTOS", help="every fine-tune's weak set also holds "
+                    "these real exocentric photos (data/real/exocentric.json)")
     ap.add_argument("--synthetic", action="store_true",
                     help="curve: also score each run on the synthetic test split")
     ap.add_argument("--json", help="also write the results here")
@@ -262,6 +280,8 @@ def main() -> None:
     images = load_real_annotations(ANNOTATIONS, shared)
     t0 = time.perf_counter()
     weak = weak_data(work, args.weak_per_pair)
+    if args.exo:
+        weak = weak_with_exo(weak, Path(args.exo), shared, work)
     result: dict[str, Any] = {"epochs": args.epochs, "lr": args.lr, "weight": args.weight}
     if "loso" in args.mode:
         r = run_loso(images, shared, work, weak, args)

@@ -65,6 +65,19 @@ class HandDetector:
         self._hands.close()
 
 
+def landmarks_record(hands: list[DetectedHand], image_size: tuple[int, int]) -> dict[str, Any]:
+    """The ``<stem>.landmarks.json`` content for an image of ``image_size`` (w, h): the main
+    (largest) hand's landmarks, or ``landmarks_px`` None when no hand was found."""
+    record: dict[str, Any] = {
+        "format": "mediapipe_hand_21", "source": f"mediapipe {MEDIAPIPE_VERSION}",
+        "image_size": list(image_size), "landmarks_px": None, "hands": len(hands)}
+    if hands:
+        main = max(hands, key=lambda hd: hd.area)
+        record.update(landmarks_px=np.round(main.landmarks_px, 2).tolist(),
+                      handedness=main.handedness, score=round(main.score, 4))
+    return record
+
+
 def write_dataset_landmarks(root: Path, *, overwrite: bool = False) -> tuple[int, int]:
     """Detect the main (largest) hand in every exocentric image of an FAH-layout dataset and
     write ``<stem>.landmarks.json`` beside it. Returns (images, images with a hand)."""
@@ -84,16 +97,8 @@ def write_dataset_landmarks(root: Path, *, overwrite: bool = False) -> tuple[int
                 found += 1
                 continue
             rgb = read_color(img)
-            hands = detector(rgb)
-            record: dict[str, Any] = {
-                "format": "mediapipe_hand_21", "source": f"mediapipe {MEDIAPIPE_VERSION}",
-                "image_size": [rgb.shape[1], rgb.shape[0]], "landmarks_px": None,
-                "hands": len(hands)}
-            if hands:
-                main = max(hands, key=lambda hd: hd.area)
-                record.update(landmarks_px=np.round(main.landmarks_px, 2).tolist(),
-                              handedness=main.handedness, score=round(main.score, 4))
-                found += 1
+            record = landmarks_record(detector(rgb), (rgb.shape[1], rgb.shape[0]))
+            found += record["landmarks_px"] is not None
             write_json(target, record)
     finally:
         detector.close()

@@ -1,7 +1,8 @@
-"""``gaafdex real check | sheet | corrections | memory``: the real images annotated by
+"""``gaafdex real check | sheet | corrections | memory | exo``: the real images annotated by
 looking (``data/real/annotations.json``), checked field by field, drawn as a contact sheet,
 written as corrections for ``gaafdex train --corrections``, and remembered as a part memory
-for ``gaafdex predict --part-memory``."""
+for ``gaafdex predict --part-memory``; and the real exocentric photos
+(``data/real/exocentric.json``) written into a training set's exocentric split."""
 
 from __future__ import annotations
 
@@ -98,6 +99,18 @@ def cmd_real_memory(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_real_exo(args: argparse.Namespace) -> int:
+    from gaafdex_core.data.real_exo import load_real_exocentric, write_exocentric
+
+    shared = shared_dir(args.shared)
+    photos = load_real_exocentric(Path(args.photos), shared)
+    n, found = write_exocentric(photos, shared, Path(args.out), landmarks=not args.no_landmarks)
+    hands = "" if args.no_landmarks else f", MediaPipe found the hand in {found}"
+    print(f"{args.out}: {n} real exocentric photos written{hands} (gaafdex train --data "
+          f"{args.out} …)")
+    return 0
+
+
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     """The subcommands of this module."""
     from gaafdex_core.cli.common import device, positive_int
@@ -119,6 +132,15 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     memory.add_argument("--checkpoint", help="whose backbone (default: the demo checkpoint)")
     memory.add_argument("--backbone-weights", help="for a checkpoint trained on dino_vits16")
     memory.add_argument("--device", default="cpu", type=device, help="cpu | cuda | cuda:N")
+    exo = real_sub.add_parser("exo", help="the real exocentric photos (data/real/exocentric."
+                              "json): each one's crop into a dataset's exocentric split, with "
+                              "MediaPipe's landmarks beside it (docs/real.md)")
+    exo.add_argument("photos", help="e.g. data/real/exocentric.json")
+    exo.add_argument("--shared", help="the shared folder (default $GAAFDEX_SHARED)")
+    exo.add_argument("--out", required=True, metavar="DATASET",
+                     help="the FAH-layout dataset to add them to (made if missing)")
+    exo.add_argument("--no-landmarks", action="store_true", help="write the crops only")
+    exo.set_defaults(func=cmd_real_exo)
     for p in (corr, memory):
         p.add_argument("--sources", nargs="+", help="only these sources")
         p.add_argument("--images", nargs="+", metavar="ID", help="only these images")
