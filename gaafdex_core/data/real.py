@@ -25,10 +25,10 @@ so that a source can be held out (:func:`leave_one_source_out`).
 from __future__ import annotations
 
 import re
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, TypeVar
 
 import numpy as np
 
@@ -39,6 +39,14 @@ from gaafdex_core.taxonomy import TOOLS, tasks_for_tool
 SCHEMA_VERSION = 1
 Box = tuple[int, int, int, int]
 _ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
+
+
+class _WithId(Protocol):
+    @property
+    def id(self) -> str: ...
+
+
+T = TypeVar("T", bound=_WithId)
 
 
 @dataclass(frozen=True)
@@ -188,37 +196,51 @@ def _depth(value: Any, source: str, name: str) -> RealDepth | None:
     return RealDepth(file, (float(k[0]), float(k[1]), float(k[2]), float(k[3])))
 
 
+def read_entries(path: Path, key: str, what: str, parse: Callable[[Any, str, str], T]
+                 ) -> list[T]:
+    """The ``key`` list of a schema-1 file, each entry parsed by ``parse(obj, source, name)``
+    and its ``id`` used once (an :class:`InputError` naming the file and the field)."""
+    doc = read_json(path)
+    if not isinstance(doc, dict) or doc.get("schema_version") != SCHEMA_VERSION:
+        got = doc.get("schema_version") if isinstance(doc, dict) else type(doc).__name__
+        raise InputError(path, "schema_version", str(SCHEMA_VERSION), got)
+    entries = doc.get(key)
+    if not isinstance(entries, list) or not entries:
+        raise InputError(path, key, f"a list of {what}", entries)
+    out = [parse(e, str(path), f"{key}[{i}]") for i, e in enumerate(entries)]
+    seen: dict[str, int] = {}
+    for i, e in enumerate(out):
+        eid = e.id
+        if eid in seen:
+            raise InputError(path, f"{key}[{i}].id", f"an id not used before ({key}"
+                             f"[{seen[eid]}] has it)", eid)
+        seen[eid] = i
+    return out
+
+
+def check_files(path: Path, key: str, entries: Sequence[Any], shared: str | Path) -> None:
+    """Every entry's image is under ``shared`` at its ``size`` (read from its header)."""
+    from gaafdex_core.io import image_size
+
+    for i, e in enumerate(entries):
+        file = e.path(shared)
+        if not file.is_file():
+            raise InputError(path, f"{key}[{i}].file", f"an image under {shared}", e.file)
+        if image_size(file) != e.size:
+            raise InputError(path, f"{key}[{i}].size", f"the image's size "
+                             f"{image_size(file)}", list(e.size))
+
+
 def load_real_annotations(path: str | Path, shared: str | Path | None = None
                           ) -> list[RealImage]:
     """The annotated images of a file, every field checked (an :class:`InputError` naming the
     file and the field otherwise); with ``shared``, every image must exist there and be of
     its ``size`` (read from its header)."""
     path = Path(path)
-    doc = read_json(path)
-    if not isinstance(doc, dict) or doc.get("schema_version") != SCHEMA_VERSION:
-        got = doc.get("schema_version") if isinstance(doc, dict) else type(doc).__name__
-        raise InputError(path, "schema_version", str(SCHEMA_VERSION), got)
-    images = doc.get("images")
-    if not isinstance(images, list) or not images:
-        raise InputError(path, "images", "a list of annotated images", images)
-    out = [_image(im, str(path), f"images[{i}]") for i, im in enumerate(images)]
-    seen: dict[str, int] = {}
-    for i, im in enumerate(out):
-        if im.id in seen:
-            raise InputError(path, f"images[{i}].id", f"an id not used before (images"
-                             f"[{seen[im.id]}] has it)", im.id)
-        seen[im.id] = i
+    out = read_entries(path, "images", "annotated images", _image)
     if shared is not None:
-        from gaafdex_core.io import image_size
-
+        check_files(path, "images", out, shared)
         for i, im in enumerate(out):
-            file = im.path(shared)
-            if not file.is_file():
-                raise InputError(path, f"images[{i}].file", f"an image under {shared}",
-                                 im.file)
-            if image_size(file) != im.size:
-                raise InputError(path, f"images[{i}].size", f"the image's size "
-                                 f"{image_size(file)}", list(im.size))
             if im.depth is not None and not (Path(shared) / im.depth.file).is_file():
                 raise InputError(path, f"images[{i}].depth.file", f"a file under {shared}",
                                  im.depth.file)

@@ -26,9 +26,9 @@ from typing import Any
 import cv2
 import numpy as np
 
-from gaafdex_core.data.real import _ID, SCHEMA_VERSION, Box, _box, _text
+from gaafdex_core.data.real import _ID, Box, _box, _text, check_files, read_entries
 from gaafdex_core.errors import InputError
-from gaafdex_core.io import image_size, read_color, read_json, write_image, write_json
+from gaafdex_core.io import read_color, write_image, write_json
 from gaafdex_core.taxonomy import check_task, check_tool, gesture_for
 
 #: how far the crop reaches beyond the box, as a share of its longer side
@@ -97,30 +97,10 @@ def load_real_exocentric(path: str | Path, shared: str | Path | None = None
     """The labelled photos of a file, every field checked (an :class:`InputError` naming the
     file and the field otherwise); with ``shared``, every image must exist there and be of
     its ``size``."""
-    path = Path(path)
-    doc = read_json(path)
-    if not isinstance(doc, dict) or doc.get("schema_version") != SCHEMA_VERSION:
-        got = doc.get("schema_version") if isinstance(doc, dict) else type(doc).__name__
-        raise InputError(path, "schema_version", str(SCHEMA_VERSION), got)
-    photos = doc.get("photos")
-    if not isinstance(photos, list) or not photos:
-        raise InputError(path, "photos", "a list of labelled photos", photos)
-    out = [_photo(p, str(path), f"photos[{i}]") for i, p in enumerate(photos)]
-    seen: dict[str, int] = {}
-    for i, ph in enumerate(out):
-        if ph.id in seen:
-            raise InputError(path, f"photos[{i}].id", f"an id not used before (photos"
-                             f"[{seen[ph.id]}] has it)", ph.id)
-        seen[ph.id] = i
-    for i, ph in enumerate(out):
-        if shared is not None:
-            file = ph.path(shared)
-            if not file.is_file():
-                raise InputError(path, f"photos[{i}].file", f"an image under {shared}", ph.file)
-            if image_size(file) != ph.size:
-                raise InputError(path, f"photos[{i}].size",
-                                 f"the image's size {image_size(file)}", list(ph.size))
-    return out
+    photos = read_entries(Path(path), "photos", "labelled photos", _photo)
+    if shared is not None:
+        check_files(Path(path), "photos", photos, shared)
+    return photos
 
 
 def crop_box(photo: RealExoPhoto) -> Box:
