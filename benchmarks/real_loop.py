@@ -109,7 +109,7 @@ def fine_tune_export(corrections: Path, run: Path, weak: Path, *, epochs: int, l
                      weight: float, seed: int | None = None) -> Path:
     """The demo fine-tuned on an export (all of it: nothing held out) beside the weak set,
     with its own recipe: the last checkpoint of ``run``."""
-    demo = load_checkpoint(DEMO_CHECKPOINT)
+    demo = load_checkpoint(START[0])
     recipe = {k: v for k, v in demo.meta["train_config"].items()
               if k in TrainConfig.__dataclass_fields__}
     recipe.update(data=str(weak), out=str(run), epochs=epochs, lr=lr,
@@ -118,11 +118,13 @@ def fine_tune_export(corrections: Path, run: Path, weak: Path, *, epochs: int, l
                   val_every=min(10, int(weak.name.rsplit("_", 1)[1])))
     if seed is not None:
         recipe["seed"] = seed
-    train(TrainConfig(**recipe), init=str(DEMO_CHECKPOINT))
+    train(TrainConfig(**recipe), init=str(START[0]))
     return run / read_json(run / "last.json")["last"]
 
 
 _DEMO: list[Predictor] = []  # one demo predictor for every memory run (its caches kept)
+#: the checkpoint the fine-tunes start from and the "demo" arm scores (``--init``)
+START = [DEMO_CHECKPOINT]
 
 
 def score(checkpoint: Path | None, images: Sequence[RealImage], shared: Path,
@@ -131,7 +133,7 @@ def score(checkpoint: Path | None, images: Sequence[RealImage], shared: Path,
     None, with a part memory of ``memory``'s annotations when given."""
     if checkpoint is None:
         if not _DEMO:
-            _DEMO.append(Predictor(DEMO_CHECKPOINT, choose_by="task"))
+            _DEMO.append(Predictor(START[0], choose_by="task"))
         pred = _DEMO[0]
     else:
         pred = Predictor(checkpoint, choose_by="task")
@@ -152,11 +154,11 @@ def synthetic(checkpoint: Path | None, work: Path, memory: Sequence[RealImage] =
     test = work / f"test_{seed}"
     if not (test / "Seen").is_dir():
         generate_dataset(test, per_pair=12, seed=seed, splits=("test",), progress=False)
-    r = evaluate(test, checkpoint or DEMO_CHECKPOINT, latency_runs=1)
+    r = evaluate(test, checkpoint or START[0], latency_runs=1)
     out = {"KLD": r["fine"]["KLD"], "AA": r["gesture_accuracy"]["aa"]}
     if memory:
         assert shared is not None
-        pred = Predictor(checkpoint or DEMO_CHECKPOINT)
+        pred = Predictor(checkpoint or START[0])
         pred.part_memory = build_part_memory(pred.backbone, pred.checkpoint.backbone,
                                              labelled_crops(memory, shared))
         maps, gts, held = [], [], 0
@@ -269,6 +271,9 @@ def main() -> None:
     ap.add_argument("--lr", type=float, default=2e-4)
     ap.add_argument("--weight", type=float, default=4.0, help="the corrections' loss weight")
     ap.add_argument("--weak-per-pair", type=int, default=8)
+    ap.add_argument("--init", metavar="CKPT", help="the checkpoint the fine-tunes start from "
+                    "and the demo arm is (default: the shipped demo, which was fine-tuned on "
+                    "every real source: for leave one source out give one that saw none)")
     ap.add_argument("--exo", metavar="PHOTOS", help="every fine-tune's weak set also holds "
                     "these real exocentric photos (data/real/exocentric.json)")
     ap.add_argument("--synthetic", action="store_true",
@@ -277,6 +282,8 @@ def main() -> None:
     args = ap.parse_args()
     shared = Path(args.shared)
     work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="gaafdex_real_loop_"))
+    if args.init:
+        START[0] = Path(args.init)
     images = load_real_annotations(ANNOTATIONS, shared)
     t0 = time.perf_counter()
     weak = weak_data(work, args.weak_per_pair)

@@ -3,7 +3,7 @@
 crop) and against class means of the same features.
 
 ``python benchmarks/tool_id.py [--shared ../shared] [--fit-repeats 6] [--test-repeats 2]
-[--negatives 300] [--write checkpoints/demo/gaafdex_demo.tools.json]``
+[--negatives 300] [--without SOURCE …] [--write checkpoints/demo/gaafdex_demo.tools.json]``
 
 Exemplar crops: synthetic cluttered scenes of every task–tool pair (``--fit-repeats`` each,
 seed 6161, with the scanned YCB drill), the tool's candidate labelled with its tool;
@@ -60,11 +60,14 @@ def synthetic_scenes(pred: Predictor, repeats: int, seed: int) -> list[dict]:
     return out
 
 
-def real_cases(pred: Predictor, shared: Path) -> tuple[list[dict], list[tuple]]:
+def real_cases(pred: Predictor, shared: Path, without: tuple[str, ...] = ()
+               ) -> tuple[list[dict], list[tuple]]:
     """The real cases (as :func:`synthetic_scenes`' rows, with the source) and the real
-    exemplars (embedding, label, source)."""
+    exemplars (embedding, label, source), the sources ``without`` left out."""
     cases, exemplars = [], []
     for im in load_real_annotations(ANNOTATIONS, shared):
+        if im.source in without:
+            continue
         cap = image_capture(im, shared)
         boxes = [o.box for o in im.objects] + [b for _, b in im.others]
         targets = [Target.from_box(list(b), cap) for b in boxes]
@@ -132,7 +135,7 @@ def table(title: str, groups: dict[str, list[dict]], protos_of) -> None:
 
 
 def exemplar_sets(pred: Predictor, shared: Path, fit_repeats: int, test_repeats: int,
-                  negatives: int) -> dict:
+                  negatives: int, without: tuple[str, ...] = ()) -> dict:
     """The synthetic exemplars (embedding, label), the synthetic test scenes, the real cases
     and the real exemplars."""
     fit_scenes = synthetic_scenes(pred, fit_repeats, 6161)
@@ -143,7 +146,7 @@ def exemplar_sets(pred: Predictor, shared: Path, fit_repeats: int, test_repeats:
         if len(negs) == negatives:
             break
     syn += [(e, NONE) for e in pred.embeddings(negs)]
-    real, exemplars = real_cases(pred, shared)
+    real, exemplars = real_cases(pred, shared, without)
     return {"syn": syn, "test": synthetic_scenes(pred, test_repeats, 6363), "real": real,
             "exemplars": exemplars, "negatives": len(negs)}
 
@@ -156,11 +159,14 @@ def main() -> None:
     ap.add_argument("--test-repeats", type=int, default=2)
     ap.add_argument("--negatives", type=int, default=300)
     ap.add_argument("--write", metavar="FILE.tools.json")
+    ap.add_argument("--without", nargs="+", default=[], metavar="SOURCE",
+                    help="leave these real sources out entirely (exemplars and cases)")
     args = ap.parse_args()
     shared = Path(args.shared)
     pred = Predictor(args.checkpoint)
     t0 = time.perf_counter()
-    data = exemplar_sets(pred, shared, args.fit_repeats, args.test_repeats, args.negatives)
+    data = exemplar_sets(pred, shared, args.fit_repeats, args.test_repeats, args.negatives,
+                         tuple(args.without))
     syn, real, exemplars = data["syn"], data["real"], data["exemplars"]
     print(f"exemplars: {len(syn)} synthetic ({data['negatives']} none), {len(exemplars)} "
           f"real; {time.perf_counter() - t0:.0f} s")
