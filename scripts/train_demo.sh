@@ -106,8 +106,14 @@ SHARED=${GAAFDEX_SHARED:-../shared}
 .venv/bin/gaafdex synth dataset --out "$WORK/weak_8" --per-pair 8 --seed 0 --clutter 2 6 \
   --look real --scans "$SCAN"
 rm -rf "$WORK/real_corrections"
+# the 59 cases annotated when the demo shipped (2026-12-18): not the kettle and the HOPE
+# scenes added since (2026-12-22)
+SHIPPED_IDS=$(.venv/bin/python -c "import json; print(' '.join(im['id'] for im in json.load(
+  open('data/real/annotations.json'))['images'] if im['id'] != 'ego_10'
+  and im['source'] != 'hope'))")
+# shellcheck disable=SC2086
 .venv/bin/gaafdex real corrections data/real/annotations.json --shared "$SHARED" \
-  --out "$WORK/real_corrections"
+  --out "$WORK/real_corrections" --images $SHIPPED_IDS
 .venv/bin/gaafdex train --data "$WORK/weak_8" --out "$WORK/real_run" --init "$WORK/stage4_fp16" \
   --epochs 3 --corrections "$WORK/real_corrections" --correction-weight 1 \
   --holdout-every 0 --val-every 8 --concentration all-classes "${RECIPE[@]}" --lr 2e-4
@@ -121,7 +127,8 @@ d["real_annotations"] = ("data/real/annotations.json (59 cases, gaafdex real cor
                          "issue 33's ship rule, docs/real.md)")
 open(p, "w").write(json.dumps(d, indent=2) + "\n")
 PY
-# the part memory of the same annotations (ours, off by default: docs/real.md)
+# the part memory of every annotation, the 2026-12-22 ones too (ours, off by default:
+# docs/real.md)
 .venv/bin/gaafdex real memory data/real/annotations.json --shared "$SHARED" \
   --out checkpoints/demo/gaafdex_demo.parts.safetensors
 # evaluated on a fresh synthetic test split (another seed than training)

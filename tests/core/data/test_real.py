@@ -21,13 +21,13 @@ from gaafdex_core.errors import InputError
 ANNOTATIONS = Path(__file__).parents[3] / "data" / "real" / "annotations.json"
 #: the project tools that appear in real_adapt (issue 33's list, and the mouse)
 COVERED = {"drill", "bottle", "cup", "scissors", "knife", "hammer", "screwdriver",
-           "spraybottle", "flashlight", "mouse"}
+           "spraybottle", "flashlight", "mouse", "kettle"}
 
 
 def test_the_annotations_read_and_cover_the_tools_of_real_adapt():
     images = load_real_annotations(ANNOTATIONS)
     assert {obj.tool for im in images for obj in im.objects} == COVERED
-    assert {im.source for im in images} == {"ycbv", "umd", "umd_ood", "gqcnn", "ego"}
+    assert {im.source for im in images} == {"ycbv", "umd", "umd_ood", "gqcnn", "ego", "hope"}
     assert sum(im.depth is not None for im in images) == 2  # the GQ-CNN clutter scenes
     for im, obj, task in cases(images):
         for u0, v0, u1, v1 in obj.regions[task]:  # each region on (or at) its tool
