@@ -151,7 +151,7 @@ def cmd_objects(args: argparse.Namespace) -> int:
     from gaafdex_core.objects import ObjectParams, find_objects, render_objects
 
     cap = import_capture(Path(args.capture), frame=args.frame)
-    scene = find_objects(cap, ObjectParams(method=args.method))
+    scene = find_objects(cap, ObjectParams(method=args.method, support=args.support))
     if args.render:
         from gaafdex_core.io import write_image
 
@@ -214,6 +214,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     obj.add_argument("--method", default="hybrid", choices=("hybrid", "dbscan", "components"),
                      help="hybrid (default: DBSCAN clusters split at depth edges and joined "
                      "again within one tool) | dbscan | components")
+    obj.add_argument("--support", default="standing", choices=("standing", "largest"),
+                     help="standing (default: the plane objects stand on, a desk rather than "
+                     "the floor) | largest (the largest plane; nearest to up with a pose)")
     obj.add_argument("--render", metavar="OUT.png", help="draw the plane and the candidates")
     obj.add_argument("--json", action="store_true")
     obj.set_defaults(func=cmd_objects)

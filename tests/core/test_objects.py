@@ -237,7 +237,8 @@ def _desk_beside_a_chair() -> tuple[RGBDCapture, np.ndarray]:
     return cap, r.part == 2
 
 
-def test_the_support_is_the_plane_objects_stand_on_not_the_largest() -> None:
+def test_the_support_is_the_plane_objects_stand_on_not_the_largest(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """The floor is the largest plane, but nothing stands on it that is not furniture (the
     desk's legs rise to the desk, the chair's seat is cut by no plane) — the bottle stands
     on the desk; so the desk is the support and the bottle a candidate."""
@@ -251,6 +252,15 @@ def test_the_support_is_the_plane_objects_stand_on_not_the_largest() -> None:
     assert _best(largest, bottle)[0] < 0.1
     with pytest.raises(InputError, match="support"):
         ObjectParams(support="biggest")
+    from gaafdex_core.capture import save_capture
+
+    folder = save_capture(cap, tmp_path / "desk")
+    for support, plane_share in (("standing", 0.2), ("largest", 0.6)):
+        assert main(["objects", str(folder), "--json", "--support", support]) == 0
+        rep = json.loads(capsys.readouterr().out)
+        share = rep["plane"]["inlier_pixels"] / cap.valid_depth.sum()
+        assert (share < plane_share) if support == "standing" else (share > plane_share)
+        assert rep["params"]["support"] == support
 
 
 def test_a_box_top_is_no_support_when_the_box_stands_on_the_table() -> None:
