@@ -140,14 +140,16 @@ def _object(obj: Any, size: tuple[int, int], source: str, name: str) -> RealObje
                                                       required=False))
 
 
-def _image(obj: Any, source: str, name: str) -> RealImage:
+def entry_head(obj: Any, keys: Sequence[str], source: str, name: str
+               ) -> tuple[str, str, tuple[int, int]]:
+    """An entry's checked ``id``, ``file`` (inside the shared folder) and ``size`` (w, h),
+    the entry an object of only ``keys``."""
     if not isinstance(obj, dict):
-        raise InputError(source, name, "an object {id, file, source, size, objects, …}", obj)
-    unknown = sorted(set(obj) - {"id", "file", "source", "size", "provenance", "objects",
-                                 "others", "depth"})
+        raise InputError(source, name, f"an object {{{', '.join(keys[:5])}, …}}", obj)
+    unknown = sorted(set(obj) - set(keys))
     if unknown:
-        raise InputError(source, f"{name}.{unknown[0]}", "only id, file, source, size, "
-                         "provenance, objects, others, depth", unknown[0])
+        raise InputError(source, f"{name}.{unknown[0]}", f"only {', '.join(keys)}",
+                         unknown[0])
     rid = obj.get("id")
     if not isinstance(rid, str) or not _ID.match(rid):
         raise InputError(source, f"{name}.id", "letters, digits, '.', '_', '-' (≤ 128)", rid)
@@ -158,7 +160,12 @@ def _image(obj: Any, source: str, name: str) -> RealImage:
     if not (isinstance(size, list) and len(size) == 2 and all(
             isinstance(x, int) and not isinstance(x, bool) and 0 < x <= 100_000 for x in size)):
         raise InputError(source, f"{name}.size", "[width, height] in pixels", size)
-    wh = (size[0], size[1])
+    return rid, file, (size[0], size[1])
+
+
+def _image(obj: Any, source: str, name: str) -> RealImage:
+    rid, file, wh = entry_head(obj, ("id", "file", "source", "size", "objects", "provenance",
+                                     "others", "depth"), source, name)
     objects = obj.get("objects")
     if not isinstance(objects, list) or not objects:
         raise InputError(source, f"{name}.objects", "a list of one or more tools", objects)

@@ -26,7 +26,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from gaafdex_core.data.real import _ID, Box, _box, _text, check_files, read_entries
+from gaafdex_core.data.real import Box, _box, _text, check_files, entry_head, read_entries
 from gaafdex_core.errors import InputError
 from gaafdex_core.io import read_color, write_image, write_json
 from gaafdex_core.taxonomy import check_task, check_tool, gesture_for
@@ -63,25 +63,8 @@ class RealExoPhoto:
 
 
 def _photo(obj: Any, source: str, name: str) -> RealExoPhoto:
-    keys = {"id", "file", "source", "size", "provenance", "task", "tool", "box", "note"}
-    if not isinstance(obj, dict):
-        raise InputError(source, name, "an object {id, file, source, size, task, tool, box, …}",
-                         obj)
-    unknown = sorted(set(obj) - keys)
-    if unknown:
-        raise InputError(source, f"{name}.{unknown[0]}", f"only {', '.join(sorted(keys))}",
-                         unknown[0])
-    rid = obj.get("id")
-    if not isinstance(rid, str) or not _ID.match(rid):
-        raise InputError(source, f"{name}.id", "letters, digits, '.', '_', '-' (≤ 128)", rid)
-    file = _text(obj, "file", source, name)
-    if Path(file).is_absolute() or ".." in Path(file).parts:
-        raise InputError(source, f"{name}.file", "a path inside the shared folder", file)
-    size = obj.get("size")
-    if not (isinstance(size, list) and len(size) == 2 and all(
-            isinstance(x, int) and not isinstance(x, bool) and 0 < x <= 100_000 for x in size)):
-        raise InputError(source, f"{name}.size", "[width, height] in pixels", size)
-    wh = (size[0], size[1])
+    rid, file, wh = entry_head(obj, ("id", "file", "source", "size", "task", "tool", "box",
+                                     "provenance", "note"), source, name)
     task = check_task(_text(obj, "task", source, name), source=source, field=f"{name}.task")
     tool = check_tool(_text(obj, "tool", source, name), source=source, field=f"{name}.tool")
     if gesture_for(task, tool) is None:
