@@ -28,7 +28,7 @@ import re
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol, TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -40,13 +40,6 @@ SCHEMA_VERSION = 1
 Box = tuple[int, int, int, int]
 _ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
 
-
-class _WithId(Protocol):
-    @property
-    def id(self) -> str: ...
-
-
-T = TypeVar("T", bound=_WithId)
 
 
 @dataclass(frozen=True)
@@ -70,21 +63,28 @@ class RealDepth:
 
 
 @dataclass(frozen=True)
-class RealImage:
-    """One annotated image: where it is, where it comes from, its tools and other objects."""
+class RealFile:
+    """An image of the shared folder that a project data file labels: its id, its file
+    (relative to the shared folder), where it comes from, its size (w, h)."""
 
     id: str
     file: str
     source: str
     size: tuple[int, int]  # width, height
     provenance: str
-    objects: list[RealObject]
-    others: list[tuple[str, Box]] = field(default_factory=list)
-    depth: RealDepth | None = None
 
     def path(self, shared: str | Path) -> Path:
         """The image file under the shared folder."""
         return Path(shared) / self.file
+
+
+@dataclass(frozen=True)
+class RealImage(RealFile):
+    """One annotated image: where it is, where it comes from, its tools and other objects."""
+
+    objects: list[RealObject]
+    others: list[tuple[str, Box]] = field(default_factory=list)
+    depth: RealDepth | None = None
 
 
 def _box(value: Any, size: tuple[int, int], source: str, name: str) -> Box:
@@ -203,6 +203,9 @@ def _depth(value: Any, source: str, name: str) -> RealDepth | None:
     return RealDepth(file, (float(k[0]), float(k[1]), float(k[2]), float(k[3])))
 
 
+T = TypeVar("T", bound=RealFile)
+
+
 def read_entries(path: Path, key: str, what: str, parse: Callable[[Any, str, str], T]
                  ) -> list[T]:
     """The ``key`` list of a schema-1 file, each entry parsed by ``parse(obj, source, name)``
@@ -225,7 +228,8 @@ def read_entries(path: Path, key: str, what: str, parse: Callable[[Any, str, str
     return out
 
 
-def check_files(path: Path, key: str, entries: Sequence[Any], shared: str | Path) -> None:
+def check_files(path: Path, key: str, entries: Sequence[RealFile], shared: str | Path
+                ) -> None:
     """Every entry's image is under ``shared`` at its ``size`` (read from its header)."""
     from gaafdex_core.io import image_size
 

@@ -26,7 +26,15 @@ from typing import Any
 import cv2
 import numpy as np
 
-from gaafdex_core.data.real import Box, _box, _text, check_files, entry_head, read_entries
+from gaafdex_core.data.real import (
+    Box,
+    RealFile,
+    _box,
+    _text,
+    check_files,
+    entry_head,
+    read_entries,
+)
 from gaafdex_core.errors import InputError
 from gaafdex_core.io import read_color, write_image, write_json
 from gaafdex_core.taxonomy import check_task, check_tool, gesture_for
@@ -44,22 +52,13 @@ DETECT_SIDE_PX = 640
 
 
 @dataclass(frozen=True)
-class RealExoPhoto:
-    """One labelled exocentric photo."""
+class RealExoPhoto(RealFile):
+    """One labelled exocentric photo: its pair and the box of the hand on the tool."""
 
-    id: str
-    file: str
-    source: str
-    size: tuple[int, int]  # width, height
-    provenance: str
     task: str
     tool: str
     box: Box
     note: str = ""
-
-    def path(self, shared: str | Path) -> Path:
-        """The image file under the shared folder."""
-        return Path(shared) / self.file
 
 
 def _photo(obj: Any, source: str, name: str) -> RealExoPhoto:
