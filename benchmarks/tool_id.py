@@ -13,7 +13,7 @@ annotated tools of ``data/real/annotations.json`` and the images' other objects 
 Measured, each case with the tool named (``--tool``) and with only the task:
 - **real, leave one source out**: class means fitted on the synthetic crops and the real
   crops of every other source, scored on the held-out source's images (every annotated
-  object a candidate);
+  object a candidate; an image's several instances of the tool are one case per task);
 - **synthetic**: fresh scenes (seed 6363, ``--test-repeats`` each), the candidates of
   ``gaafdex objects``, the right one holding most of the GT heat.
 
@@ -75,8 +75,12 @@ def real_cases(pred: Predictor, shared: Path, without: tuple[str, ...] = ()
         labels = [o.tool for o in im.objects] + [NONE] * len(im.others)
         exemplars += [(e, lab, im.source) for e, lab in zip(emb, labels, strict=True)]
         task_maps: dict[str, list] = {}  # every candidate's, once per task
+        asked = set()  # an image's several instances of a tool are one question per task
         for obj in im.objects:
             for task in obj.regions:
+                if (obj.tool, task) in asked:
+                    continue
+                asked.add((obj.tool, task))
                 if task not in task_maps:
                     task_maps[task] = pred.target_maps(cap, task, targets)
                 maps = task_maps[task]

@@ -10,7 +10,9 @@ tool.
   the predictor has a tool classifier, the one most likely to be the named tool ("tool
   named", :mod:`gaafdex_core.model.tool_id`): is a tool of that kind the one chosen (any
   instance: several bottles are each "the bottle"), is the contact on that one's region.
-  Single-object images choose trivially: the choice is reported over the multi-object ones.
+  Single-object images choose trivially: the choice is reported over the multi-object ones,
+  and an image's several instances of one tool are one choice case (they ask the same
+  question: four bottles in one image are one "find the bottle" per task, not four).
 
 Most of these images have no depth, so the contact is the fine map's peak (with depth the
 post-processing's contact lies within 6 px of it on every real capture measured,
@@ -146,7 +148,7 @@ def evaluate_images(predictor: Predictor, images: Sequence[RealImage], shared: s
                 named_ok, named_hit = _same_tool(im, obj.tool, task, named, (nu, nv))
                 rows.append({
                     "image": im.id, "source": im.source, "tool": obj.tool, "task": task,
-                    "instance": obj.instance, "candidates": len(targets),
+                    "object": k, "instance": obj.instance, "candidates": len(targets),
                     "box_contact": [u, v], "box_hit": bool(mask[v, u]),
                     "KLD": score["KLD"], "SIM": score["SIM"], "NSS": score["NSS"],
                     "gesture": int(np.argmax(mine["gesture_scores"])),
@@ -208,30 +210,48 @@ def _same_tool(im: RealImage, tool: str, task: str, j: int, contact: tuple[int, 
     return True, bool(region_mask(im.objects[j].regions[task], im.size)[v, u])
 
 
+def _distinct(rows: Sequence[dict[str, Any]], keys: tuple[str, ...]) -> list[dict[str, Any]]:
+    """The first row of each distinct value of ``keys`` (rows without a key: each its own)."""
+    seen: set[tuple[Any, ...]] = set()
+    out = []
+    for i, r in enumerate(rows):
+        key = tuple(r.get(k, i) for k in keys)
+        if key not in seen:
+            seen.add(key)
+            out.append(r)
+    return out
+
+
 def summarise(rows: Sequence[dict[str, Any]], by: str | None = None) -> dict[str, dict[str, Any]]:
-    """Rates and means over rows, overall (``by`` None) or per value of a row field."""
+    """Rates and means over rows, overall (``by`` None) or per value of a row field: the box
+    columns per case (each instance its own box), the choice columns per distinct image ×
+    tool × task, the candidate recall per distinct object."""
     groups: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for r in rows:
         groups["all" if by is None else str(r[by])].append(r)
     out = {}
     for key, rs in sorted(groups.items()):
-        multi = [r for r in rs if r["candidates"] > 1]
+        choices = _distinct(rs, ("image", "tool", "task"))  # one per question asked
+        multi = [r for r in choices if r["candidates"] > 1]
 
         def rate(name: str, of: Sequence[dict[str, Any]]) -> float | None:
             return float(np.mean([r[name] for r in of])) if of else None
         finite = [r for r in rs if np.isfinite(r["KLD"])]
         with_depth = [r for r in rs if r.get("candidate_recall") is not None]
-        found = [r for r in with_depth if r.get("cand_choice_ok") is not None]
+        found = [r for r in _distinct(with_depth, ("image", "tool", "task"))
+                 if r.get("cand_choice_ok") is not None]
+        objects = _distinct(with_depth, ("image", "object"))  # recall: each object once
         out[key] = {"cases": len(rs), "box_hit": rate("box_hit", rs),
                     "gesture_ok": rate("gesture_ok", rs),
-                    "auto_hit": rate("auto_hit", rs),
-                    "auto_choice_ok": rate("auto_choice_ok", rs),
+                    "choice_cases": len(choices),
+                    "auto_hit": rate("auto_hit", choices),
+                    "auto_choice_ok": rate("auto_choice_ok", choices),
                     "multi_object_cases": len(multi),
                     "auto_choice_ok_multi": rate("auto_choice_ok", multi),
-                    "named_hit": rate("named_hit", rs),
+                    "named_hit": rate("named_hit", choices),
                     "named_choice_ok_multi": rate("named_choice_ok", multi),
-                    "depth_cases": len(with_depth),
-                    "candidate_recall": rate("candidate_recall", with_depth),
+                    "depth_cases": len(with_depth), "depth_objects": len(objects),
+                    "candidate_recall": rate("candidate_recall", objects),
                     "cand_choice_ok": rate("cand_choice_ok", found),
                     "cand_hit": rate("cand_hit", found),
                     "KLD": float(np.mean([r["KLD"] for r in finite])) if finite else None,
@@ -298,8 +318,8 @@ def format_real(result: dict[str, Any]) -> str:
                   f"{', '.join(result['part_memory_in_sample'])}: its maps are in-sample there "
                   "(held-out figures: benchmarks/real_loop.py)", ""]
     head = ("| {} | cases | contact on region (box) | KLD | SIM | NSS | gesture | object chosen, "
-            "task only (multi-object) | … tool named | contact on region, task only | … tool "
-            "named |")
+            "task only (multi-object, distinct) | … tool named | contact on region, task only "
+            "(distinct) | … tool named |")
     for title, table in (("all", {"all": result["overall"]}), ("source", result["per_source"]),
                          ("tool", result["per_tool"])):
         lines += [head.format(title), "| --- " * 11 + "|"]
@@ -307,13 +327,14 @@ def format_real(result: dict[str, Any]) -> str:
             lines.append(f"| {key} | {s['cases']} | {pct(s['box_hit'])} | {num(s['KLD'])} | "
                          f"{num(s['SIM'])} | {num(s['NSS'])} | {pct(s['gesture_ok'])} | "
                          f"{pct(s['auto_choice_ok_multi'])} ({s['multi_object_cases']}) | "
-                         f"{pct(s['named_choice_ok_multi'])} | {pct(s['auto_hit'])} | "
-                         f"{pct(s['named_hit'])} |")
+                         f"{pct(s['named_choice_ok_multi'])} | {pct(s['auto_hit'])} "
+                         f"({s['choice_cases']}) | {pct(s['named_hit'])} |")
         lines.append("")
     s = result["overall"]
     if s["depth_cases"]:
-        lines += [f"with depth ({s['depth_cases']} cases): the tool among `gaafdex objects`' "
-                  f"candidates (box IoU ≥ {RECALL_IOU}) {pct(s['candidate_recall'])}; "
+        lines += [f"with depth ({s['depth_cases']} cases, {s['depth_objects']} objects): the "
+                  f"tool among `gaafdex objects`' candidates (box IoU ≥ {RECALL_IOU}) "
+                  f"{pct(s['candidate_recall'])} of the objects; "
                   f"`gaafdex predict --tool` chooses it {pct(s['cand_choice_ok'])}, its "
                   f"contact on the region {pct(s['cand_hit'])}", ""]
     return "\n".join(lines)

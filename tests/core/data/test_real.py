@@ -129,6 +129,26 @@ def test_leave_one_source_out_holds_each_source_out():
         assert len(train) + len(held) == len(images)
 
 
+def test_an_images_instances_of_one_tool_are_one_choice_but_each_a_box_case():
+    from gaafdex_core.evaluate_real import summarise
+
+    def row(image, obj, task, box_hit, named_ok, recall):
+        return {"image": image, "source": "s", "tool": "bottle", "task": task, "object": obj,
+                "candidates": 5, "box_hit": box_hit, "gesture_ok": True, "KLD": 1.0,
+                "SIM": 0.5, "NSS": 1.0, "auto_choice_ok": False, "auto_hit": False,
+                "named_choice_ok": named_ok, "named_hit": named_ok,
+                "candidate_recall": recall}
+    # image a: four bottles, every one "found" (the same choice four times) and two in the
+    # candidates; image b: one bottle, not found and not a candidate
+    rows = [row("a", k, t, k == 0, True, k < 2) for k in range(4) for t in ("hold", "open")]
+    rows += [row("b", 0, t, False, False, False) for t in ("hold", "open")]
+    s = summarise(rows)["all"]
+    assert s["cases"] == 10 and s["box_hit"] == pytest.approx(2 / 10)
+    assert s["multi_object_cases"] == 4  # a × 2 tasks, b × 2 tasks
+    assert s["named_choice_ok_multi"] == pytest.approx(0.5)  # not 8 / 10
+    assert s["depth_objects"] == 5 and s["candidate_recall"] == pytest.approx(2 / 5)
+
+
 @pytest.mark.slow
 def test_the_real_validation_scores_the_model(real_predictor, shared):
     from gaafdex_core.evaluate_real import evaluate_real, format_real
