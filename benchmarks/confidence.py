@@ -23,6 +23,8 @@ corrected, a right one accepted: every reviewed one is a record), the demo fine-
 the export (weak synthetic data beside it, benchmarks/real_loop.py's recipe), scored on the
 held-out scenes: the share of proposals the operator would accept, and the mean GT heat at
 the contact. Three seeds for the random order (and three fine-tune seeds for the others).
+``--control`` adds K = 0: the same fine-tune on the weak set alone, no review (what the
+recipe does by itself); ``--lr`` sets the fine-tunes' learning rate (2e-4, the demo's).
 """
 
 from __future__ import annotations
@@ -105,15 +107,17 @@ def synthetic_rows(predictor: Predictor, folders: list[Path], *, tools: bool = T
 
 
 def real_rows(predictor: Predictor, shared: Path) -> list[dict[str, Any]]:
-    """The real validation's rows in both modes (box: the model's own gesture; tool named:
-    the object chosen, the gesture the tool's)."""
+    """The real validation's rows in both modes (box: the model's own gesture, each instance;
+    tool named: the object chosen, the gesture the tool's, once per image × tool × task)."""
     images = load_real_annotations(ANNOTATIONS, shared)
-    out = []
+    out, asked = [], set()
     for r in evaluate_images(predictor, images, shared):
         base = {"source": r["source"], "tool": r["tool"], "task": r["task"]}
         out.append(dict(base, mode="box", parts=r["box_parts"], contact_ok=r["box_hit"],
                         gesture_ok=r["gesture_ok"], accepted=r["box_hit"] and r["gesture_ok"]))
-        if r["candidates"] > 1:
+        question = (r["image"], r["tool"], r["task"])  # an image's instances: one question
+        if r["candidates"] > 1 and question not in asked:
+            asked.add(question)
             out.append(dict(base, mode="named", parts=r["named_parts"],
                             contact_ok=r["named_hit"], gesture_ok=True,
                             accepted=r["named_hit"]))
@@ -251,33 +255,37 @@ def queue(args: argparse.Namespace) -> dict[str, Any]:
 
     results: dict[str, Any] = {"before": cached(work / "queue_before.json",
                                                 lambda: held_out(None))}
-    for k in args.budgets:
-        for order in ORDERS:
-            for seed in range(args.seeds if k == HEADLINE_K else 1):
-                name = f"K{k}_{order}_{seed}"
-                done = work / f"queue_{name}.json"
-                if done.exists():
-                    results[name] = json.loads(done.read_text())
-                    continue
-                if order == "doubt-first":
-                    pairs = sorted(folder_order, key=lambda p: doubt[p])[:k]
-                elif order == "folder":
-                    pairs = folder_order[:k]
-                else:
-                    pairs = random.Random(seed).sample(folder_order, k)
-                review = work / f"review_{name}"
-                t0 = time.time()
-                op = scripted_review(work / f"scenes_{POOL_SEED}", review, PredictionCache(demo),
-                                     only=set(pairs), accept_right=True, choose_tool=True,
-                                     default_choice=AUTO)
-                export(ReviewStore(review))
-                tuned = fine_tune_export(review / "export", work / f"run_{name}", weak,
-                                         epochs=args.epochs, lr=2e-4, weight=1.0, seed=seed)
-                res = dict(held_out(tuned), corrected=len(op.corrected), reviewed=op.seen,
-                           seconds=round(time.time() - t0, 1))
-                done.write_text(json.dumps(res))
-                results[name] = res
-                print(name, res, flush=True)
+    arms = [(0, "control", seed) for seed in range(args.seeds) if args.control]
+    arms += [(k, order, seed) for k in args.budgets for order in ORDERS
+             for seed in range(args.seeds if k == HEADLINE_K else 1)]
+    for k, order, seed in arms:
+        name = f"K{k}_{order}_{seed}"
+        done = work / f"queue_{name}.json"
+        if done.exists():
+            results[name] = json.loads(done.read_text())
+            continue
+        t0 = time.time()
+        corrected, seen, export_dir = 0, 0, None
+        if order != "control":  # the control: the weak set alone, no review
+            if order == "doubt-first":
+                pairs = sorted(folder_order, key=lambda p: doubt[p])[:k]
+            elif order == "folder":
+                pairs = folder_order[:k]
+            else:
+                pairs = random.Random(seed).sample(folder_order, k)
+            review = work / f"review_{name}"
+            op = scripted_review(work / f"scenes_{POOL_SEED}", review, PredictionCache(demo),
+                                 only=set(pairs), accept_right=True, choose_tool=True,
+                                 default_choice=AUTO)
+            export(ReviewStore(review))
+            corrected, seen, export_dir = len(op.corrected), op.seen, review / "export"
+        tuned = fine_tune_export(export_dir, work / f"run_{name}", weak, epochs=args.epochs,
+                                 lr=args.lr, weight=1.0, seed=seed)
+        res = dict(held_out(tuned), corrected=corrected, reviewed=seen,
+                   seconds=round(time.time() - t0, 1))
+        done.write_text(json.dumps(res))
+        results[name] = res
+        print(name, res, flush=True)
     return results
 
 
@@ -304,14 +312,17 @@ def summary(results: dict[str, Any]) -> str:
 
 def plot(work: Path, out: Path) -> None:
     """The reliability diagram (synthetic held-out scenes) and the queue's held-out gains per
-    K and order, side by side, as a PNG."""
+    K and order, side by side, as a PNG (only the one the work folder has results of)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     cal_file, queue_file = work / "calibrate.json", work / "queue.json"
+    panels = int(cal_file.exists()) + int(queue_file.exists())
+    assert panels, f"{work} holds neither calibrate.json nor queue.json"
+    fig, axes = plt.subplots(1, panels, figsize=(5 * panels, 4), squeeze=False)
+    axes = list(axes[0]) if panels == 2 else [axes[0][0]] * 2  # one panel: both draw on it
     if cal_file.exists():
         res = json.loads(cal_file.read_text())["synthetic_test"]
         rows = res["reliability"]
@@ -334,10 +345,13 @@ def plot(work: Path, out: Path) -> None:
                 by[int(k[1:]), order].append(r["gt_at_contact"] - before)
         ks = sorted({k for k, _ in by})
         ax = axes[1]
-        for j, order in enumerate(ORDERS):
+        orders = [o for o in (*ORDERS, "control") if any(key[1] == o for key in by)]
+        width = 0.8 / len(orders)
+        for j, order in enumerate(orders):
             means = [np.mean(by.get((k, order), [np.nan])) for k in ks]
             sds = [np.std(by.get((k, order), [np.nan])) for k in ks]
-            ax.bar(np.arange(len(ks)) + (j - 1) * 0.27, means, 0.27, yerr=sds, label=order)
+            ax.bar(np.arange(len(ks)) + (j - (len(orders) - 1) / 2) * width, means, width,
+                   yerr=sds, label=order if order != "control" else "control (weak set alone)")
         ax.axhline(0, color="k", lw=0.8)
         ax.set(xticks=range(len(ks)), xticklabels=[f"K = {k}" for k in ks],
                ylabel="held-out GT heat at the contact, gain",
@@ -366,6 +380,9 @@ def main() -> None:
     ap.add_argument("--calibration", type=Path,
                     help="the calibration that orders the queue (default: the demo's)")
     ap.add_argument("--epochs", type=int, default=2)
+    ap.add_argument("--lr", type=float, default=2e-4, help="the fine-tunes' learning rate")
+    ap.add_argument("--control", action="store_true",
+                    help="also fine-tune on the weak set alone (K = 0: the recipe's own effect)")
     ap.add_argument("--weak-per-pair", type=int, default=4)
     args = ap.parse_args()
     args.work.mkdir(parents=True, exist_ok=True)

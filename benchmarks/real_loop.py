@@ -105,15 +105,17 @@ def fine_tune(images: Sequence[RealImage], shared: Path, work: Path, weak: Path,
                             weight=weight)
 
 
-def fine_tune_export(corrections: Path, run: Path, weak: Path, *, epochs: int, lr: float,
-                     weight: float, seed: int | None = None) -> Path:
+def fine_tune_export(corrections: Path | None, run: Path, weak: Path, *, epochs: int,
+                     lr: float, weight: float, seed: int | None = None) -> Path:
     """The demo fine-tuned on an export (all of it: nothing held out) beside the weak set,
-    with its own recipe: the last checkpoint of ``run``."""
+    with its own recipe: the last checkpoint of ``run`` (``corrections`` None: on the weak
+    set alone, the recipe's own effect)."""
     demo = load_checkpoint(START[0])
     recipe = {k: v for k, v in demo.meta["train_config"].items()
               if k in TrainConfig.__dataclass_fields__}
     recipe.update(data=str(weak), out=str(run), epochs=epochs, lr=lr,
-                  corrections=str(corrections), correction_weight=weight, holdout_every=0,
+                  corrections=None if corrections is None else str(corrections),
+                  correction_weight=weight, holdout_every=0,
                   negatives=None, cache=None, progress=False, device="cpu", bf16=False,
                   val_every=min(10, int(weak.name.rsplit("_", 1)[1])))
     if seed is not None:
