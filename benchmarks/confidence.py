@@ -52,7 +52,7 @@ from gaafdex_core.confidence import (
 )
 from gaafdex_core.data.real import load_real_annotations
 from gaafdex_core.data.synth.dataset import generate_scenes
-from gaafdex_core.evaluate_real import evaluate_images
+from gaafdex_core.evaluate_real import QUESTION, distinct, evaluate_images
 from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT
 from gaafdex_core.objects import objects_or_none
 from gaafdex_core.predict import Predictor
@@ -110,17 +110,17 @@ def real_rows(predictor: Predictor, shared: Path) -> list[dict[str, Any]]:
     """The real validation's rows in both modes (box: the model's own gesture, each instance;
     tool named: the object chosen, the gesture the tool's, once per image × tool × task)."""
     images = load_real_annotations(ANNOTATIONS, shared)
-    out, asked = [], set()
-    for r in evaluate_images(predictor, images, shared):
-        base = {"source": r["source"], "tool": r["tool"], "task": r["task"]}
-        out.append(dict(base, mode="box", parts=r["box_parts"], contact_ok=r["box_hit"],
+    rows = evaluate_images(predictor, images, shared)
+    out = []
+    for r in rows:
+        out.append(dict(source=r["source"], tool=r["tool"], task=r["task"], mode="box",
+                        parts=r["box_parts"], contact_ok=r["box_hit"],
                         gesture_ok=r["gesture_ok"], accepted=r["box_hit"] and r["gesture_ok"]))
-        question = (r["image"], r["tool"], r["task"])  # an image's instances: one question
-        if r["candidates"] > 1 and question not in asked:
-            asked.add(question)
-            out.append(dict(base, mode="named", parts=r["named_parts"],
-                            contact_ok=r["named_hit"], gesture_ok=True,
-                            accepted=r["named_hit"]))
+    for r in distinct(rows, QUESTION):
+        if r["candidates"] > 1:
+            out.append(dict(source=r["source"], tool=r["tool"], task=r["task"], mode="named",
+                            parts=r["named_parts"], contact_ok=r["named_hit"],
+                            gesture_ok=True, accepted=r["named_hit"]))
     return out
 
 

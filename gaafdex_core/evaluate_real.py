@@ -47,6 +47,8 @@ if TYPE_CHECKING:
 
 #: a candidate is the annotated tool when their boxes overlap this much
 RECALL_IOU = 0.5
+#: what a choice with no box answers: an image's several instances of a tool ask it once
+QUESTION = ("image", "tool", "task")
 
 
 def image_capture(image: RealImage, shared: str | Path) -> RGBDCapture:
@@ -210,8 +212,9 @@ def _same_tool(im: RealImage, tool: str, task: str, j: int, contact: tuple[int, 
     return True, bool(region_mask(im.objects[j].regions[task], im.size)[v, u])
 
 
-def _distinct(rows: Sequence[dict[str, Any]], keys: tuple[str, ...]) -> list[dict[str, Any]]:
-    """The first row of each distinct value of ``keys`` (rows without a key: each its own)."""
+def distinct(rows: Sequence[dict[str, Any]], keys: tuple[str, ...]) -> list[dict[str, Any]]:
+    """The first row of each distinct value of ``keys`` (rows without a key: each its own);
+    ``QUESTION``: one row per image × tool × task, the choice's unit."""
     seen: set[tuple[Any, ...]] = set()
     out = []
     for i, r in enumerate(rows):
@@ -231,16 +234,16 @@ def summarise(rows: Sequence[dict[str, Any]], by: str | None = None) -> dict[str
         groups["all" if by is None else str(r[by])].append(r)
     out = {}
     for key, rs in sorted(groups.items()):
-        choices = _distinct(rs, ("image", "tool", "task"))  # one per question asked
+        choices = distinct(rs, QUESTION)
         multi = [r for r in choices if r["candidates"] > 1]
 
         def rate(name: str, of: Sequence[dict[str, Any]]) -> float | None:
             return float(np.mean([r[name] for r in of])) if of else None
         finite = [r for r in rs if np.isfinite(r["KLD"])]
         with_depth = [r for r in rs if r.get("candidate_recall") is not None]
-        found = [r for r in _distinct(with_depth, ("image", "tool", "task"))
+        found = [r for r in distinct(with_depth, QUESTION)
                  if r.get("cand_choice_ok") is not None]
-        objects = _distinct(with_depth, ("image", "object"))  # recall: each object once
+        objects = distinct(with_depth, ("image", "object"))  # recall: each object once
         out[key] = {"cases": len(rs), "box_hit": rate("box_hit", rs),
                     "gesture_ok": rate("gesture_ok", rs),
                     "choice_cases": len(choices),
