@@ -111,16 +111,14 @@ def real_rows(predictor: Predictor, shared: Path) -> list[dict[str, Any]]:
     tool named: the object chosen, the gesture the tool's, once per image × tool × task)."""
     images = load_real_annotations(ANNOTATIONS, shared)
     rows = evaluate_images(predictor, images, shared)
-    out = []
-    for r in rows:
-        out.append(dict(source=r["source"], tool=r["tool"], task=r["task"], mode="box",
-                        parts=r["box_parts"], contact_ok=r["box_hit"],
-                        gesture_ok=r["gesture_ok"], accepted=r["box_hit"] and r["gesture_ok"]))
-    for r in distinct(rows, QUESTION):
-        if r["candidates"] > 1:
-            out.append(dict(source=r["source"], tool=r["tool"], task=r["task"], mode="named",
-                            parts=r["named_parts"], contact_ok=r["named_hit"],
-                            gesture_ok=True, accepted=r["named_hit"]))
+    def base(r: dict[str, Any]) -> dict[str, Any]:
+        return {"source": r["source"], "tool": r["tool"], "task": r["task"]}
+    out = [dict(base(r), mode="box", parts=r["box_parts"], contact_ok=r["box_hit"],
+                gesture_ok=r["gesture_ok"], accepted=r["box_hit"] and r["gesture_ok"])
+           for r in rows]
+    out += [dict(base(r), mode="named", parts=r["named_parts"], contact_ok=r["named_hit"],
+                 gesture_ok=True, accepted=r["named_hit"])
+            for r in distinct(rows, QUESTION) if r["candidates"] > 1]
     return out
 
 
