@@ -3,7 +3,8 @@
 crop) and against class means of the same features.
 
 ``python benchmarks/tool_id.py [--shared ../shared] [--fit-repeats 6] [--test-repeats 2]
-[--negatives 300] [--without SOURCE …] [--write checkpoints/demo/gaafdex_demo.tools.json]``
+[--negatives 300] [--without SOURCE …] [--context box|crop]
+[--write checkpoints/demo/gaafdex_demo.tools.json]``
 
 Exemplar crops: synthetic cluttered scenes of every task–tool pair (``--fit-repeats`` each,
 seed 6161, with the scanned YCB drill), the tool's candidate labelled with its tool;
@@ -17,9 +18,11 @@ Measured, each case with the tool named (``--tool``) and with only the task:
 - **synthetic**: fresh scenes (seed 6363, ``--test-repeats`` each), the candidates of
   ``gaafdex objects``, the right one holding most of the GT heat.
 
-Rules: ``task score`` (before: the heads' task score), ``P(tool)`` (the classifier alone),
-``P(tool) × task score`` (the default), ``class means × task score`` (nearest class means
-instead of the classifier). With ``--write`` the classifier fitted on all the exemplars
+Rules: ``task score`` (before: the heads' task score), ``P(tool)`` (the classifier alone,
+``--choose-by tool-alone``), ``P(tool) × task score`` (the default), ``class means × task
+score`` (nearest class means instead of the classifier). The crops are seen in the
+``--context`` (default ``box``: outside the candidate's box filled; ``crop``: as the heads
+see them). With ``--write`` the classifier fitted on all the exemplars
 (synthetic and every real source) is written where the Predictor finds it
 (``<stem>.tools.json``).
 """
@@ -37,7 +40,7 @@ from crops import scenes  # benchmarks/crops.py: synthetic scenes with their too
 from gaafdex_core.data.real import load_real_annotations
 from gaafdex_core.data.synth.negatives import negative_crops
 from gaafdex_core.evaluate_real import image_capture
-from gaafdex_core.model.tool_id import NONE, fit_classifier
+from gaafdex_core.model.tool_id import CONTEXTS, NONE, fit_classifier
 from gaafdex_core.objects import Target
 from gaafdex_core.predict import Predictor
 
@@ -45,14 +48,14 @@ SCAN = str(Path(__file__).with_name("scans") / "ycb_035_power_drill.yaml")
 ANNOTATIONS = Path(__file__).parents[1] / "data" / "real" / "annotations.json"
 
 
-def synthetic_scenes(pred: Predictor, repeats: int, seed: int) -> list[dict]:
+def synthetic_scenes(pred: Predictor, repeats: int, seed: int, context: str) -> list[dict]:
     """Each scene: its task, tool, candidates' embeddings and task scores, the right index
     (as a set: a real image's every instance of the tool is right)."""
     out = []
     for sc in scenes(repeats, seed, clutter=(2, 6), look="real", scans=(SCAN,)):
         if sc.best is None:
             continue
-        images = pred.target_images(sc.capture, sc.targets)
+        images = pred.tool_images(sc.capture, sc.targets, context)
         maps = pred.target_maps(sc.capture, sc.task, sc.targets)
         out.append({"task": sc.task, "tool": sc.tool, "emb": pred.embeddings(images),
                     "task_score": np.array([float(m["task_score"]) for m in maps]),
@@ -60,7 +63,7 @@ def synthetic_scenes(pred: Predictor, repeats: int, seed: int) -> list[dict]:
     return out
 
 
-def real_cases(pred: Predictor, shared: Path, without: tuple[str, ...] = ()
+def real_cases(pred: Predictor, shared: Path, context: str, without: tuple[str, ...] = ()
                ) -> tuple[list[dict], list[tuple]]:
     """The real cases (as :func:`synthetic_scenes`' rows, with the source) and the real
     exemplars (embedding, label, source), the sources ``without`` left out."""
@@ -71,7 +74,7 @@ def real_cases(pred: Predictor, shared: Path, without: tuple[str, ...] = ()
         cap = image_capture(im, shared)
         boxes = [o.box for o in im.objects] + [b for _, b in im.others]
         targets = [Target.from_box(list(b), cap) for b in boxes]
-        emb = pred.embeddings(pred.target_images(cap, targets))
+        emb = pred.embeddings(pred.tool_images(cap, targets, context))
         labels = [o.tool for o in im.objects] + [NONE] * len(im.others)
         exemplars += [(e, lab, im.source) for e, lab in zip(emb, labels, strict=True)]
         task_maps: dict[str, list] = {}  # every candidate's, once per task
@@ -139,10 +142,10 @@ def table(title: str, groups: dict[str, list[dict]], protos_of) -> None:
 
 
 def exemplar_sets(pred: Predictor, shared: Path, fit_repeats: int, test_repeats: int,
-                  negatives: int, without: tuple[str, ...] = ()) -> dict:
+                  negatives: int, context: str, without: tuple[str, ...] = ()) -> dict:
     """The synthetic exemplars (embedding, label), the synthetic test scenes, the real cases
-    and the real exemplars."""
-    fit_scenes = synthetic_scenes(pred, fit_repeats, 6161)
+    and the real exemplars, their crops seen in ``context`` (the negatives are crops)."""
+    fit_scenes = synthetic_scenes(pred, fit_repeats, 6161, context)
     syn = [(r["emb"][next(iter(r["right"]))], r["tool"]) for r in fit_scenes]
     negs = []
     for crop, _ in negative_crops(6262):
@@ -150,8 +153,8 @@ def exemplar_sets(pred: Predictor, shared: Path, fit_repeats: int, test_repeats:
         if len(negs) == negatives:
             break
     syn += [(e, NONE) for e in pred.embeddings(negs)]
-    real, exemplars = real_cases(pred, shared, without)
-    return {"syn": syn, "test": synthetic_scenes(pred, test_repeats, 6363), "real": real,
+    real, exemplars = real_cases(pred, shared, context, without)
+    return {"syn": syn, "test": synthetic_scenes(pred, test_repeats, 6363, context), "real": real,
             "exemplars": exemplars, "negatives": len(negs)}
 
 
@@ -163,6 +166,8 @@ def main() -> None:
     ap.add_argument("--test-repeats", type=int, default=2)
     ap.add_argument("--negatives", type=int, default=300)
     ap.add_argument("--write", metavar="FILE.tools.json")
+    ap.add_argument("--context", default=CONTEXTS[0], choices=CONTEXTS,
+                    help="what a crop shows around the candidate (box: outside it filled)")
     ap.add_argument("--without", nargs="+", default=[], metavar="SOURCE",
                     help="leave these real sources out entirely (exemplars and cases)")
     args = ap.parse_args()
@@ -170,7 +175,7 @@ def main() -> None:
     pred = Predictor(args.checkpoint)
     t0 = time.perf_counter()
     data = exemplar_sets(pred, shared, args.fit_repeats, args.test_repeats, args.negatives,
-                         tuple(args.without))
+                         args.context, tuple(args.without))
     syn, real, exemplars = data["syn"], data["real"], data["exemplars"]
     print(f"exemplars: {len(syn)} synthetic ({data['negatives']} none), {len(exemplars)} "
           f"real; {time.perf_counter() - t0:.0f} s")
@@ -179,7 +184,8 @@ def main() -> None:
         rows = syn + [(e, lab) for e, lab, s in exemplars if real_too and s != held_out]
         emb, labels = np.stack([e for e, _ in rows]), [lab for _, lab in rows]
         used = ["synthetic", *sorted({s for _, _, s in exemplars if real_too and s != held_out})]
-        return (fit_classifier(emb, labels, backbone=pred.backbone_id, sources=used),
+        return (fit_classifier(emb, labels, backbone=pred.backbone_id, sources=used,
+                               context=args.context),
                 class_means(emb, labels))
 
     by_source: dict[str, list[dict]] = {}

@@ -37,7 +37,7 @@ import numpy as np
 from gaafdex_core.capture import CameraIntrinsics, RGBDCapture
 from gaafdex_core.capture.rgbd import safe_capture_id
 from gaafdex_core.data.real import RealImage, dense_gt, load_real_annotations, region_mask
-from gaafdex_core.io import read_color
+from gaafdex_core.io import read_color, read_depth_png
 from gaafdex_core.metrics import score_maps
 from gaafdex_core.objects import Target, crop_map, find_objects
 from gaafdex_core.taxonomy import gesture_for
@@ -52,8 +52,8 @@ QUESTION = ("image", "tool", "task")
 
 
 def image_capture(image: RealImage, shared: str | Path) -> RGBDCapture:
-    """An annotated image as a capture without depth (a nominal camera: only the image is
-    used)."""
+    """An annotated image as a capture: with its depth and camera where it has them, else
+    without depth (a nominal camera: only the image is used)."""
     rgb = read_color(image.path(shared), expect_size=image.size)
     w, h = image.size
     if image.depth is None:
@@ -61,7 +61,9 @@ def image_capture(image: RealImage, shared: str | Path) -> RGBDCapture:
         depth = np.full((h, w), np.nan, np.float32)
     else:
         intr = CameraIntrinsics(w, h, *image.depth.intrinsics)
-        depth = read_depth_npy(Path(shared) / image.depth.file, (h, w))
+        path = Path(shared) / image.depth.file
+        depth = (read_depth_npy(path, (h, w)) if image.depth.depth_scale is None
+                 else read_depth_png(path, image.depth.depth_scale, expect_size=(w, h)))
     return RGBDCapture(rgb, depth, intr, capture_id=safe_capture_id(image.id),
                        source=str(image.path(shared)))
 
@@ -107,8 +109,8 @@ def evaluate_images(predictor: Predictor, images: Sequence[RealImage], shared: s
         cap = image_capture(im, shared)
         boxes = [o.box for o in im.objects] + [b for _, b in im.others]
         targets = [Target.from_box(list(b), cap) for b in boxes]
-        classifier = predictor.tool_classifier if predictor.choose_by == "tool" else None
-        emb = (predictor.embeddings(predictor.target_images(cap, targets))
+        classifier = predictor.tool_classifier if predictor.classifies_tools else None
+        emb = (predictor.embeddings(predictor.tool_images(cap, targets))
                if classifier is not None else None)
         found = find_objects(cap) if im.depth is not None else None
         task_maps: dict[str, list[dict[str, Any]]] = {}  # every candidate's, per task
@@ -139,11 +141,12 @@ def evaluate_images(predictor: Predictor, images: Sequence[RealImage], shared: s
                                    protocol="gt-size")
                 chosen = int(np.argmax([float(m["task_score"]) for m in maps]))
                 au, av = peak(maps[chosen]["fine"])
-                named = chosen  # with the tool named: P(tool) × task score, as predict
-                choice = np.array([float(m["task_score"]) for m in maps])
-                if classifier is not None and emb is not None:
-                    choice = classifier.tool_scores(emb, obj.tool) * choice
-                    named = int(np.argmax(choice))
+                # with the tool named: the predictor's rule (choose_by), as predict
+                choice = predictor.choice_scores(
+                    [float(m["task_score"]) for m in maps],
+                    None if classifier is None or emb is None
+                    else classifier.tool_scores(emb, obj.tool))
+                named = int(np.argmax(choice))
                 named_fine = _fine(predictor, cap, targets[named], obj.tool, task, maps[named])
                 nu, nv = peak(named_fine)
                 auto_ok, auto_hit = _same_tool(im, obj.tool, task, chosen, (au, av))
@@ -286,7 +289,7 @@ def evaluate_real(annotations: str | Path, shared: str | Path,
 
         predictor = Predictor(checkpoint, device=device, part_memory=part_memory)
     rows = evaluate_images(predictor, images, shared)
-    classifier = predictor.tool_classifier if predictor.choose_by == "tool" else None
+    classifier = predictor.tool_classifier if predictor.classifies_tools else None
     here = {im.source for im in images}
     seen = sorted(here & set(classifier.sources if classifier else ()))
     memory = predictor.part_memory

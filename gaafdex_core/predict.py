@@ -11,8 +11,8 @@ avoids the whole scene's surfaces). With no object named and candidates given, e
 candidate is scored for the task (the model's task score on its crop,
 :func:`~gaafdex_core.model.inference.heads_maps`) and, by default when the checkpoint has a
 tool classifier (``<stem>.tools.json``, :mod:`gaafdex_core.model.tool_id`) and a tool is
-named, by P(tool) × the task score; the best one is chosen (``choose_by="task"``: by the
-task score alone, as before).
+named, by P(tool) × the task score; the best one is chosen (``choose_by="tool-alone"``: by
+P(tool) alone; ``"task"``: by the task score alone, the rule before the classifier).
 
 With a part memory (``part_memory``, ours: :mod:`gaafdex_core.model.part_memory`) that holds
 the tool (named, or the capture's) and the task, the fine map is the memory's, and the
@@ -43,8 +43,10 @@ from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT, load_checkpoint
 from gaafdex_core.model.inference import image_maps, images_keys, task_maps
 from gaafdex_core.model.part_memory import PartMemory, crop_tokens, load_part_memory
 from gaafdex_core.model.tool_id import (
+    CONTEXTS,
     IMAGE_SIZE,
     ToolClassifier,
+    box_only,
     classifier_path,
     crop_embeddings,
     load_classifier,
@@ -64,7 +66,8 @@ from gaafdex_core.proposal import GraspProposal
 from gaafdex_core.registration import Registration
 from gaafdex_core.taxonomy import check_task, check_tool, gesture_for
 
-CHOOSE_BY = ("tool", "task")
+#: how a candidate is chosen with no object named but a tool (the first is the default)
+CHOOSE_BY = ("tool", "tool-alone", "task")
 
 
 class Predictor:
@@ -105,8 +108,8 @@ class Predictor:
         if choose_by not in CHOOSE_BY:
             raise InputError(None, "--choose-by", " or ".join(CHOOSE_BY), choose_by)
         #: how a candidate is chosen with no object named but a tool: "tool" (ours: P(tool)
-        #: of the checkpoint's tool classifier, <stem>.tools.json, × the task score) or
-        #: "task" (the heads' task score on each crop alone)
+        #: of the checkpoint's tool classifier, <stem>.tools.json, × the task score),
+        #: "tool-alone" (P(tool)) or "task" (the heads' task score on each crop alone)
         self.choose_by = choose_by
         classifier = classifier_path(self.checkpoint.path) if self.checkpoint.path else None
         self.tool_classifier: ToolClassifier | None = (
@@ -246,6 +249,18 @@ class Predictor:
         return [capture.color if t.box is None else crop_image(capture.color, self.crop(t))
                 for t in targets]
 
+    def tool_images(self, capture: RGBDCapture, targets: list[Target],
+                    context: str | None = None) -> list[np.ndarray]:
+        """What the tool classifier sees of each target: :meth:`target_images`, in the
+        ``box`` context (default: the classifier's own) with everything outside the target's
+        box filled (:func:`~gaafdex_core.model.tool_id.box_only`)."""
+        if context is None:
+            context = self.tool_classifier.context if self.tool_classifier else CONTEXTS[0]
+        if context == "crop":
+            return self.target_images(capture, targets)
+        return [capture.color if t.box is None
+                else crop_image(box_only(capture.color, t.box), self.crop(t)) for t in targets]
+
     def crop(self, target: Target) -> tuple[int, int, int, int]:
         """The crop the model sees of a target with a box (:func:`crop_box`)."""
         assert target.box is not None
@@ -268,6 +283,21 @@ class Predictor:
                     m["on_object"] = np.array((pasted * t.mask).sum() / max(pasted.sum(), 1e-12))
                 m[key] = masked_heat(pasted, t.mask)
         return out
+
+    @property
+    def classifies_tools(self) -> bool:
+        """Whether a named tool's candidate is chosen with the tool classifier."""
+        return self.choose_by != "task" and self.tool_classifier is not None
+
+    def choice_scores(self, task_scores: Sequence[float], p_tool: np.ndarray | None
+                      ) -> np.ndarray:
+        """What chooses among the candidates (the highest), by :attr:`choose_by`: P(tool)
+        (``p_tool``, the named tool's probability per candidate; None: no tool named or no
+        classifier) × the task score, P(tool) alone, or the task score."""
+        scores = np.asarray(task_scores, dtype=float)
+        if p_tool is None or not self.classifies_tools:
+            return scores
+        return np.asarray(p_tool, dtype=float) * (scores if self.choose_by == "tool" else 1.0)
 
     def predict(self, capture: RGBDCapture, task: str, *, hand: InspireHand | None = None,
                 target: Target | None = None, objects: SceneObjects | None = None,
@@ -303,8 +333,9 @@ class Predictor:
                     if self.known_tools and use_tools else [])
             for c, f in zip(candidates, fits, strict=False):
                 c["registration"] = None if f is None else f.to_json()
-            if self.choose_by == "tool" and self.tool_classifier is not None:
-                emb = self.embeddings(self.target_images(capture, targets))
+            if self.classifies_tools:
+                assert self.tool_classifier is not None
+                emb = self.embeddings(self.tool_images(capture, targets))
                 classifier = self.tool_classifier
                 for c, e in zip(candidates, emb, strict=True):
                     c["tools"] = classifier.top(e)
@@ -312,7 +343,7 @@ class Predictor:
                     p_tool = classifier.tool_scores(emb, tool)
                     for c, p in zip(candidates, p_tool, strict=True):
                         c["tool_score"] = float(p)
-                    choice = list(p_tool * np.asarray(scores))
+                    choice = list(self.choice_scores(scores, p_tool))
                     best = int(np.argmax(choice))
             if any(f is not None for f in fits):  # a trusted fit names the object
                 best = max((j for j, f in enumerate(fits) if f is not None),

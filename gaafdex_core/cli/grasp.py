@@ -225,10 +225,11 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     pr.add_argument("--tool", help="the tool (FAH name): fixes the gesture through the "
                     "task–tool table, and with no object named chooses the candidate most "
                     "likely to be it; default the capture's, else the model's gesture")
-    pr.add_argument("--choose-by", default="tool", choices=("tool", "task"),
-                    help="with no object named: tool (default, ours: the tool classifier of "
-                    "the checkpoint's <stem>.tools.json, when it has one) | task (the heads' "
-                    "task score on each candidate's crop)")
+    pr.add_argument("--choose-by", default="tool", choices=("tool", "tool-alone", "task"),
+                    help="with no object named but a tool: tool (default, ours: P(tool) of the "
+                    "checkpoint's tool classifier, <stem>.tools.json, when it has one, × the "
+                    "task score) | tool-alone (P(tool)) | task (the heads' task score on each "
+                    "candidate's crop)")
     pr.add_argument("--tools", metavar="DIR", nargs="+", help="known tools' folders (gaafdex "
                     "tools check): each fitted to the candidates; a trusted fit chooses the "
                     "object and draws the part (docs/registration.md)")

@@ -55,11 +55,13 @@ class RealObject:
 
 @dataclass(frozen=True)
 class RealDepth:
-    """An image's depth: a ``.npy`` of metres (H×W or H×W×1, ≤ 0 or non-finite: none) and
-    its camera (fx, fy, cx, cy, pixels)."""
+    """An image's depth: a ``.npy`` of metres (H×W or H×W×1, ≤ 0 or non-finite: none), or a
+    16-bit ``.png`` of ``depth_scale`` units per metre (0: none; a BOP dataset's millimetres:
+    1000), and its camera (fx, fy, cx, cy, pixels)."""
 
     file: str
     intrinsics: tuple[float, float, float, float]
+    depth_scale: float | None = None
 
 
 @dataclass(frozen=True)
@@ -188,19 +190,27 @@ def _image(obj: Any, source: str, name: str) -> RealImage:
 def _depth(value: Any, source: str, name: str) -> RealDepth | None:
     if value is None:
         return None
-    if not isinstance(value, dict) or set(value) != {"file", "intrinsics"}:
-        raise InputError(source, name, "an object {file, intrinsics}", value)
+    if not isinstance(value, dict) or not ({"file", "intrinsics"} <= set(value)
+                                           <= {"file", "intrinsics", "depth_scale"}):
+        raise InputError(source, name, "an object {file, intrinsics[, depth_scale]}", value)
     file = value["file"]
-    if not (isinstance(file, str) and file.endswith(".npy") and not Path(file).is_absolute()
-            and ".." not in Path(file).parts):
-        raise InputError(source, f"{name}.file", "a .npy of metres inside the shared folder",
-                         file)
+    if not (isinstance(file, str) and file.endswith((".npy", ".png"))
+            and not Path(file).is_absolute() and ".." not in Path(file).parts):
+        raise InputError(source, f"{name}.file", "a .npy of metres or a 16-bit .png inside "
+                         "the shared folder", file)
+    scale = value.get("depth_scale")
+    number = (isinstance(scale, (int, float)) and not isinstance(scale, bool)
+              and 0 < scale < 1e6)
+    if file.endswith(".png") != (scale is not None) or (scale is not None and not number):
+        raise InputError(source, f"{name}.depth_scale", "units per metre (a number > 0) for a "
+                         ".png, none for a .npy of metres", scale)
     k = value["intrinsics"]
     if not (isinstance(k, list) and len(k) == 4 and all(
             isinstance(x, (int, float)) and not isinstance(x, bool) and 0 < x < 1e6
             for x in k)):
         raise InputError(source, f"{name}.intrinsics", "[fx, fy, cx, cy] in pixels", k)
-    return RealDepth(file, (float(k[0]), float(k[1]), float(k[2]), float(k[3])))
+    return RealDepth(file, (float(k[0]), float(k[1]), float(k[2]), float(k[3])),
+                     None if scale is None else float(scale))
 
 
 T = TypeVar("T", bound=RealFile)

@@ -2,14 +2,16 @@
 classifier (multinomial logistic regression, classes balanced, L2-regularised) over the
 frozen backbone's crop features — its CLS token and its mean patch token, each L2-normalised,
 concatenated — fitted on labelled crops: synthetic tools, the real annotated tools of
-``data/real/``, and crops of objects that are no tool (class ``none``).
+``data/real/``, and crops of objects that are no tool (class ``none``). A candidate's crop is
+the heads' crop with everything outside its box filled (the ``box`` context, ours: in
+clutter the square crop of a small or thin object holds its neighbours).
 
 ``gaafdex predict --tool T`` with no object named chooses the candidate with the highest
 P(T) × the heads' task score (measured against P(T) alone, class means and the task score
-alone: ``benchmarks/tool_id.py``, docs/real.md); with no tool named the task score chooses,
-as before (the classifier's P(any tool of the task) measured no better). The classifier
-ships beside the checkpoint as ``<stem>.tools.json`` (plain numbers, checked when read;
-never unpickled).
+alone: ``benchmarks/tool_id.py``, docs/real.md; the others are ``--choose-by``'s options);
+with no tool named the task score chooses, as before (the classifier's P(any tool of the
+task) measured no better). The classifier ships beside the checkpoint as
+``<stem>.tools.json`` (plain numbers, checked when read; never unpickled).
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ import torch
 
 from gaafdex_core.errors import InputError
 from gaafdex_core.io import atomic_write_bytes, beside_checkpoint, read_json
-from gaafdex_core.model.backbone import ViT, normalise
+from gaafdex_core.model.backbone import IMAGENET_MEAN, ViT, normalise
 from gaafdex_core.model.features import view_image
 from gaafdex_core.taxonomy import TOOLS, check_tool
 
@@ -36,6 +38,13 @@ CLASSES: tuple[str, ...] = (*TOOLS, NONE)
 WEIGHT_DECAY = 1e-4
 #: the input side the crops are seen at
 IMAGE_SIZE = 224
+#: what a crop shows of the candidate's surroundings: ``box`` (ours, the default since
+#: 2026-12-22: everything outside the candidate's box filled with the backbone's mean
+#: colour, so that a neighbour in the crop does not vote) or ``crop`` (the heads' crop as it
+#: is; a classifier file without the field was fitted so)
+CONTEXTS = ("box", "crop")
+#: the fill outside the box: the backbone's mean colour (ImageNet's), 0–255
+FILL_RGB = tuple(round(255 * m) for m in IMAGENET_MEAN)
 SCHEMA = 1
 
 
@@ -55,6 +64,16 @@ def crop_embeddings(backbone: ViT, crops: Sequence[np.ndarray], *, image_size: i
     return torch.cat(out).numpy() if out else np.zeros((0, 2 * backbone.dim), np.float32)
 
 
+def box_only(image: np.ndarray, box: Sequence[int]) -> np.ndarray:
+    """A copy of ``image`` (H×W×3) with every pixel outside ``box`` ([u0, v0, u1, v1], end
+    exclusive) set to :data:`FILL_RGB` (the ``box`` context)."""
+    u0, v0, u1, v1 = (int(x) for x in box)
+    out = np.empty_like(image)
+    out[:] = np.asarray(FILL_RGB, dtype=image.dtype)
+    out[v0:v1, u0:u1] = image[v0:v1, u0:u1]
+    return out
+
+
 @dataclass(frozen=True)
 class ToolClassifier:
     """Class scores ``embedding · weights[k] + bias[k]`` (K classes seen in fitting), and how
@@ -69,6 +88,8 @@ class ToolClassifier:
     #: what its crops came from (``synthetic`` and the real sources): a real source named
     #: here is in-sample for it
     sources: tuple[str, ...] = ()
+    #: what its crops showed around the candidate (:data:`CONTEXTS`)
+    context: str = "crop"
 
     def probabilities(self, embeddings: np.ndarray) -> np.ndarray:
         """N×K class probabilities of crops' embeddings (a softmax)."""
@@ -93,7 +114,7 @@ class ToolClassifier:
         """A JSON-ready dict (numbers rounded to 6 decimals)."""
         return {"schema": SCHEMA, "backbone": self.backbone, "image_size": self.image_size,
                 "classes": list(self.classes), "counts": list(self.counts),
-                "sources": list(self.sources),
+                "sources": list(self.sources), "context": self.context,
                 "bias": np.round(self.bias, 6).tolist(),
                 "weights": np.round(self.weights, 6).tolist()}
 
@@ -108,10 +129,13 @@ class ToolClassifier:
 
 def fit_classifier(embeddings: np.ndarray, labels: Sequence[str], *, backbone: str,
                    image_size: int = IMAGE_SIZE, weight_decay: float = WEIGHT_DECAY,
-                   sources: Sequence[str] = ()) -> ToolClassifier:
+                   sources: Sequence[str] = (), context: str = CONTEXTS[0]) -> ToolClassifier:
     """Multinomial logistic regression on labelled embeddings (labels among
     :data:`CLASSES`): each class weighted by the inverse of its count, L2 ``weight_decay`` on
-    the weights, solved by L-BFGS (deterministic)."""
+    the weights, solved by L-BFGS (deterministic). ``context``: what the crops showed
+    (:data:`CONTEXTS`), recorded for the crops it will be asked about."""
+    if context not in CONTEXTS:
+        raise InputError(None, "context", " or ".join(CONTEXTS), context)
     labels = list(labels)
     bad = sorted(set(labels) - set(CLASSES))
     if bad:
@@ -139,7 +163,7 @@ def fit_classifier(embeddings: np.ndarray, labels: Sequence[str], *, backbone: s
     return ToolClassifier(classes, weights.detach().numpy().astype(np.float32),
                           bias.detach().numpy().astype(np.float32),
                           tuple(int(n) for n in counts.tolist()), backbone, image_size,
-                          tuple(sources))
+                          tuple(sources), context)
 
 
 def load_classifier(path: str | Path) -> ToolClassifier:
@@ -176,8 +200,11 @@ def load_classifier(path: str | Path) -> ToolClassifier:
     sources = doc.get("sources", [])
     if not (isinstance(sources, list) and all(isinstance(x, str) for x in sources)):
         raise InputError(path, "sources", "a list of source names", sources)
+    context = doc.get("context", "crop")  # the files before the field: the plain crop
+    if context not in CONTEXTS:
+        raise InputError(path, "context", " or ".join(CONTEXTS), context)
     return ToolClassifier(tuple(classes), arrays["weights"], arrays["bias"], tuple(counts),
-                          doc["backbone"], size, tuple(sources))
+                          doc["backbone"], size, tuple(sources), context)
 
 
 def classifier_path(checkpoint: str | Path) -> Path:

@@ -5,6 +5,7 @@ region, sources can be held out, and the real validation scores the model."""
 import json
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -27,8 +28,10 @@ COVERED = {"drill", "bottle", "cup", "scissors", "knife", "hammer", "screwdriver
 def test_the_annotations_read_and_cover_the_tools_of_real_adapt():
     images = load_real_annotations(ANNOTATIONS)
     assert {obj.tool for im in images for obj in im.objects} == COVERED
-    assert {im.source for im in images} == {"ycbv", "umd", "umd_ood", "gqcnn", "ego", "hope"}
-    assert sum(im.depth is not None for im in images) == 2  # the GQ-CNN clutter scenes
+    assert {im.source for im in images} == {"ycbv", "umd", "umd_ood", "gqcnn", "ego", "hope",
+                                            "lmo"}
+    # GQ-CNN's three clutter and three single-object scenes (.npy), the LM-O frame (.png)
+    assert sum(im.depth is not None for im in images) == 7
     for im, obj, task in cases(images):
         for u0, v0, u1, v1 in obj.regions[task]:  # each region on (or at) its tool
             a0, b0, a1, b1 = obj.box
@@ -77,6 +80,15 @@ BAD = {
     "intrinsics as text": (lambda d: d["images"][0].update(
         depth={"file": "real_adapt/d.npy", "intrinsics": ["500", 500, 32, 24]}),
         "field 'images[0].depth.intrinsics'"),
+    "a depth PNG without its scale": (lambda d: d["images"][0].update(
+        depth={"file": "real_adapt/d.png", "intrinsics": [500, 500, 32, 24]}),
+        "field 'images[0].depth.depth_scale'"),
+    "a scale for metres": (lambda d: d["images"][0].update(
+        depth={"file": "real_adapt/d.npy", "intrinsics": [500, 500, 32, 24],
+               "depth_scale": 1000}), "field 'images[0].depth.depth_scale'"),
+    "a scale of zero": (lambda d: d["images"][0].update(
+        depth={"file": "real_adapt/d.png", "intrinsics": [500, 500, 32, 24],
+               "depth_scale": 0}), "field 'images[0].depth.depth_scale'"),
 }
 
 
@@ -99,6 +111,11 @@ def test_an_image_with_depth_is_a_capture_with_its_depth(shared, tmp_path):
     cap = image_capture(images["gqcnn_clutter_0"], shared)
     assert cap.intrinsics.fx == 525.0 and 0.5 < np.nanmedian(cap.depth_m) < 0.9
     assert np.isnan(image_capture(images["ycbv_000002"], shared).depth_m).all()
+    lmo = image_capture(images["lmo_000000"], shared)  # a 16-bit PNG of millimetres
+    raw = cv2.imread(str(shared / "real_adapt/sam6d_lmo_example/depth.png"), -1)
+    assert lmo.intrinsics.fx == pytest.approx(572.4114)
+    np.testing.assert_allclose(lmo.depth_m[raw > 0], raw[raw > 0] / 1000.0, rtol=1e-6)
+    assert np.isnan(lmo.depth_m[raw == 0]).all() and (raw == 0).any()
     bad = tmp_path / "d.npy"
     np.save(bad, np.array([{"a": 1}], dtype=object), allow_pickle=True)
     with pytest.raises(InputError, match=r"d\.npy: field 'depth'"):  # never unpickled

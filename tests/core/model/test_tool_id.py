@@ -6,9 +6,12 @@ import json
 import numpy as np
 import pytest
 
+from gaafdex_core.confidence import choice_margin
 from gaafdex_core.errors import InputError
 from gaafdex_core.model.tool_id import (
+    FILL_RGB,
     NONE,
+    box_only,
     classifier_path,
     fit_classifier,
     load_classifier,
@@ -36,6 +39,21 @@ def test_the_classifier_learns_and_reads_back(tmp_path):
     back = load_classifier(clf.save(tmp_path / "x.tools.json"))
     np.testing.assert_allclose(back.probabilities(test), clf.probabilities(test), atol=1e-4)
     assert next(iter(back.top(test[0]))) == "drill" and next(iter(back.top(test[5]))) == "cup"
+    assert clf.context == back.context == "box"  # the crops' context travels with it
+    doc = json.loads((tmp_path / "x.tools.json").read_text())
+    del doc["context"]  # a file from before the field: fitted on the plain crops
+    (tmp_path / "old.tools.json").write_text(json.dumps(doc))
+    assert load_classifier(tmp_path / "old.tools.json").context == "crop"
+
+
+def test_box_only_keeps_the_box_and_fills_the_rest():
+    image = np.random.default_rng(0).integers(0, 256, (40, 60, 3), dtype=np.uint8)
+    out = box_only(image, (10, 5, 30, 25))
+    np.testing.assert_array_equal(out[5:25, 10:30], image[5:25, 10:30])
+    assert (out[:5] == FILL_RGB).all() and (out[:, 30:] == FILL_RGB).all()
+    assert (out[25:, :10] == FILL_RGB).all() and out.shape == image.shape
+    np.testing.assert_array_equal(image, np.random.default_rng(0).integers(  # not changed
+        0, 256, (40, 60, 3), dtype=np.uint8))
 
 
 def test_a_class_weighs_the_same_whatever_its_count():
@@ -56,6 +74,7 @@ def test_a_class_weighs_the_same_whatever_its_count():
     (lambda d: d.update(bias=[float("nan")] * 3), "field 'bias'"),
     (lambda d: d.update(counts=[1, 0, 2]), "field 'counts'"),
     (lambda d: d.update(image_size=True), "field 'image_size'"),
+    (lambda d: d.update(context="mask"), "field 'context'"),
 ])
 def test_a_malformed_classifier_is_refused_by_field(change, field, tmp_path):
     x, labels, _ = clusters()
@@ -74,9 +93,10 @@ def test_the_classifier_lies_beside_its_checkpoint():
 
 @pytest.mark.slow
 def test_the_demo_chooses_by_its_tool_classifier(real_predictor):
-    """With a tool named, the candidate of the highest P(tool) is the one worked on, and
-    every candidate lists its classes; --choose-by task keeps the task score's choice (how
-    often each is right: benchmarks/tool_id.py)."""
+    """With a tool named, the candidate of the highest P(tool) × task score is the one
+    worked on (its crop seen in the classifier's context, outside its box filled), and
+    every candidate lists its classes; --choose-by tool-alone chooses by P(tool) alone and
+    --choose-by task by the task score (how often each is right: benchmarks/tool_id.py)."""
     from gaafdex_core.data.synth.render_samples import render_scene_sample
     from gaafdex_core.objects import Target, find_objects
 
@@ -89,16 +109,28 @@ def test_the_demo_chooses_by_its_tool_classifier(real_predictor):
     proposal, _ = real_predictor.predict(capture, "press", objects=found, tool="drill")
     cands = proposal.candidates
     assert all(set(c) >= {"id", "box", "score", "tool_score", "tools"} for c in cands)
-    assert proposal.object["id"] == max(cands, key=lambda c: c["tool_score"])["id"]
+    assert proposal.object["id"] == max(cands, key=lambda c: c["tool_score"] * c["score"])["id"]
     assert all(0 <= c["tool_score"] <= 1 and len(c["tools"]) == 3 for c in cands)
+    assert proposal.confidence["parts"]["object_margin"] == pytest.approx(
+        choice_margin([c["tool_score"] * c["score"] for c in cands],
+                      [c["id"] for c in cands].index(proposal.object["id"])),
+        abs=2e-3)  # the margin of what chose
     try:
+        real_predictor.choose_by = "tool-alone"
+        by_p, _ = real_predictor.predict(capture, "press", objects=found, tool="drill")
         real_predictor.choose_by = "task"
         by_task, _ = real_predictor.predict(capture, "press", objects=found, tool="drill")
     finally:
         real_predictor.choose_by = "tool"
+    assert by_p.object["id"] == max(by_p.candidates, key=lambda c: c["tool_score"])["id"]
     assert by_task.object["id"] == max(by_task.candidates, key=lambda c: c["score"])["id"]
     assert "tool_score" not in by_task.candidates[0]
-    crops = real_predictor.target_images(capture, [Target.of(o) for o in found.objects])
+    targets = [Target.of(o) for o in found.objects]
+    assert real_predictor.tool_classifier.context == "box"
+    crops = real_predictor.tool_images(capture, targets)
+    plain = real_predictor.target_images(capture, targets)
+    assert [c.shape for c in crops] == [c.shape for c in plain]
+    assert any((c != p).any() for c, p in zip(crops, plain, strict=True))  # neighbours hidden
     held = len(real_predictor._embeddings)
     again = real_predictor.embeddings(crops)  # the candidates were embedded once: kept
     assert len(real_predictor._embeddings) == held and again.shape[0] == len(crops)
