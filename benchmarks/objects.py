@@ -50,6 +50,7 @@ SETTINGS = {
     "every cluster cut only": ObjectParams(object_sigmas=0.0),
     "components": ObjectParams(method="components"),
     "dbscan": ObjectParams(method="dbscan"),
+    "low parts joined": ObjectParams(join_low_parts=True),
 }
 
 

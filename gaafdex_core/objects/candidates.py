@@ -257,12 +257,28 @@ def _flat_objects(parts: list[np.ndarray], low_px: np.ndarray, capture: RGBDCapt
     candidates', cut at depth jumps and concave creases (:func:`_component_labels`: where
     one object meets another or the table), each piece that holds no candidate's pixel, is
     solid and fits one tool. The low pixels of a piece that holds a candidate (its foot)
-    stay out of it."""
+    stay out of it; with ``join_low_parts``, where the piece holds one candidate and reaches
+    out of it by more than a foot's band (a mallet's handle lying flat beside its head), the
+    candidate takes the piece's low pixels, if it still fits one tool (``parts`` changed)."""
     taller = np.zeros(low_px.shape, dtype=bool)
     for m in parts:
         taller |= m
     pieces = _component_labels(capture, low_px | taller, params)
     held = np.unique(pieces[taller & (pieces >= 0)])
+    if params.join_low_parts:
+        band = np.ones((11, 11), np.uint8)  # a foot's band: 5 px around the candidate
+        for piece in held:
+            m = pieces == piece
+            inside = [k for k, part in enumerate(parts) if (part & m).any()]
+            low = m & low_px & ~taller
+            if len(inside) != 1 or not low.any():
+                continue
+            k = inside[0]
+            far = low & ~(cv2.dilate(parts[k].astype(np.uint8), band) > 0)
+            joined = parts[k] | low
+            if (int(far.sum()) >= params.min_pixels // 2
+                    and size_of(joined) <= params.max_object_m):
+                parts[k] = joined
     out = []
     for piece in np.unique(pieces[pieces >= 0]):
         m = pieces == piece

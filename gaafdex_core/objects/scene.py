@@ -41,6 +41,7 @@ class ObjectParams:
     normal_scale_px: int = 3
     max_object_m: float = 0.3
     cut_every_cluster: bool = True  # False: only a cluster wider than max_object_m
+    join_low_parts: bool = False  # a candidate takes the low part reaching out of it
     max_candidate_m: float = 0.6
     contained_fraction: float = 0.6
     max_points: int = 200_000  # the plane fit's sample after downsampling

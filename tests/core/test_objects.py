@@ -276,3 +276,25 @@ def test_a_box_top_is_no_support_when_the_box_stands_on_the_table() -> None:
     assert scene.plane is not None and largest.plane is not None
     assert np.array_equal(scene.plane.mask, largest.plane.mask)
     assert _best(scene, can)[0] > 0.8
+
+
+def test_a_mallet_head_takes_its_handle_lying_flat_when_asked(shared: Path) -> None:
+    """GQ-CNN's mallet lying flat (real_adapt, annotated by looking): its head is a candidate,
+    its handle lies below the inlier distance and reaches out of the head's foot; with
+    ``join_low_parts`` the head's candidate takes it (box IoU with the mallet 0.21 → 0.40 on
+    this capture; the option's measured effect: docs/objects.md)."""
+    from gaafdex_core.data.real import load_real_annotations
+    from gaafdex_core.evaluate_real import image_capture
+
+    image = next(im for im in load_real_annotations(
+        Path(__file__).parents[2] / "data" / "real" / "annotations.json", shared)
+        if im.id == "gqcnn_single_object_3")
+    cap = image_capture(image, shared)
+    mallet = image.objects[0].box
+    head = max(find_objects(cap).objects, key=lambda o: iou(o.box, mallet))
+    joined = max(find_objects(cap, ObjectParams(join_low_parts=True)).objects,
+                 key=lambda o: iou(o.box, mallet))
+    assert iou(head.box, mallet) < 0.3 and iou(joined.box, mallet) > 0.35
+    # out along the handle, to the lower left (here (344, 196, 385, 233) → (328, 193, 386, 246))
+    assert joined.box[0] < head.box[0] - 10 and joined.box[3] > head.box[3] + 10
+    assert joined.mask[head.mask].all()  # the head's pixels are kept
