@@ -31,9 +31,9 @@ and the square crops around them that the model sees.
    cut into components, and each piece that holds no candidate is one more (a knife lying
    flat, :func:`_flat_objects`; with ``join_low_parts``, ours and off by default, a candidate
    also takes the low part of its piece that reaches out of its foot, a mallet's handle).
-   Parts under ``min_pixels`` are noise, and so are parts whose pixels are mostly isolated (under ``min_solidity`` of
-   them with at least 5 of their 8 neighbours in the part or without depth,
-   :func:`solidity`: a wall at the table's back edge has its feet on the footprint's
+   Parts under ``min_pixels`` are noise, and so are parts whose pixels are mostly isolated
+   (under ``min_solidity`` of them with at least 5 of their 8 neighbours in the part or
+   without depth, :func:`solidity`: a wall at the table's back edge has its feet on the footprint's
    border, and its depth noise scatters a random part of its pixels onto the table, which
    DBSCAN can gather into one cluster); a part lying mostly (``contained_fraction``)
    inside a larger one's box is merged into it, and so are two parts whose tops are one
