@@ -48,12 +48,12 @@ def test_the_classifier_learns_and_reads_back(tmp_path):
 
 def test_box_only_keeps_the_box_and_fills_the_rest():
     image = np.random.default_rng(0).integers(0, 256, (40, 60, 3), dtype=np.uint8)
+    before = image.copy()
     out = box_only(image, (10, 5, 30, 25))
     np.testing.assert_array_equal(out[5:25, 10:30], image[5:25, 10:30])
     assert (out[:5] == FILL_RGB).all() and (out[:, 30:] == FILL_RGB).all()
     assert (out[25:, :10] == FILL_RGB).all() and out.shape == image.shape
-    np.testing.assert_array_equal(image, np.random.default_rng(0).integers(  # not changed
-        0, 256, (40, 60, 3), dtype=np.uint8))
+    np.testing.assert_array_equal(image, before)  # the input is not changed
 
 
 def test_a_class_weighs_the_same_whatever_its_count():
