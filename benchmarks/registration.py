@@ -1,7 +1,8 @@
 """Benchmark: registering the known drill's mesh to synthetic RGB-D scenes rendered with it
 (:mod:`gaafdex_core.registration`), against the ground-truth pose.
 
-``python benchmarks/registration.py [--scenes 40] [--seed 4343] [--json OUT]``
+``python benchmarks/registration.py [--scenes 40] [--seed 4343] [--window-px 2]
+[--free-space-max 0.06] [--extra-starts 3] [--json OUT]``
 
 Scenes: ``render_scene_sample`` of the drill among 2–6 clutter objects, the real look and
 the RealSense-like depth noise, kept when the drill drawn is the scan (the YAML's share);
@@ -14,6 +15,14 @@ holds (visible); and for press and hold, with the tool's candidate and ``--tool 
 whether the contact of ``gaafdex predict`` lands on the GT region: the heads' map
 (``model``), the registered mesh's (``registered``), and their product (``fusion``: the
 registered map times the heads' map over its maximum). Synthetic data only.
+
+``python benchmarks/registration.py --lmo ../shared [--figure JPG]`` instead: the one real
+RGB-D capture with the mesh of an object in it that the project may tune on —
+``real_adapt``'s LM-O desk (Kinect depth) and the LINEMOD watering can's mesh
+(``obj_000005.ply``, millimetres; no pose is shipped): the can's mesh registered to every
+candidate of ``gaafdex objects`` with the checks before 2026-12-25 and now; the can's
+candidate is the one whose box overlaps the annotated can's (``data/real/annotations.json``)
+at IoU ≥ 0.5, every other is a non-tool.
 """
 
 from __future__ import annotations
@@ -28,13 +37,20 @@ from typing import Any
 import numpy as np
 
 from gaafdex_core.capture import RGBDCapture
+from gaafdex_core.data.real import Box, load_real_annotations
 from gaafdex_core.data.synth.render_samples import EgoSample, render_scene_sample
-from gaafdex_core.data.synth.scanned import ScannedPart
-from gaafdex_core.known_tools import load_known_tool
+from gaafdex_core.data.synth.scanned import ScannedPart, tool_frame
+from gaafdex_core.evaluate_real import image_capture, iou
+from gaafdex_core.geometry import transform_points
+from gaafdex_core.known_tools import KnownTool, load_known_tool
 from gaafdex_core.objects import Target, find_objects
 from gaafdex_core.predict import Predictor
 from gaafdex_core.registration import (
+    EXTRA_STARTS,
+    FREE_SPACE_M,
+    FREE_SPACE_WINDOW_PX,
     TRUST_FREE_SPACE,
+    nearest_depth,
     region_heatmap,
     register_tool,
     rotation_error_deg,
@@ -42,6 +58,8 @@ from gaafdex_core.registration import (
 
 SCAN = Path(__file__).with_name("scans") / "ycb_035_power_drill.yaml"
 TASKS = ("press", "hold")
+ANNOTATIONS = Path(__file__).parents[1] / "data" / "real" / "annotations.json"
+LMO_CAN_MESH = "real_adapt/sam6d_lmo_example/obj_000005.ply"
 
 
 def peak_hit(heat: np.ndarray, region: np.ndarray) -> bool:
@@ -64,7 +82,9 @@ def scan_scenes(seed: int, count: int) -> list[tuple[int, RGBDCapture, EgoSample
     return out
 
 
-def run(scenes: int, seed: int) -> list[dict[str, Any]]:
+def run(scenes: int, seed: int, window_px: int = FREE_SPACE_WINDOW_PX,
+        free_space_max: float = TRUST_FREE_SPACE, extra_starts: int = EXTRA_STARTS
+        ) -> list[dict[str, Any]]:
     tool = load_known_tool(SCAN)
     pred = Predictor(choose_by="task")
     rows = []
@@ -77,7 +97,8 @@ def run(scenes: int, seed: int) -> list[dict[str, Any]]:
             continue
         T_gt = np.linalg.inv(ego.T_world_camera) @ ego.T_world_tool
         row["visible"] = float((cand.mask & ego.tool_mask).sum() / max(ego.tool_mask.sum(), 1))
-        fit = register_tool(cap, cand.mask, tool, plane=scene.plane)
+        fit = register_tool(cap, cand.mask, tool, plane=scene.plane, window_px=window_px,
+                           free_space_max=free_space_max, extra_starts=extra_starts)
         if fit is None:
             continue
         row.update(rotation_deg=rotation_error_deg(fit.T_camera_tool, T_gt),
@@ -90,7 +111,8 @@ def run(scenes: int, seed: int) -> list[dict[str, Any]]:
             on_tool = float((o.mask & ego.tool_mask).sum() / max(o.mask.sum(), 1))
             if o.id == cand.id or on_tool >= 0.5:  # a piece of the drill is no non-tool
                 continue
-            f = register_tool(cap, o.mask, tool, plane=scene.plane)
+            f = register_tool(cap, o.mask, tool, plane=scene.plane, window_px=window_px,
+                           free_space_max=free_space_max, extra_starts=extra_starts)
             if f is not None:
                 row["others"].append({
                     "fitness": f.fitness, "rmse_m": f.rmse_m, "free_space": f.free_space,
@@ -113,6 +135,80 @@ def run(scenes: int, seed: int) -> list[dict[str, Any]]:
               f"trusted {sum(o['trusted'] for o in row['others'])}/{len(row['others'])}",
               flush=True)
     return rows
+
+
+def lmo_can(shared: str | Path) -> tuple[RGBDCapture, KnownTool, Box]:
+    """The LM-O desk of ``real_adapt`` as a capture, the LINEMOD can's mesh as a known tool
+    (no regions: only its fit is measured) and the annotated can's box."""
+    import open3d as o3d
+
+    image = next(i for i in load_real_annotations(ANNOTATIONS, shared) if i.source == "lmo")
+    mesh = o3d.io.read_triangle_mesh(str(Path(shared) / LMO_CAN_MESH))
+    v = np.asarray(mesh.vertices) * 0.001
+    can = KnownTool("lmo_watering_can", "watering can", transform_points(tool_frame(v), v),
+                    np.asarray(mesh.triangles), {}, Path(shared) / LMO_CAN_MESH)
+    box = next(b for name, b in image.others if name == "watering can")
+    return image_capture(image, shared), can, box
+
+
+#: the checks before 2026-12-25 (free-space window, threshold, extra starts) and now
+FREE_SPACE_CHECKS = ((0, 0.1, 0), (FREE_SPACE_WINDOW_PX, TRUST_FREE_SPACE, EXTRA_STARTS))
+
+
+def lmo(shared: str | Path, figure: str | None = None) -> None:
+    cap, can, can_box = lmo_can(shared)
+    scene = find_objects(cap)
+    print(f"LM-O desk: {len(scene.objects)} candidates\n")
+    print("| window / free-space threshold / extra starts | the can's fit: fitness / RMSE / "
+          "free space / trusted | non-tools trusted |\n| --- | --- | --- |")
+    fit = None
+    for w, most, extra in FREE_SPACE_CHECKS:
+        cells, false = "no candidate", 0
+        for o in scene.objects:
+            f = register_tool(cap, o.mask, can, plane=scene.plane, window_px=w,
+                              free_space_max=most, extra_starts=extra)
+            if iou(o.box, can_box) >= 0.5:
+                fit = f
+                cells = "—" if f is None else (f"{f.fitness:.2f} / {1000 * f.rmse_m:.1f} mm / "
+                                               f"{f.free_space:.3f} / {f.trusted}")
+            elif f is not None and f.trusted:
+                false += 1
+        print(f"| {w} px / {most} / {extra} | {cells} | {false}/{len(scene.objects) - 1} |")
+    if figure and fit is not None:
+        write_free_space_figure(cap, can, fit.T_camera_tool, can_box, figure)
+
+
+def write_free_space_figure(cap: RGBDCapture, tool: KnownTool, T: np.ndarray, box: Box,
+                            path: str) -> None:
+    """The fit's camera-facing mesh points over the colour, around ``box``: red where the
+    depth sees through them at the pixel's own depth (left) and within the window (right),
+    green elsewhere; the plain colour between."""
+    import cv2
+
+    pts, normals = tool.surface(6000)
+    p = transform_points(T, pts)
+    facing = np.einsum("ij,ij->i", normals @ T[:3, :3].T, -p) > 0
+    k = cap.intrinsics
+    u = np.round(p[facing, 0] * k.fx / p[facing, 2] + k.cx).astype(int)
+    v = np.round(p[facing, 1] * k.fy / p[facing, 2] + k.cy).astype(int)
+    z = p[facing, 2]
+    m = 25
+    x0, y0 = max(box[0] - m, 0), max(box[1] - m, 0)
+    x1, y1 = min(box[2] + m, cap.width), min(box[3] + m, cap.height)
+    panels = []
+    for w in (0, None, FREE_SPACE_WINDOW_PX):
+        img = cap.color.copy()
+        if w is not None:
+            d = nearest_depth(cap.depth_m, w)[v, u]
+            seen = np.isfinite(d)
+            bad = seen & (z < d - FREE_SPACE_M)
+            img[v[seen & ~bad], u[seen & ~bad]] = (0, 200, 0)
+            img[v[bad], u[bad]] = (255, 0, 0)
+        panels.append(cv2.resize(img[y0:y1, x0:x1], None, fx=3, fy=3,
+                                 interpolation=cv2.INTER_NEAREST))
+    cv2.imwrite(path, cv2.cvtColor(np.hstack(panels), cv2.COLOR_RGB2BGR),
+                [cv2.IMWRITE_JPEG_QUALITY, 90])
+    print(f"\nwrote {path}")
 
 
 def report(rows: list[dict[str, Any]]) -> None:
@@ -142,17 +238,30 @@ def report(rows: list[dict[str, Any]]) -> None:
           f"{np.percentile([r['free_space'] for r in fitted], [50, 90, 100]).round(2)} "
           "(median, 90th, max); the non-tools' "
           f"{np.percentile([o['free_space'] for o in others], [0, 10, 50]).round(2)} "
-          f"(min, 10th, median); the threshold {TRUST_FREE_SPACE}")
+          "(min, 10th, median)")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenes", type=int, default=40)
     ap.add_argument("--seed", type=int, default=4343)
+    ap.add_argument("--window-px", type=int, default=FREE_SPACE_WINDOW_PX,
+                    help="the free-space check's window (0: the pixel's own depth)")
+    ap.add_argument("--free-space-max", type=float, default=TRUST_FREE_SPACE,
+                    help="the free-space share a trusted fit may have")
+    ap.add_argument("--extra-starts", type=int, default=EXTRA_STARTS,
+                    help="more RANSAC starts while a well-matching fit is not trusted")
     ap.add_argument("--json")
+    ap.add_argument("--lmo", metavar="SHARED", help="instead: the real LM-O desk's can "
+                    "(real_adapt), with the checks before the edge window and now")
+    ap.add_argument("--figure", help="with --lmo: the can's fit's free space drawn here")
     args = ap.parse_args()
     t0 = time.perf_counter()
-    rows = run(args.scenes, args.seed)
+    if args.lmo:
+        lmo(args.lmo, args.figure)
+        return
+    rows = run(args.scenes, args.seed, args.window_px, args.free_space_max,
+               args.extra_starts)
     report(rows)
     print(f"\n{(time.perf_counter() - t0) / 60:.1f} min")
     if args.json:

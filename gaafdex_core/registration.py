@@ -10,9 +10,11 @@ scored from the candidate's side: ``fitness`` the share of its points within
 :data:`INLIER_M` of the fitted mesh, ``rmse`` their distance. A fit is trusted at
 ``fitness ≥ TRUST_FITNESS``, ``rmse ≤ TRUST_RMSE_M`` and, seen from the camera, at most
 ``TRUST_FREE_SPACE`` of the mesh's facing surface in front of what the depth sees there
-(:func:`free_space_violation`), and, with the support plane, at most ``TRUST_BELOW_PLANE``
-of it sunk under the plane (measured on synthetic scenes:
-``benchmarks/registration.py``, docs/registration.md).
+(the nearest surface within :data:`FREE_SPACE_WINDOW_PX` pixels: a real sensor's depth
+edges are a pixel or two off; :func:`free_space_violation`), and, with the support plane,
+at most ``TRUST_BELOW_PLANE`` of it sunk under the plane (measured on synthetic scenes
+and on the one real capture of a meshed object that the project may tune on, real_adapt's
+LM-O desk: ``benchmarks/registration.py``, docs/registration.md).
 """
 
 from __future__ import annotations
@@ -35,14 +37,19 @@ VOXEL_M = 0.005
 INLIER_M = 0.008
 TRUST_FITNESS = 0.6
 TRUST_RMSE_M = 0.004
-TRUST_FREE_SPACE = 0.1
+TRUST_FREE_SPACE = 0.06
 FREE_SPACE_M = 0.015
+#: … what the depth sees at a mesh point: the nearest surface within this many pixels of it
+FREE_SPACE_WINDOW_PX = 2
 #: a fit with more than this share of the mesh under the support plane by PLANE_M …
 TRUST_BELOW_PLANE = 0.05
 PLANE_M = 0.015
 RANSAC_ITERATIONS = 60_000
 #: global fits from this many seeds, each refined, the best (fitness − free space) kept
 STARTS = 3
+#: … and up to this many more while the best matches well (fitness ≥ TRUST_FITNESS) but is
+#: not trusted: on a partial view RANSAC often lands on the tool turned over
+EXTRA_STARTS = 3
 MODEL_POINTS = 6000
 
 
@@ -144,16 +151,35 @@ def _projected(capture: RGBDCapture, p: np.ndarray
     return u, v, p[ok, 2], capture.depth_m[v, u]
 
 
+def nearest_depth(depth_m: np.ndarray, window_px: int) -> np.ndarray:
+    """Per pixel, the nearest valid depth within ``window_px`` pixels (a square window); NaN
+    where the pixel's own depth is invalid (a hole stays a hole)."""
+    if window_px <= 0:
+        return depth_m
+    import cv2
+
+    far = np.where(np.isfinite(depth_m), depth_m, np.inf).astype(np.float32)
+    near = cv2.erode(far, np.ones((2 * window_px + 1,) * 2, np.uint8))
+    return np.where(np.isfinite(depth_m), near, np.nan)
+
+
 def free_space_violation(capture: RGBDCapture, T: np.ndarray, points: np.ndarray,
-                         normals: np.ndarray) -> float:
+                         normals: np.ndarray, *, window_px: int = FREE_SPACE_WINDOW_PX,
+                         depth_m: np.ndarray | None = None) -> float:
     """The share of the moved mesh's camera-facing points (in the image, over valid depth)
     that lie in front of the measured surface by more than :data:`FREE_SPACE_M`: where the
     camera sees through the fitted tool, the fit is wrong (a small object matched to a part
-    of the tool leaves the rest of the tool floating over the table)."""
+    of the tool leaves the rest of the tool floating over the table). The measured surface
+    at a point is the nearest within ``window_px`` pixels (:func:`nearest_depth`; 0: the
+    pixel's own), so that a real sensor's edges — the depth a pixel or two off the colour's
+    silhouette, mixed with the background's — do not count as seeing through the tool;
+    ``depth_m``, that map computed once for several fits."""
     p = transform_points(T, points)
     n = normals @ T[:3, :3].T
     facing = (np.einsum("ij,ij->i", n, -p) > 0) & (p[:, 2] > 0)
-    _, _, z, d = _projected(capture, p[facing])
+    u, v, z, _ = _projected(capture, p[facing])
+    near = nearest_depth(capture.depth_m, window_px) if depth_m is None else depth_m
+    d = near[v, u]
     seen = np.isfinite(d)
     if not seen.any():
         return 1.0
@@ -161,10 +187,15 @@ def free_space_violation(capture: RGBDCapture, T: np.ndarray, points: np.ndarray
 
 
 def register_tool(capture: RGBDCapture, mask: np.ndarray, tool: KnownTool, *,
-                  plane: SupportPlane | None = None, seed: int = 0) -> Registration | None:
+                  plane: SupportPlane | None = None, seed: int = 0,
+                  window_px: int = FREE_SPACE_WINDOW_PX,
+                  free_space_max: float = TRUST_FREE_SPACE,
+                  extra_starts: int = EXTRA_STARTS) -> Registration | None:
     """Fit ``tool``'s mesh to the candidate ``mask``'s points (module docstring; with the
-    support ``plane``, a fit that sinks into it is not trusted); None where the candidate
-    has too few points to fit."""
+    support ``plane``, a fit that sinks into it is not trusted; ``window_px``, the free-space
+    check's window, :func:`free_space_violation`, and ``free_space_max`` its trust
+    threshold; ``extra_starts``, :data:`EXTRA_STARTS`); None where the candidate has too few
+    points to fit."""
     import open3d as o3d
 
     t0 = time.perf_counter()
@@ -177,25 +208,33 @@ def register_tool(capture: RGBDCapture, mask: np.ndarray, tool: KnownTool, *,
     if len(scene[0].points) < 10:
         return None
     scene_pts = np.asarray(scene[0].points)
+    near = nearest_depth(capture.depth_m, window_px)
+
+    def trusted(fitness: float, rmse: float, free: float, below: float) -> bool:
+        return (fitness >= TRUST_FITNESS and rmse <= TRUST_RMSE_M and free <= free_space_max
+                and below <= TRUST_BELOW_PLANE)
+
     best: tuple[float, np.ndarray, float, float, float, float] | None = None
-    for start in range(STARTS):  # RANSAC from several seeds, ICP each, the best kept
-        T = global_fit(model, scene, VOXEL_M, seed * STARTS + start)
+    for start in range(STARTS + extra_starts):  # RANSAC from several seeds, ICP each
+        if start >= STARTS and (best is None or best[2] < TRUST_FITNESS
+                                or trusted(*best[2:])):
+            break  # the extra starts only while a fit that matches well is not trusted
+        T = global_fit(model, scene, VOXEL_M, seed * (STARTS + extra_starts) + start)
         icp = o3d.pipelines.registration.registration_icp(
             model[0], scene[0], 2 * VOXEL_M, T,
             o3d.pipelines.registration.TransformationEstimationPointToPlane(),
             o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=40))
         T = np.asarray(icp.transformation)
         fitness, rmse = score_fit(scene_pts, mp, T)
-        free = free_space_violation(capture, T, mp, mn)
+        free = free_space_violation(capture, T, mp, mn, depth_m=near)
         below = 0.0 if plane is None else float(
             (plane.height(transform_points(T, mp)) < -PLANE_M).mean())
         if best is None or fitness - free - below > best[0]:
             best = (fitness - free - below, T, fitness, rmse, free, below)
     assert best is not None
     _, T, fitness, rmse, free, below = best
-    trusted = (fitness >= TRUST_FITNESS and rmse <= TRUST_RMSE_M and free <= TRUST_FREE_SPACE
-               and below <= TRUST_BELOW_PLANE)
-    return Registration(tool.name, T, fitness, rmse, free, below, trusted,
+    return Registration(tool.name, T, fitness, rmse, free, below,
+                        trusted(fitness, rmse, free, below),
                         time.perf_counter() - t0)
 
 

@@ -7,15 +7,22 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from registration import lmo_can  # benchmarks/registration.py (pytest: pythonpath)
 
 from gaafdex_core.cli import main
 from gaafdex_core.data.synth.render_samples import render_scene_sample
 from gaafdex_core.data.synth.scanned import ScannedPart
 from gaafdex_core.errors import InputError
+from gaafdex_core.evaluate_real import iou
 from gaafdex_core.known_tools import load_known_tool, load_tool_library
 from gaafdex_core.objects import find_objects
 from gaafdex_core.proposal import GraspProposal
-from gaafdex_core.registration import region_heatmap, register_tool, rotation_error_deg
+from gaafdex_core.registration import (
+    nearest_depth,
+    region_heatmap,
+    register_tool,
+    rotation_error_deg,
+)
 
 SCANS = Path(__file__).parents[2] / "benchmarks" / "scans"
 
@@ -113,6 +120,36 @@ def test_the_drill_registers_at_its_rendered_pose(drill_scene):
     heat = region_heatmap(cap, tool, "press", fit.T_camera_tool)
     v, u = np.unravel_index(int(np.argmax(heat)), heat.shape)
     assert ego.region_masks["press"][v, u]  # the trigger, where it really is
+
+
+def test_nearest_depth_takes_the_nearest_surface_and_keeps_the_holes():
+    depth = np.full((7, 7), 1.0, np.float32)
+    depth[3, 3] = 0.5  # a near pixel
+    depth[0, 0] = np.nan  # a hole
+    near = nearest_depth(depth, 2)
+    assert near[3, 1] == near[5, 5] == np.float32(0.5)  # within 2 px of the near pixel
+    assert near[3, 0] == near[6, 6] == np.float32(1.0)  # 3 px away
+    assert np.isnan(near[0, 0]) and near[0, 1] == np.float32(1.0)  # a hole stays one
+    assert nearest_depth(depth, 0) is depth
+
+
+@pytest.mark.slow
+def test_a_real_kinect_fit_is_trusted_with_the_edge_window(shared):
+    """real_adapt's LM-O desk (Kinect depth) and the LINEMOD watering can's mesh: the fit is
+    right (fitness 0.98), but its silhouette's edges, where the real depth is a pixel or two
+    off, put 19 % of its facing surface in front of the depth at the pixel's own; with the
+    nearest surface within 2 px, 4 %, trusted, and no other candidate is."""
+    cap, can, can_box = lmo_can(shared)
+    scene = find_objects(cap)
+    fits = {o.id: register_tool(cap, o.mask, can, plane=scene.plane) for o in scene.objects}
+    mine = [o.id for o in scene.objects if iou(o.box, can_box) >= 0.5]
+    assert len(mine) == 1
+    fit = fits[mine[0]]
+    assert fit is not None and fit.trusted and fit.fitness > 0.9 and fit.free_space < 0.1
+    assert not any(f.trusted for i, f in fits.items() if i != mine[0] and f is not None)
+    pixel_own = register_tool(cap, scene.get(mine[0]).mask, can, plane=scene.plane,
+                              window_px=0)
+    assert pixel_own is not None and pixel_own.free_space > 0.1 and not pixel_own.trusted
 
 
 @pytest.mark.slow
