@@ -1,19 +1,20 @@
-"""Benchmark: registering the known drill's mesh to synthetic RGB-D scenes rendered with it
+"""Benchmark: registering a known tool's mesh to synthetic RGB-D scenes rendered with it
 (:mod:`gaafdex_core.registration`), against the ground-truth pose.
 
-``python benchmarks/registration.py [--scenes 40] [--seed 4343] [--window-px 2]
+``python benchmarks/registration.py [--scenes 40] [--seed 4343] [--scan YAML] [--window-px 2]
 [--free-space-max 0.06] [--extra-starts 3] [--json OUT]``
 
-Scenes: ``render_scene_sample`` of the drill among 2–6 clutter objects, the real look and
-the RealSense-like depth noise, kept when the drill drawn is the scan (the YAML's share);
-the tool's candidate is the one of ``gaafdex objects`` holding most of the GT heat, the
-others are the non-tools. Per scene: the fit on the tool's candidate (rotation and
-translation error against the rendered pose, fitness, RMSE, free-space violation, trusted,
-seconds) and on every other candidate less than half on the drill (false trust: a piece
-of the drill split off is not a non-tool); the share of the tool the candidate
-holds (visible); and for press and hold, with the tool's candidate and ``--tool drill``,
-whether the contact of ``gaafdex predict`` lands on the GT region: the heads' map
-(``model``), the registered mesh's (``registered``), and their product (``fusion``: the
+Scenes: ``render_scene_sample`` of the ``--scan``'s tool (default the scanned YCB drill; the
+untextured light meshes of ``data/tools/`` are drawn in their YAML's colour) among 2–6
+clutter objects, the real look and the RealSense-like depth noise, kept when the tool drawn
+is the scan (the YAML's share); the tool's candidate is the one of ``gaafdex objects``
+holding most of the GT heat, the others are the non-tools. Per scene: the fit on the tool's
+candidate (rotation and translation error against the rendered pose, at the nearest of the
+mesh's symmetric poses; fitness, RMSE, free-space violation, trusted, seconds) and on every
+other candidate less than half on the tool (false trust: a piece of the tool split off is
+not a non-tool); the share of the tool the candidate holds (visible); and for each task of
+the tool, on the tool's candidate, whether the map's peak lands on the GT region: the heads'
+map (``model``), the registered mesh's (``registered``), and their product (``fusion``: the
 registered map times the heads' map over its maximum). Synthetic data only.
 
 ``python benchmarks/registration.py --lmo ../shared [--figure JPG]`` instead: the one real
@@ -54,10 +55,10 @@ from gaafdex_core.registration import (
     region_heatmap,
     register_tool,
     rotation_error_deg,
+    symmetries,
 )
 
 SCAN = Path(__file__).with_name("scans") / "ycb_035_power_drill.yaml"
-TASKS = ("press", "hold")
 ANNOTATIONS = Path(__file__).parents[1] / "data" / "real" / "annotations.json"
 LMO_CAN_MESH = "real_adapt/sam6d_lmo_example/obj_000005.ply"
 
@@ -67,30 +68,42 @@ def peak_hit(heat: np.ndarray, region: np.ndarray) -> bool:
     return bool(region[v, u])
 
 
-def scan_scenes(seed: int, count: int) -> list[tuple[int, RGBDCapture, EgoSample]]:
-    """The first ``count`` cluttered real-look drill scenes of ``seed`` drawn with the scan:
-    (their index, the capture, the render)."""
+def scan_scenes(seed: int, count: int, scan: Path = SCAN
+               ) -> list[tuple[int, RGBDCapture, EgoSample]]:
+    """The first ``count`` cluttered real-look scenes of ``seed`` of the ``scan``'s tool
+    drawn with the scan: (their index, the capture, the render)."""
+    tool = load_known_tool(scan)
     out: list[tuple[int, RGBDCapture, EgoSample]] = []
     k = 0
     while len(out) < count:
         rng = np.random.default_rng([seed, k])
         k += 1
-        cap, ego = render_scene_sample("drill", TASKS, rng, f"drill_{seed}_{k}",
-                                       clutter=(2, 6), look="real", scans=(str(SCAN),))
+        cap, ego = render_scene_sample(tool.tool, tuple(tool.regions), rng,
+                                       f"{tool.tool}_{seed}_{k}", clutter=(2, 6), look="real",
+                                       scans=(str(scan),))
         if isinstance(ego.tool.parts[0], ScannedPart):
             out.append((k, cap, ego))
     return out
 
 
+def pose_error(T_fit: np.ndarray, T_gt: np.ndarray, tool: KnownTool) -> tuple[float, float]:
+    """(rotation degrees, translation metres) from the GT pose, at the nearest of the mesh's
+    symmetric poses (a half-turned squeeze bottle is as right as the other)."""
+    return min((rotation_error_deg(T_fit @ S, T_gt),
+                float(np.linalg.norm((T_fit @ S)[:3, 3] - T_gt[:3, 3])))
+               for S in symmetries(tool))
+
+
 def run(scenes: int, seed: int, window_px: int = FREE_SPACE_WINDOW_PX,
-        free_space_max: float = TRUST_FREE_SPACE, extra_starts: int = EXTRA_STARTS
-        ) -> list[dict[str, Any]]:
-    tool = load_known_tool(SCAN)
+        free_space_max: float = TRUST_FREE_SPACE, extra_starts: int = EXTRA_STARTS,
+        scan: Path = SCAN) -> list[dict[str, Any]]:
+    tool = load_known_tool(scan)
+    tasks = tuple(tool.regions)
     pred = Predictor(choose_by="task")
     rows = []
-    for k, cap, ego in scan_scenes(seed, scenes):
+    for k, cap, ego in scan_scenes(seed, scenes, scan):
         scene = find_objects(cap)
-        cand = scene.holding_most(sum(ego.heatmaps[t] for t in TASKS))
+        cand = scene.holding_most(sum(ego.heatmaps[t] for t in tasks))
         row: dict[str, Any] = {"scene": k, "candidate": cand is not None}
         rows.append(row)
         if cand is None:
@@ -101,15 +114,15 @@ def run(scenes: int, seed: int, window_px: int = FREE_SPACE_WINDOW_PX,
                            free_space_max=free_space_max, extra_starts=extra_starts)
         if fit is None:
             continue
-        row.update(rotation_deg=rotation_error_deg(fit.T_camera_tool, T_gt),
-                   translation_m=float(np.linalg.norm(fit.T_camera_tool[:3, 3] - T_gt[:3, 3])),
+        rot, trans = pose_error(fit.T_camera_tool, T_gt, tool)
+        row.update(rotation_deg=rot, translation_m=trans,
                    fitness=fit.fitness, rmse_m=fit.rmse_m, free_space=fit.free_space,
                    below_plane=fit.below_plane,
                    trusted=fit.trusted, seconds=fit.seconds)
         row["others"] = []
         for o in scene.objects:
             on_tool = float((o.mask & ego.tool_mask).sum() / max(o.mask.sum(), 1))
-            if o.id == cand.id or on_tool >= 0.5:  # a piece of the drill is no non-tool
+            if o.id == cand.id or on_tool >= 0.5:  # a piece of the tool is no non-tool
                 continue
             f = register_tool(cap, o.mask, tool, plane=scene.plane, window_px=window_px,
                            free_space_max=free_space_max, extra_starts=extra_starts)
@@ -118,9 +131,9 @@ def run(scenes: int, seed: int, window_px: int = FREE_SPACE_WINDOW_PX,
                     "fitness": f.fitness, "rmse_m": f.rmse_m, "free_space": f.free_space,
                     "below_plane": f.below_plane, "trusted": f.trusted, "seconds": f.seconds,
                     "on_tool": on_tool,
-                    "rotation_deg": rotation_error_deg(f.T_camera_tool, T_gt)})
+                    "rotation_deg": pose_error(f.T_camera_tool, T_gt, tool)[0]})
         target = Target.of(cand)
-        for task in TASKS:
+        for task in tasks:
             region = ego.region_masks[task]
             m = pred.target_maps(cap, task, [target])[0]["fine"]
             reg = region_heatmap(cap, tool, task, fit.T_camera_tool)
@@ -211,7 +224,7 @@ def write_free_space_figure(cap: RGBDCapture, tool: KnownTool, T: np.ndarray, bo
     print(f"\nwrote {path}")
 
 
-def report(rows: list[dict[str, Any]]) -> None:
+def report(rows: list[dict[str, Any]], tasks: tuple[str, ...]) -> None:
     fitted = [r for r in rows if "rotation_deg" in r]
     seen = [r for r in fitted if r["visible"] >= 0.3]
     trusted = [r for r in fitted if r["trusted"]]
@@ -230,9 +243,10 @@ def report(rows: list[dict[str, Any]]) -> None:
     print(f"| median seconds per candidate | {statistics.median(times):.2f} |")
     wrong = [r for r in trusted if r["rotation_deg"] > 10 or r["translation_m"] > 0.02]
     print(f"| trusted but wrong (> 10° or > 2 cm) | {len(wrong)}/{len(trusted)} |\n")
-    print("| contact on the region (trusted scenes) | press | hold |\n| --- | --- | --- |")
+    print("| contact on the region (trusted scenes) | " + " | ".join(tasks) + " |\n| --- |"
+          + " --- |" * len(tasks))
     for source in ("model", "registered", "fusion"):
-        cells = [f"{sum(r[t][source] for r in trusted)}/{len(trusted)}" for t in TASKS]
+        cells = [f"{sum(r[t][source] for r in trusted)}/{len(trusted)}" for t in tasks]
         print(f"| {source} | " + " | ".join(cells) + " |")
     print("\nfree-space violation: the tool's fits "
           f"{np.percentile([r['free_space'] for r in fitted], [50, 90, 100]).round(2)} "
@@ -244,6 +258,8 @@ def report(rows: list[dict[str, Any]]) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenes", type=int, default=40)
+    ap.add_argument("--scan", default=str(SCAN), help="the known tool's YAML (default the "
+                    "scanned drill; data/tools/'s meshes are drawn in their colour)")
     ap.add_argument("--seed", type=int, default=4343)
     ap.add_argument("--window-px", type=int, default=FREE_SPACE_WINDOW_PX,
                     help="the free-space check's window (0: the pixel's own depth)")
@@ -261,8 +277,8 @@ def main() -> None:
         lmo(args.lmo, args.figure)
         return
     rows = run(args.scenes, args.seed, args.window_px, args.free_space_max,
-               args.extra_starts)
-    report(rows)
+               args.extra_starts, Path(args.scan))
+    report(rows, tuple(load_known_tool(args.scan).regions))
     print(f"\n{(time.perf_counter() - t0) / 60:.1f} min")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1) + "\n")

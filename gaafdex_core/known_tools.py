@@ -10,6 +10,7 @@ A tool's YAML (paths relative to it; the format of the scanned tools the generat
     tool: drill                    # the FAH tool name
     mesh: drill.obj                # OBJ, PLY or STL (a texture is not needed)
     units: m                       # m, cm or mm (default m)
+    colour: [0.9, 0.7, 0.1]        # optional: how the generator draws a mesh without texture
     regions:                       # one per task of the tool, in the mesh's own frame
       press: {anchor: [x, y, z], normal: [nx, ny, nz], radius: 0.012, finger: index}
       hold:  {anchor: [...], normal: [...], radius: 0.03, finger: index}
@@ -31,13 +32,12 @@ from typing import Any
 
 import numpy as np
 
-from gaafdex_core.data.synth.scanned import parse_region, tool_frame
+from gaafdex_core.data.synth.scanned import UNITS, parse_region, tool_frame
 from gaafdex_core.data.synth.shapes import FunctionalRegion
 from gaafdex_core.errors import InputError
 from gaafdex_core.geometry import transform_points
 from gaafdex_core.taxonomy import check_tool, tasks_for_tool
 
-UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 MESH_SUFFIXES = (".obj", ".ply", ".stl")
 #: a mesh larger than this (its longest side, metres) is taken for wrong units
 MAX_TOOL_M = 1.5

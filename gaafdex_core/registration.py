@@ -51,6 +51,12 @@ STARTS = 3
 #: not trusted: on a partial view RANSAC often lands on the tool turned over
 EXTRA_STARTS = 3
 MODEL_POINTS = 6000
+#: a mesh's symmetries (:func:`symmetries`): turns by k × 360° / SYMMETRY_STEPS about its
+#: principal axes that move its surface no farther than SYMMETRY_FACTOR × its sampling's own
+#: spread (the YCB mustard bottle's half turn about its long axis: 1.5 against 1.3 mm; the
+#: scissors' flip 2.3 against 0.8 mm, the mug's handle, the drill: none)
+SYMMETRY_STEPS = 12
+SYMMETRY_FACTOR = 2.0
 
 
 @dataclass(frozen=True)
@@ -244,18 +250,52 @@ def rotation_error_deg(T_a: np.ndarray, T_b: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))))
 
 
+def _turn(axis: np.ndarray, angle: float, centre: np.ndarray) -> np.ndarray:
+    """A 4×4 turn by ``angle`` about the unit ``axis`` through ``centre`` (Rodrigues)."""
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    R = np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, centre - R @ centre
+    return T
+
+
+@functools.lru_cache(maxsize=16)
+def symmetries(tool: KnownTool) -> tuple[np.ndarray, ...]:
+    """The identity and the turns (4×4, tool frame) by a multiple of 360° / SYMMETRY_STEPS
+    about a principal axis of the mesh, through its centroid, that map its surface onto
+    itself: the moved surface points lie on average within SYMMETRY_FACTOR × the distance
+    between two samplings of the same surface. Where the shape cannot tell the poses apart
+    (a squeeze bottle's front from its back), a fit lands on either, so the region is drawn
+    at every one of them (:func:`region_heatmap`)."""
+    from scipy.spatial import cKDTree
+
+    pts, _ = tool.surface(MODEL_POINTS)
+    tree = cKDTree(pts)
+    noise = float(tree.query(tool.surface(MODEL_POINTS, seed=1)[0])[0].mean())
+    centre = pts.mean(0)
+    _, _, axes = np.linalg.svd(pts - centre, full_matrices=False)
+    out = [np.eye(4)]
+    for axis in axes:
+        for k in range(1, SYMMETRY_STEPS):
+            S = _turn(axis, 2 * np.pi * k / SYMMETRY_STEPS, centre)
+            if tree.query(transform_points(S, pts))[0].mean() <= SYMMETRY_FACTOR * noise:
+                out.append(S)
+    return tuple(out)
+
+
 def region_heatmap(capture: RGBDCapture, tool: KnownTool, task: str, T_camera_tool: np.ndarray,
                    *, tolerance_m: float = 0.01, seed: int = 0) -> np.ndarray:
     """The task's functional region of the registered mesh as an H×W heatmap in [0, 1]: the
-    mesh's surface points within the region's radius of its anchor, moved by the pose and
-    projected, kept where the capture's depth does not lie in front of them by more than
-    ``tolerance_m`` (the visible surface), blurred; zeros where none is visible."""
+    mesh's surface points within the region's radius of its anchor, moved by the pose (and
+    by the pose after each of the mesh's :func:`symmetries`) and projected, kept where the
+    capture's depth does not lie in front of them by more than ``tolerance_m`` (the visible
+    surface), blurred; zeros where none is visible."""
     import cv2
 
     r = tool.regions[task]
     pts, _ = tool.surface(20_000, seed=seed)
     near = pts[np.linalg.norm(pts - r.anchor, axis=1) <= r.radius]
-    cam = transform_points(T_camera_tool, near)
+    cam = np.concatenate([transform_points(T_camera_tool @ S, near) for S in symmetries(tool)])
     u, v, z, d = _projected(capture, cam[cam[:, 2] > 0])
     visible = ~np.isfinite(d) | (d >= z - tolerance_m)
     heat = np.zeros((capture.height, capture.width), np.float32)

@@ -5,6 +5,7 @@
 tool: bottle
 mesh: ../../../shared/real_adapt/ycb_meshes_light/006_mustard_bottle/textured_simple_2000.obj
 units: m
+colour: [0.93, 0.78, 0.12]  # for the renderer: the mesh has no texture (the bottle is yellow)
 regions:
   # the cap's side, below the nozzle (the cap spans z 0.085 … 0.108)
   open: {anchor: [0.018, 0.0, 0.095], normal: [1.0, 0.0, 0.0], radius: 0.014, finger: thumb}

@@ -4,6 +4,7 @@
 tool: cup
 mesh: ../../../shared/real_adapt/ycb_meshes_light/025_mug/textured_simple_2000.obj
 units: m
+colour: [0.72, 0.14, 0.1]  # for the renderer: the mesh has no texture (the mug is red)
 regions:
   # the outer wall at mid height, on the side away from the handle's axis (−y)
   hold: {anchor: [0.0, -0.046, 0.0], normal: [0.0, -1.0, 0.0], radius: 0.03, finger: index}

@@ -9,11 +9,13 @@ import numpy as np
 import pytest
 from registration import lmo_can  # benchmarks/registration.py (pytest: pythonpath)
 
+from gaafdex_core.capture import CameraIntrinsics, RGBDCapture
 from gaafdex_core.cli import main
 from gaafdex_core.data.synth.render_samples import render_scene_sample
 from gaafdex_core.data.synth.scanned import ScannedPart
 from gaafdex_core.errors import InputError
 from gaafdex_core.evaluate_real import iou
+from gaafdex_core.geometry import transform_points
 from gaafdex_core.known_tools import load_known_tool, load_tool_library
 from gaafdex_core.objects import find_objects
 from gaafdex_core.proposal import GraspProposal
@@ -22,9 +24,11 @@ from gaafdex_core.registration import (
     region_heatmap,
     register_tool,
     rotation_error_deg,
+    symmetries,
 )
 
 SCANS = Path(__file__).parents[2] / "benchmarks" / "scans"
+TOOLS = Path(__file__).parents[2] / "data" / "tools"
 
 
 @pytest.fixture(scope="module")
@@ -131,6 +135,30 @@ def test_nearest_depth_takes_the_nearest_surface_and_keeps_the_holes():
     assert near[3, 0] == near[6, 6] == np.float32(1.0)  # 3 px away
     assert np.isnan(near[0, 0]) and near[0, 1] == np.float32(1.0)  # a hole stays one
     assert nearest_depth(depth, 0) is depth
+
+
+def test_a_squeeze_bottle_is_symmetric_and_its_region_drawn_on_both_sides(shared):
+    """The light YCB mustard bottle maps onto itself by a half turn about its long axis, the
+    drill by nothing: a registered bottle's hold region is drawn on its front and its back,
+    so a fit that lands half turned still puts the contact on the body's side it sees."""
+    bottle = load_known_tool(TOOLS / "ycb_006_mustard_bottle.yaml")
+    drill = load_known_tool(SCANS / "ycb_035_power_drill.yaml")
+    assert len(symmetries(drill)) == 1
+    both = symmetries(bottle)
+    assert len(both) == 2 and rotation_error_deg(both[1], np.eye(4)) == pytest.approx(180)
+    k = CameraIntrinsics(160, 120, 300.0, 300.0, 80.0, 60.0)
+    cap = RGBDCapture(np.zeros((120, 160, 3), np.uint8), np.full((120, 160), 2.0, np.float32),
+                      k)  # the depth far behind: nothing hides either side
+    T = np.eye(4)
+    T[:3, 3] = (0.0, 0.0, 0.5)
+    heat = region_heatmap(cap, bottle, "hold", T)
+    r = bottle.regions["hold"]
+    front = transform_points(T, r.anchor[None])[0]
+    back = transform_points(T @ both[1], r.anchor[None])[0]
+    for p in (front, back):  # the anchor and its half-turned twin both lit
+        u, v = round(p[0] * k.fx / p[2] + k.cx), round(p[1] * k.fy / p[2] + k.cy)
+        assert heat[v, u] > 0.3
+    assert heat[60, 80] < 0.1  # the bottle seen end on: its axis, between them, is no hold
 
 
 @pytest.mark.slow

@@ -5,15 +5,18 @@ The YAML (paths relative to it)::
 
     tool: drill                     # the FAH tool name
     mesh: drill.obj                 # a textured OBJ, metres (``scale`` otherwise)
-    scale: 1.0                      # optional
+    scale: 1.0                      # optional (or ``units``: m, cm or mm)
+    colour: [0.9, 0.7, 0.1]         # optional: the albedo of a mesh without a texture
     fraction: 0.5                   # optional: the share of this tool's images drawn from it
     regions:                        # one per task of the tool, in the mesh's own frame
       press: {anchor: [x, y, z], normal: [nx, ny, nz], radius: 0.012, finger: index}
       hold:  {anchor: [...], normal: [...], radius: 0.03, finger: index}
 
-The tool frame is the mesh's, shifted so that the mesh rests on z = 0 centred on the z axis
-(so the mesh's z must be up). The hand is kept out of it by its signed distance (Open3D's
-``RaycastingScene`` on the mesh with coincident vertices merged).
+A mesh without a texture (the light YCB meshes of the tool library, ``data/tools/``) is drawn
+in its ``colour`` (default a mid grey). The tool frame is the mesh's, shifted so that the
+mesh rests on z = 0 centred on the z axis (so the mesh's z must be up). The hand is kept
+out of it by its signed distance (Open3D's ``RaycastingScene`` on the mesh with coincident
+vertices merged).
 """
 
 from __future__ import annotations
@@ -31,6 +34,11 @@ from gaafdex_core.geometry import pose, transform_points
 from gaafdex_core.hand.model import FINGERS
 from gaafdex_core.meshes import MeshPart
 from gaafdex_core.taxonomy import check_tool, tasks_for_tool
+
+#: a mesh's units (``units:``), metres per unit
+UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+#: the albedo of a mesh without a texture when its YAML names no ``colour``
+UNTEXTURED_RGB = (0.64, 0.64, 0.64)
 
 
 @dataclass(eq=False)
@@ -142,24 +150,40 @@ def load_scan(yaml_path: str | Path) -> ScanSpec:
     if not spec.get("mesh") or not mesh_path.is_file():
         raise InputError(source, "mesh", "a textured OBJ file beside the YAML",
                          spec.get("mesh"))
-    scale = float(spec.get("scale", 1.0))
+    units = spec.get("units")
+    if units is not None and units not in UNITS:
+        raise InputError(source, "units", f"one of {', '.join(UNITS)}", units)
+    scale = UNITS[units] if units is not None else float(spec.get("scale", 1.0))
     fraction = float(spec.get("fraction", 0.5))
     if not (np.isfinite(scale) and scale > 0):
         raise InputError(source, "scale", "a positive number", spec.get("scale"))
     if not 0 < fraction <= 1:
         raise InputError(source, "fraction", "a share in (0, 1]", spec.get("fraction"))
+    o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)  # a missing texture
     m = o3d.io.read_triangle_mesh(str(mesh_path), True)  # type: ignore[arg-type]
     uv = np.asarray(m.triangle_uvs, dtype=np.float64)
     tri = np.asarray(m.triangles, dtype=np.int64)
     if len(tri) == 0:
         raise InputError(mesh_path, None, "an OBJ with triangles", "none read")
-    if len(m.textures) != 1 or uv.shape != (3 * len(tri), 2):
-        raise InputError(mesh_path, "map_Kd", "one texture image and texture coordinates "
-                         "for every triangle corner", f"{len(m.textures)} textures")
     v = np.asarray(m.vertices, dtype=np.float64) * scale
     T_tool_mesh = tool_frame(v)
-    mesh = MeshPart("scan", transform_points(T_tool_mesh, v), tri, (1.0, 1.0, 1.0),
-                    uv=uv.reshape(-1, 3, 2), image=np.asarray(m.textures[0])[..., :3].copy())
+    textures = [t for t in (np.asarray(t) for t in m.textures) if t.ndim == 3]
+    if not textures:  # none, or its image missing: drawn in one colour
+        colour = spec.get("colour", UNTEXTURED_RGB)
+        try:
+            rgb = tuple(float(c) for c in colour)
+        except (TypeError, ValueError):
+            rgb = ()
+        if len(rgb) != 3 or not all(0 <= c <= 1 for c in rgb):
+            raise InputError(source, "colour", "three numbers in [0, 1]", colour)
+        mesh = MeshPart("scan", transform_points(T_tool_mesh, v), tri, rgb)
+    elif len(textures) != 1 or uv.shape != (3 * len(tri), 2):
+        raise InputError(mesh_path, "map_Kd", "one texture image and texture coordinates "
+                         "for every triangle corner", f"{len(textures)} textures")
+    else:
+        mesh = MeshPart("scan", transform_points(T_tool_mesh, v), tri, (1.0, 1.0, 1.0),
+                        uv=uv.reshape(-1, 3, 2),
+                        image=textures[0][..., :3].copy())
     regions_in = spec.get("regions")
     if not isinstance(regions_in, dict) or sorted(regions_in) != tasks:
         raise InputError(source, "regions", f"one region for each task of the {tool}: "

@@ -121,3 +121,25 @@ def test_bad_scan_files_are_named(tmp_path: Path, shared: Path) -> None:
         assert str(p) in str(err.value)
         if field:
             assert f"'{field}'" in str(err.value), err.value
+
+
+def test_an_untextured_mesh_is_drawn_in_its_colour(shared: Path, tmp_path: Path) -> None:
+    """The tool library's light YCB mustard bottle has no texture image: the generator draws
+    it in its YAML's colour (a bad colour or unknown units is one line naming the field)."""
+    yaml = Path(__file__).parents[3] / "data" / "tools" / "ycb_006_mustard_bottle.yaml"
+    spec = load_scan(yaml)
+    assert spec.mesh.image is None and spec.mesh.rgb == (0.93, 0.78, 0.12)
+    assert sorted(spec.mesh.vertices.max(0) - spec.mesh.vertices.min(0)) == pytest.approx(
+        [0.067, 0.097, 0.191], abs=0.002)  # metres (units: m)
+    ego = _scanned(lambda rng: render_ego("bottle", rng, task="open", scans=(str(yaml),)))
+    rgb = ego.image[ego.tool_mask].astype(float)
+    assert (rgb[:, 0] > rgb[:, 2] + 40).mean() > 0.8  # yellow: red well above blue
+    mesh = (yaml.parent / yaml.read_text().split("mesh: ")[1].split("\n")[0]).resolve()
+    text = yaml.read_text().replace(yaml.read_text().split("mesh: ")[1].split("\n")[0],
+                                    str(mesh))
+    for bad, field in ((text.replace("[0.93, 0.78, 0.12]", "[0.9, 2, 0.1]"), "colour"),
+                       (text.replace("units: m", "units: furlong"), "units")):
+        p = tmp_path / f"{field}.yaml"
+        p.write_text(bad)
+        with pytest.raises(InputError, match=f"'{field}'"):
+            load_scan(p)
