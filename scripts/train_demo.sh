@@ -106,11 +106,12 @@ SHARED=${GAAFDEX_SHARED:-../shared}
 .venv/bin/gaafdex synth dataset --out "$WORK/weak_8" --per-pair 8 --seed 0 --clutter 2 6 \
   --look real --scans "$SCAN"
 rm -rf "$WORK/real_corrections"
-# the 59 cases annotated when the demo shipped (2026-12-18): not the kettle and the HOPE
-# scenes added since (2026-12-22)
+# the 59 cases (32 images) annotated when the demo shipped (2026-12-18): not the kettle, the
+# HOPE scenes, GQ-CNN's clutter scene 2 and the LM-O desk added since (2026-12-22) nor the
+# IIT-AFF images (2026-12-25)
 SHIPPED_IDS=$(.venv/bin/python -c "import json; print(' '.join(im['id'] for im in json.load(
-  open('data/real/annotations.json'))['images'] if im['id'] != 'ego_10'
-  and im['source'] != 'hope'))")
+  open('data/real/annotations.json'))['images'] if im['id'] not in ('ego_10', 'gqcnn_clutter_2')
+  and im['source'] not in ('hope', 'lmo', 'iit')))")
 # shellcheck disable=SC2086
 .venv/bin/gaafdex real corrections data/real/annotations.json --shared "$SHARED" \
   --out "$WORK/real_corrections" --images $SHIPPED_IDS
