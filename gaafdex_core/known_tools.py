@@ -101,7 +101,7 @@ def load_known_tool(yaml_path: str | Path) -> KnownTool:
         raise InputError(source, None, "a YAML mapping", type(spec).__name__)
     tool = check_tool(str(spec.get("tool")), source=str(source))
     units = spec.get("units", "m")
-    if units not in UNITS:
+    if not isinstance(units, str) or units not in UNITS:
         raise InputError(source, "units", f"one of {', '.join(UNITS)}", units)
     mesh_path = source.parent / str(spec.get("mesh", ""))
     if not spec.get("mesh") or not mesh_path.is_file():

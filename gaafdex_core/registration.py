@@ -3,8 +3,9 @@ task's functional region projected from the registered pose into the image.
 
 The fit (Open3D): the candidate's points (its valid depth, camera frame) and points sampled
 on the mesh, both voxel-downsampled to :data:`VOXEL_M` with normals; FPFH features; a
-global fit by RANSAC over feature matches (:func:`global_fit`) from :data:`STARTS` seeds,
-each refined by point-to-plane ICP, the best kept (fitness minus free-space violation).
+global fit by RANSAC over feature matches (:func:`global_fit`) from :data:`STARTS` seeds (and
+up to :data:`EXTRA_STARTS` more while the best matches well but is not trusted), each refined
+by point-to-plane ICP, the best kept (fitness minus free-space violation).
 Neither sees all of the tool (the camera sees one side; the sensor has holes), so the fit is
 scored from the candidate's side: ``fitness`` the share of its points within
 :data:`INLIER_M` of the fitted mesh, ``rmse`` their distance. A fit is trusted at

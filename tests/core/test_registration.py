@@ -82,6 +82,7 @@ BAD = {
     "region outside the mesh": (GOOD.format(units="m", z=0.6, r=0.02), "regions.hold.anchor"),
     "wrong units": (GOOD.format(units="mm", z=0.1, r=0.02), "'units'"),
     "unknown units": (GOOD.format(units="inch", z=0.1, r=0.02), "'units'"),
+    "units a list": (GOOD.format(units="[m]", z=0.1, r=0.02), "'units'"),
     "not YAML": ("tool: [hammer\n", "hammer.yaml"),
 }
 

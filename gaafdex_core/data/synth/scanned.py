@@ -151,7 +151,7 @@ def load_scan(yaml_path: str | Path) -> ScanSpec:
         raise InputError(source, "mesh", "a textured OBJ file beside the YAML",
                          spec.get("mesh"))
     units = spec.get("units")
-    if units is not None and units not in UNITS:
+    if units is not None and (not isinstance(units, str) or units not in UNITS):
         raise InputError(source, "units", f"one of {', '.join(UNITS)}", units)
     scale = UNITS[units] if units is not None else float(spec.get("scale", 1.0))
     fraction = float(spec.get("fraction", 0.5))

@@ -138,7 +138,8 @@ def test_an_untextured_mesh_is_drawn_in_its_colour(shared: Path, tmp_path: Path)
     text = yaml.read_text().replace(yaml.read_text().split("mesh: ")[1].split("\n")[0],
                                     str(mesh))
     for bad, field in ((text.replace("[0.93, 0.78, 0.12]", "[0.9, 2, 0.1]"), "colour"),
-                       (text.replace("units: m", "units: furlong"), "units")):
+                       (text.replace("units: m", "units: furlong"), "units"),
+                       (text.replace("units: m", "units: [m]"), "units")):
         p = tmp_path / f"{field}.yaml"
         p.write_text(bad)
         with pytest.raises(InputError, match=f"'{field}'"):
