@@ -1,7 +1,9 @@
 """Known tools (issue 34): a library is read and checked (a bad one is one line, exit 2); the
 known drill's mesh registered to a synthetic scene rendered with it lands at the rendered
 pose, is trusted there and not on the other objects; its press region projected from the
-pose is the heatmap, and ``gaafdex predict --tools`` chooses the drill by it and says so."""
+pose is the heatmap, and ``gaafdex predict --tools`` chooses the drill by it and says so; a
+real Kinect fit (real_adapt's LM-O watering can) is trusted once the free-space check looks
+2 px around each point; a symmetric mesh's region is drawn at each of its symmetric poses."""
 
 from pathlib import Path
 
