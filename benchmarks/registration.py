@@ -224,6 +224,15 @@ def write_free_space_figure(cap: RGBDCapture, tool: KnownTool, T: np.ndarray, bo
     print(f"\nwrote {path}")
 
 
+def registration_choice(row: dict[str, Any]) -> bool | None:
+    """What ``--tools`` chooses in a scene, the candidate with the best trusted fit: True the
+    tool's, False another, None no trusted fit."""
+    fits = [(o["fitness"], False) for o in row["others"] if o["trusted"]]
+    if row["trusted"]:
+        fits.append((row["fitness"], True))
+    return max(fits, default=(0.0, None))[1]
+
+
 def report(rows: list[dict[str, Any]], tasks: tuple[str, ...]) -> None:
     fitted = [r for r in rows if "rotation_deg" in r]
     seen = [r for r in fitted if r["visible"] >= 0.3]
@@ -242,7 +251,11 @@ def report(rows: list[dict[str, Any]], tasks: tuple[str, ...]) -> None:
           f"{len(others)} |")
     print(f"| median seconds per candidate | {statistics.median(times):.2f} |")
     wrong = [r for r in trusted if r["rotation_deg"] > 10 or r["translation_m"] > 0.02]
-    print(f"| trusted but wrong (> 10° or > 2 cm) | {len(wrong)}/{len(trusted)} |\n")
+    print(f"| trusted but wrong (> 10° or > 2 cm) | {len(wrong)}/{len(trusted)} |")
+    chosen = [registration_choice(r) for r in fitted]
+    print(f"| the best trusted fit on the tool / on another object / none | "
+          f"{chosen.count(True)} / {chosen.count(False)} / {chosen.count(None)} of "
+          f"{len(fitted)} |\n")
     print("| contact on the region (trusted scenes) | " + " | ".join(tasks) + " |\n| --- |"
           + " --- |" * len(tasks))
     for source in ("model", "registered", "fusion"):
