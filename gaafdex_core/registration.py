@@ -172,7 +172,7 @@ def nearest_depth(depth_m: np.ndarray, window_px: int) -> np.ndarray:
 
 def free_space_violation(capture: RGBDCapture, T: np.ndarray, points: np.ndarray,
                          normals: np.ndarray, *, window_px: int = FREE_SPACE_WINDOW_PX,
-                         depth_m: np.ndarray | None = None) -> float:
+                         nearest: np.ndarray | None = None) -> float:
     """The share of the moved mesh's camera-facing points (in the image, over valid depth)
     that lie in front of the measured surface by more than :data:`FREE_SPACE_M`: where the
     camera sees through the fitted tool, the fit is wrong (a small object matched to a part
@@ -180,13 +180,14 @@ def free_space_violation(capture: RGBDCapture, T: np.ndarray, points: np.ndarray
     at a point is the nearest within ``window_px`` pixels (:func:`nearest_depth`; 0: the
     pixel's own), so that a real sensor's edges — the depth a pixel or two off the colour's
     silhouette, mixed with the background's — do not count as seeing through the tool;
-    ``depth_m``, that map computed once for several fits."""
+    ``nearest``, that map computed once for several fits."""
     p = transform_points(T, points)
     n = normals @ T[:3, :3].T
     facing = (np.einsum("ij,ij->i", n, -p) > 0) & (p[:, 2] > 0)
     u, v, z, _ = _projected(capture, p[facing])
-    near = nearest_depth(capture.depth_m, window_px) if depth_m is None else depth_m
-    d = near[v, u]
+    if nearest is None:
+        nearest = nearest_depth(capture.depth_m, window_px)
+    d = nearest[v, u]
     seen = np.isfinite(d)
     if not seen.any():
         return 1.0
@@ -233,7 +234,7 @@ def register_tool(capture: RGBDCapture, mask: np.ndarray, tool: KnownTool, *,
             o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=40))
         T = np.asarray(icp.transformation)
         fitness, rmse = score_fit(scene_pts, mp, T)
-        free = free_space_violation(capture, T, mp, mn, depth_m=near)
+        free = free_space_violation(capture, T, mp, mn, nearest=near)
         below = 0.0 if plane is None else float(
             (plane.height(transform_points(T, mp)) < -PLANE_M).mean())
         if best is None or fitness - free - below > best[0]:
