@@ -40,10 +40,10 @@ import numpy as np
 from gaafdex_core.capture import RGBDCapture
 from gaafdex_core.data.real import Box, load_real_annotations
 from gaafdex_core.data.synth.render_samples import EgoSample, render_scene_sample
-from gaafdex_core.data.synth.scanned import ScannedPart, tool_frame
+from gaafdex_core.data.synth.scanned import UNITS, ScannedPart, tool_frame
 from gaafdex_core.evaluate_real import image_capture, iou
 from gaafdex_core.geometry import transform_points
-from gaafdex_core.known_tools import KnownTool, load_known_tool
+from gaafdex_core.known_tools import KnownTool, load_known_tool, read_mesh
 from gaafdex_core.objects import Target, find_objects
 from gaafdex_core.predict import Predictor
 from gaafdex_core.registration import (
@@ -153,13 +153,12 @@ def run(scenes: int, seed: int, window_px: int = FREE_SPACE_WINDOW_PX,
 def lmo_can(shared: str | Path) -> tuple[RGBDCapture, KnownTool, Box]:
     """The LM-O desk of ``real_adapt`` as a capture, the LINEMOD can's mesh as a known tool
     (no regions: only its fit is measured) and the annotated can's box."""
-    import open3d as o3d
-
     image = next(i for i in load_real_annotations(ANNOTATIONS, shared) if i.source == "lmo")
-    mesh = o3d.io.read_triangle_mesh(str(Path(shared) / LMO_CAN_MESH))
-    v = np.asarray(mesh.vertices) * 0.001
+    path = Path(shared) / LMO_CAN_MESH
+    v, triangles = read_mesh(path, path)
+    v = v * UNITS["mm"]
     can = KnownTool("lmo_watering_can", "watering can", transform_points(tool_frame(v), v),
-                    np.asarray(mesh.triangles), {}, Path(shared) / LMO_CAN_MESH)
+                    triangles, {}, path)
     box = next(b for name, b in image.others if name == "watering can")
     return image_capture(image, shared), can, box
 

@@ -70,7 +70,9 @@ class KnownTool:
         return np.asarray(pcd.points), np.asarray(pcd.normals)
 
 
-def _read_mesh(path: Path, source: Path) -> tuple[np.ndarray, np.ndarray]:
+def read_mesh(path: Path, source: Path) -> tuple[np.ndarray, np.ndarray]:
+    """A mesh file's vertices (its own units) and triangles; an :class:`InputError` naming
+    ``source`` (the YAML that names it) for a wrong suffix, the file for an empty mesh."""
     import open3d as o3d
 
     if path.suffix.lower() not in MESH_SUFFIXES:
@@ -106,7 +108,7 @@ def load_known_tool(yaml_path: str | Path) -> KnownTool:
     mesh_path = source.parent / str(spec.get("mesh", ""))
     if not spec.get("mesh") or not mesh_path.is_file():
         raise InputError(source, "mesh", "a mesh file beside the YAML", spec.get("mesh"))
-    v, tri = _read_mesh(mesh_path, source)
+    v, tri = read_mesh(mesh_path, source)
     scale = UNITS[units]
     side = float((v.max(0) - v.min(0)).max()) * scale
     if not MIN_TOOL_M <= side <= MAX_TOOL_M:
