@@ -45,8 +45,9 @@ COLOURS = {"little": "#e8a33d", "ring": "#2cc3d0", "middle": "#3366e6", "index":
 class ExecutePanel:
     """The Execute folder of one tab."""
 
-    def __init__(self, view: ClientView, config: ExecuteConfig, default_url: str = "") -> None:
-        self.view, self.config = view, config
+    def __init__(self, view: ClientView, config: ExecuteConfig, default_url: str = "",
+                 timeout_s: float = 0.3) -> None:
+        self.view, self.config, self.timeout_s = view, config, timeout_s
         gui = view.client.gui
         self.client: InspireClient | None = None
         self._hand_lock = threading.Lock()  # one request at a time on the Modbus link
@@ -160,7 +161,7 @@ class ExecutePanel:
             self._enable()
             self._say(f"Connecting to {url} …")
             try:
-                self.client = InspireClient(url)
+                self.client = InspireClient(url, timeout_s=self.timeout_s)
             finally:
                 self._enable()
             state = self.client.read_state(check=False)

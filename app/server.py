@@ -27,7 +27,7 @@ from gaafdex_app.view import ClientView
 from gaafdex_core.assets import sample_scenes_dir
 from gaafdex_core.capture.bag import bags_in
 from gaafdex_core.capture.bag_import import frames_cache
-from gaafdex_core.cli.common import OneLineParser, positive_int
+from gaafdex_core.cli.common import OneLineParser, positive_int, positive_seconds
 from gaafdex_core.errors import InputError
 from gaafdex_core.export import export
 from gaafdex_core.hand import InspireHand, load_hand
@@ -48,6 +48,7 @@ class ReviewApp:
                  predictor: ProposalModel | None = None, prefetch: bool = True,
                  allow_origins: Sequence[str] = (), token: str | None = None,
                  execute_config: ExecuteConfig | None = None, hand_url: str = "",
+                 hand_timeout_s: float = 0.3,
                  bag_every: int = 30, proposals: str | Path | None = None,
                  part_memory: str | Path | None = None,
                  tools: str | Path | Sequence[str | Path] | None = None,
@@ -78,6 +79,7 @@ class ReviewApp:
         self.operator = operator
         self.execute_config = execute_config or ExecuteConfig()
         self.hand_url = hand_url  # only shown in the Execute panel: nothing connects unasked
+        self.hand_timeout_s = hand_timeout_s  # per Modbus request
         self.views: dict[int, ClientView] = {}
         self._views_lock = threading.Lock()
         self._building: set[int] = set()  # tabs whose view is being built
@@ -322,6 +324,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--hand", default="", metavar="URL",
                    help="an Inspire hand URL to fill in the Execute panel (it connects only "
                    "when Connect is pressed)")
+    p.add_argument("--hand-timeout", type=positive_seconds, default=0.3, metavar="S",
+                   help="seconds per Modbus request to the hand (default 0.3)")
     p.add_argument("--execute-config", metavar="YAML",
                    help="speeds, forces, caps and timeouts for executing grasps")
     return p
@@ -352,7 +356,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                         allow_origins=args.allow_origin, token=token,
                         max_points=args.max_points, operator=args.operator,
                         execute_config=load_execute_config(args.execute_config),
-                        hand_url=args.hand, bag_every=args.every, proposals=args.proposals,
+                        hand_url=args.hand, hand_timeout_s=args.hand_timeout,
+                        bag_every=args.every, proposals=args.proposals,
                         part_memory=args.part_memory, tools=args.tools)
     except InputError as err:
         print(f"gaafdex-review: error: {err}", file=sys.stderr)

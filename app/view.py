@@ -78,7 +78,8 @@ class ClientView:
             known_tools=bool(self.registered.tools))
         self._connect_panel()
         self._build_scene_nodes()
-        self.execute = ExecutePanel(self, app.execute_config, app.hand_url)
+        self.execute = ExecutePanel(self, app.execute_config, app.hand_url,
+                                    app.hand_timeout_s)
         with self._lock:
             self._open_first()
 

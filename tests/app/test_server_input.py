@@ -19,6 +19,14 @@ def test_an_empty_token_is_refused_not_turned_off(capfd):
     assert stop.value.code == 2 and err.count("\n") == 1 and "--token" in err, err
 
 
+@pytest.mark.parametrize("bad", ["0", "-1", "nan", "inf"])
+def test_a_hand_timeout_that_is_not_a_positive_time_is_refused(bad, capfd):
+    with pytest.raises(SystemExit) as stop:
+        main(["--hand-timeout", bad])
+    err = capfd.readouterr().err
+    assert stop.value.code == 2 and err.count("\n") == 1 and "--hand-timeout" in err, err
+
+
 @pytest.mark.parametrize("where", ["a file", "under a file", "proc"])
 def test_an_out_it_cannot_write_is_one_line(where, sample_scene_copies, tmp_path, capfd):
     scenes = sample_scene_copies(["mouse_click"])

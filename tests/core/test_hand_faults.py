@@ -13,7 +13,7 @@ import time
 
 import pytest
 from pymodbus.exceptions import ModbusIOException
-from test_robot import a_proposal
+from test_robot import LINK_S, a_proposal
 
 from gaafdex_core.cli import main
 from gaafdex_core.errors import InputError
@@ -62,7 +62,7 @@ class FaultyLink:
         elif mode == "exception":
             raise RuntimeError("a bug in the transport")
         elif mode == "timeout":
-            raise ModbusIOException("no response within 0.3 s")
+            raise ModbusIOException(f"no response within {LINK_S:g} s")
         elif mode == "ctrl-c":
             raise KeyboardInterrupt
         elif mode == "trickle":
@@ -72,7 +72,7 @@ class FaultyLink:
     def write_registers(self, address, values, device_id):
         self.writes.append((address, list(values)))
         if self.writes_fail and self.failed:
-            raise ModbusIOException("no response within 0.3 s")
+            raise ModbusIOException(f"no response within {LINK_S:g} s")
         return self.inner.write_registers(address, values, device_id=device_id)
 
     def close(self):
@@ -96,7 +96,7 @@ def sim():
 
 
 def faulty_client(sim, mode: str, **kw) -> tuple[InspireClient, FaultyLink]:
-    client = InspireClient(sim.url)
+    client = InspireClient(sim.url, timeout_s=LINK_S)
     link = FaultyLink(client._client, mode, **kw)
     client._client = link
     return client, link
@@ -108,7 +108,7 @@ CASES = [("short block", "fault", "10 registers, not 78"),
          ("garbage", "fault", "outside its range"),
          ("undecodable", "fault", "does not decode (error: unpack requires"),
          ("exception", "error", "internal error: RuntimeError: a bug in the transport"),
-         ("timeout", "error", "failed within the 0.3 s timeout"),
+         ("timeout", "error", f"failed within the {LINK_S:g} s timeout"),
          ("ctrl-c", "interrupted", "interrupted (Ctrl+C)")]
 
 
@@ -158,7 +158,7 @@ def test_a_trickling_link_keeps_to_the_timeout(sim):
 
 def test_a_slow_sampling_rate_does_not_outlast_the_timeout(sim):
     t = time.monotonic()
-    with InspireClient(sim.url) as client:
+    with InspireClient(sim.url, timeout_s=LINK_S) as client:
         out = fafm_grasp(client, gesture_units(), "index",
                          ExecuteConfig(sample_hz=1, timeout_s=0.6).check())
     assert out.result == "timeout" and time.monotonic() - t < 1.5
@@ -169,7 +169,7 @@ def test_a_slow_sampling_rate_does_not_outlast_the_timeout(sim):
 
 def test_a_grasp_that_touches_nothing_is_not_stable(tmp_path, capsys):
     with SimServer(SimulatedHand(SimConfig(contact=dict.fromkeys(BENDING))), port=0) as s, \
-            InspireClient(s.url) as client:
+            InspireClient(s.url, timeout_s=LINK_S) as client:
         out = fafm_grasp(client, gesture_units(), "index", ExecuteConfig())
         assert out.result == "no contact" and out.time_to_stable_s is None
         assert {f.reason for f in out.fingers.values()} == {"no contact"}

@@ -32,6 +32,10 @@ from gaafdex_core.robot.inspire import (
 )
 from gaafdex_core.robot.sim import SimConfig, SimServer, SimulatedHand, contact_angles
 
+# The loopback link's request timeout in tests that are not about it: on a loaded CI
+# machine a read of the simulated hand has been seen to take longer than the hand's 0.3 s.
+LINK_S = 2.0
+
 
 def gesture_units(gid: int) -> dict[str, int]:
     return controller_units(load_hand(), get_gesture(gid).joints)
@@ -50,7 +54,7 @@ def sim():
 
 
 def test_an_angle_set_point_is_read_back_after_the_motion(sim):
-    with InspireClient(sim.url) as hand:
+    with InspireClient(sim.url, timeout_s=LINK_S) as hand:
         assert hand.hand_id == 1
         hand.set_speeds(dict.fromkeys(CHANNELS, 1000))
         hand.set_angles({"middle": 900, "thumb_rotation": 300})
@@ -68,7 +72,7 @@ def test_an_angle_set_point_is_read_back_after_the_motion(sim):
 def test_fafm_stops_each_finger_at_its_contact_with_the_simulators_force(sim):
     units = gesture_units(6)
     cfg = ExecuteConfig()
-    with InspireClient(sim.url) as hand:
+    with InspireClient(sim.url, timeout_s=LINK_S) as hand:
         out = fafm_grasp(hand, units, "index", cfg)
     assert out.result == "stable", out.message
     assert out.sample_hz >= 50
@@ -85,7 +89,7 @@ def test_fafm_stops_each_finger_at_its_contact_with_the_simulators_force(sim):
 
 def test_a_raised_error_bit_stops_the_grasp_and_opens_the_hand(sim):
     threading.Timer(0.4, sim.hand.raise_error, ("ring", "over-current")).start()
-    with InspireClient(sim.url) as hand:
+    with InspireClient(sim.url, timeout_s=LINK_S) as hand:
         out = fafm_grasp(hand, gesture_units(6), "index", ExecuteConfig())
         assert out.result == "fault" and "ring: over-current" in out.message
         assert hand.read_set_points()["angle"] == dict.fromkeys(CHANNELS, 1000)
@@ -103,7 +107,7 @@ def test_a_raised_error_bit_stops_the_grasp_and_opens_the_hand(sim):
 def test_stop_and_timeout_open_the_hand(sim):
     stop = threading.Event()
     threading.Timer(0.3, stop.set).start()
-    with InspireClient(sim.url) as hand:
+    with InspireClient(sim.url, timeout_s=LINK_S) as hand:
         out = fafm_grasp(hand, gesture_units(6), "index", ExecuteConfig(), stop=stop)
         assert out.result == "stopped"
         assert hand.read_set_points()["angle"] == dict.fromkeys(CHANNELS, 1000)
@@ -113,7 +117,7 @@ def test_stop_and_timeout_open_the_hand(sim):
 
 
 def test_out_of_range_values_are_refused_before_anything_is_written(sim):
-    with InspireClient(sim.url) as hand:
+    with InspireClient(sim.url, timeout_s=LINK_S) as hand:
         before = sim.hand.writes
         for call, bad, field in ((hand.set_angles, {"index": 1001}, "ANGLE_SET.index"),
                                  (hand.set_forces, {"little": -5}, "FORCE_SET.little"),
@@ -225,7 +229,7 @@ def test_execute_dry_run_and_against_the_simulator(tmp_path, capsys):
     contact = {ch: min(1000, units[ch] + 50) for ch in BENDING}
     with SimServer(SimulatedHand(SimConfig(contact=contact)), port=0) as server:
         assert main(["execute", str(path), "--hand", server.url, "--json",
-                     "--out", str(tmp_path / "run.json")]) == 0
+                     "--timeout", str(LINK_S), "--out", str(tmp_path / "run.json")]) == 0
     rep = json.loads(capsys.readouterr().out)
     assert rep["execution"]["result"] == "stable"
     assert json.loads((tmp_path / "run.json").read_text())["execution"]["result"] == "stable"
@@ -241,7 +245,7 @@ def test_the_hand_sim_command_serves_contacts_from_a_proposal(tmp_path):
         info = json.loads(proc.stdout.readline())
         assert info["url"].startswith("tcp://127.0.0.1:") and "first touch" in info["contact_from"]
         assert info["contact"]["index"] is not None
-        with InspireClient(info["url"]) as hand:
+        with InspireClient(info["url"], timeout_s=LINK_S) as hand:
             hand.set_angles({"index": 0})
             end = time.monotonic() + 5
             while time.monotonic() < end and (s := hand.read_state()).status["index"] != 3:

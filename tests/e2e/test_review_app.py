@@ -82,7 +82,10 @@ def review(sample_scene_copies, tmp_path, fake_predictor):
     bad_urdf = tmp_path / "bad_hand.urdf"
     bad_urdf.write_text(DEFAULT_URDF.read_text().replace('name="R_pinky_proximal_joint"',
                                                          'name="R_pinky_joint_x"'))
-    app = start_app(scenes, tmp_path / "reviews", fake_predictor, hand_urdf=bad_urdf)
+    # the hand's link timeout: longer than the hand's 0.3 s, since on a loaded CI machine a
+    # read of the simulated hand in this process has been seen to take longer
+    app = start_app(scenes, tmp_path / "reviews", fake_predictor, hand_urdf=bad_urdf,
+                    hand_timeout_s=2.0)
     yield app
     app.stop()
 
@@ -487,7 +490,7 @@ def test_the_execute_panel_grasps_with_the_simulated_hand(browser, contexts, rev
     # software-rendered browser on a shared CPU)
     text_input(page, "Hand URL").fill("tcp://127.0.0.1:9")
     page.get_by_role("button", name="Connect").click()
-    page.get_by_text("no connection within 0.3 s", exact=False).first.wait_for(timeout=10_000)
+    page.get_by_text("no connection within 2 s", exact=False).first.wait_for(timeout=10_000)
     assert not page.get_by_role("button", name="Grasp", exact=True).is_enabled()
     # the simulated hand: every finger meets the object 60 units before the gesture
     with SimServer(SimulatedHand(SimConfig(contact=dict.fromkeys(
