@@ -14,7 +14,10 @@ scored on other scenes: ECE and the reliability table, the AUROC of 1 − confid
 contact is off the functional region". On the real validation the AUROC is leave one source
 out (the calibration fitted without that source), on the synthetic-only checkpoint's maps
 (the shipped demo was fine-tuned on these images: its figure is given too, marked
-in-sample). ``--ship`` writes the calibration fitted on everything beside the demo
+in-sample). The real rows' second opinion (the part memory, ``maps_agree``) is leave one
+source out too: each source's rows compared with a memory of the other sources' annotations.
+Every calibration is also fitted without ``maps_agree`` (``without_maps_agree``: what the
+part adds). ``--ship`` writes the calibration fitted on everything beside the demo
 checkpoint (``gaafdex_demo.confidence.json``).
 
 ``queue``: a pool of scenes, proposed and scored; a budget of K reviews (K = 10, 20, 50)
@@ -50,10 +53,11 @@ from gaafdex_core.confidence import (
     expected_calibration_error,
     fit_calibration,
 )
-from gaafdex_core.data.real import load_real_annotations
+from gaafdex_core.data.real import labelled_crops, load_real_annotations
 from gaafdex_core.data.synth.dataset import generate_scenes
 from gaafdex_core.evaluate_real import QUESTION, distinct, evaluate_images
 from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT
+from gaafdex_core.model.part_memory import build_part_memory
 from gaafdex_core.objects import objects_or_none
 from gaafdex_core.predict import Predictor
 from gaafdex_core.taxonomy import gesture_for
@@ -110,7 +114,14 @@ def real_rows(predictor: Predictor, shared: Path) -> list[dict[str, Any]]:
     """The real validation's rows in both modes (box: the model's own gesture, each instance;
     tool named: the object chosen, the gesture the tool's, once per image × tool × task)."""
     images = load_real_annotations(ANNOTATIONS, shared)
-    rows = evaluate_images(predictor, images, shared)
+    rows, own = [], predictor.opinion
+    for source in sorted({im.source for im in images}):  # the memory without the source
+        others = [im for im in images if im.source != source]
+        predictor.opinion = build_part_memory(
+            predictor.backbone, predictor.checkpoint.backbone, labelled_crops(others, shared),
+            sources=[im.source for im in others])
+        rows += evaluate_images(predictor, [im for im in images if im.source == source], shared)
+    predictor.opinion = own
     def base(r: dict[str, Any]) -> dict[str, Any]:
         return {"source": r["source"], "tool": r["tool"], "task": r["task"]}
     out = [dict(base(r), mode="box", parts=r["box_parts"], contact_ok=r["box_hit"],
@@ -131,10 +142,10 @@ def cached(path: Path, make: Any) -> Any:
     return value
 
 
-def fit(rows: list[dict[str, Any]], note: str) -> Calibration:
-    """The calibration fitted on rows."""
+def fit(rows: list[dict[str, Any]], note: str, without: tuple[str, ...] = ()) -> Calibration:
+    """The calibration fitted on rows (the parts ``without`` left out)."""
     return fit_calibration([r["parts"] for r in rows], [r["contact_ok"] for r in rows],
-                           [r["gesture_ok"] for r in rows], fitted_on=note)
+                           [r["gesture_ok"] for r in rows], fitted_on=note, without=without)
 
 
 def scores(cal: Calibration, rows: list[dict[str, Any]]) -> dict[str, Any]:
@@ -150,12 +161,14 @@ def scores(cal: Calibration, rows: list[dict[str, Any]]) -> dict[str, Any]:
             "AUROC_corrected": auroc([1 - x for x in p], [not r["accepted"] for r in rows])}
 
 
-def loso(cal_rows: list[dict[str, Any]], real: list[dict[str, Any]]) -> dict[str, Any]:
+def loso(cal_rows: list[dict[str, Any]], real: list[dict[str, Any]],
+         without: tuple[str, ...] = ()) -> dict[str, Any]:
     """Real AUROC with each source scored by a calibration fitted without it."""
     probs, contact, misses, corrected = [], [], [], []
     for source in sorted({r["source"] for r in real}):
         held = [r for r in real if r["source"] == source]
-        cal = fit(cal_rows + [r for r in real if r["source"] != source], f"without {source}")
+        cal = fit(cal_rows + [r for r in real if r["source"] != source], f"without {source}",
+                  without)
         probs += [cal.probability(r["parts"]) for r in held]
         contact += [cal.contact.probability(r["parts"]) for r in held]
         misses += [not r["contact_ok"] for r in held]
@@ -213,6 +226,19 @@ def calibrate(args: argparse.Namespace) -> dict[str, Any]:
                 "gesture": dict(zip(PARTS, cal.gesture.weights.round(3).tolist(), strict=True))}}
     if real_held is not None:
         out["real_loso_held_out_maps"] = loso(fit_rows, real_held)
+    drop = ("maps_agree",)
+    out["without_maps_agree"] = {
+        "synthetic_test": scores(fit(fit_rows + real, "without maps_agree", drop), test_rows),
+        "real_loso_in_sample_maps": loso(fit_rows, real, drop),
+        **({"real_loso_held_out_maps": loso(fit_rows, real_held, drop)}
+           if real_held is not None else {})}
+    for name, rows in (("synthetic_test", test_rows), ("real_in_sample_maps", real),
+                       ("real_held_out_maps", real_held or [])):  # the part alone
+        have = [r for r in rows if r["parts"].get("maps_agree") is not None]
+        out.setdefault("maps_agree_alone", {})[name] = {
+            "n": len(have), "AUROC_contact_miss": auroc(
+                [1 - r["parts"]["maps_agree"] for r in have],
+                [not r["contact_ok"] for r in have])}
     if args.ship:
         final = fit(fit_rows + test_rows + real,
                     f"synthetic scenes seeds {FIT_SEED}, {TEST_SEED} "

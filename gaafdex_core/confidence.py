@@ -19,7 +19,11 @@ The parts (each in [0, 1], higher = surer; None where it does not apply):
   window at the contact;
 - ``hand_clearance``: the share of the posed hand's surface points not hidden more than
   2 cm behind the surface the camera sees;
-- ``registration_fitness``: a registered known tool's fitness (None: none registered).
+- ``registration_fitness``: a registered known tool's fitness (None: none registered);
+- ``maps_agree``: whether a second opinion puts the part where the map does — 1 − the
+  distance between the peaks of the heads' map and the part memory's (the checkpoint's own
+  ``<stem>.parts.safetensors``, or ``--part-memory``), over the object's diagonal (None: no
+  memory of the tool and task, or the map is a registration's).
 
 :class:`Calibration` combines them: the probability that the contact is on the functional
 part (a logistic regression on the standardised contact parts, a missing part counting as
@@ -56,10 +60,13 @@ PART_WORDS = {
     "normal_agreement": "surface uneven at contact",
     "hand_clearance": "hand inside the scene",
     "registration_fitness": "fit loose",
+    "maps_agree": "memory disagrees",
 }
 
 FORMAT = "gaafdex-confidence"
-VERSION = 2
+VERSION = 3
+#: the versions read: version 2's files lack ``maps_agree`` (weight 0 for it)
+READ_VERSIONS = (2, 3)
 DEPTH_WINDOW_PX = 7
 
 
@@ -100,6 +107,26 @@ def map_parts(fine: np.ndarray, mask: np.ndarray | None = None,
     share = float(p[ys[near], xs[near]].sum())
     return {"heat_concentration": float(np.clip(concentration, 0.0, 1.0)),
             "heat_peak_share": float(np.clip(share, 0.0, 1.0))}
+
+
+def maps_agree(fine: np.ndarray, other: np.ndarray | None,
+               box: Sequence[int] | None = None) -> float | None:
+    """1 − the distance between two maps' peaks over the object's (``box``; else the image's)
+    diagonal, clipped to [0, 1]; None without a second map (or with an empty one)."""
+    if other is None:
+        return None
+    a = np.nan_to_num(np.asarray(fine, dtype=np.float64))
+    b = np.nan_to_num(np.asarray(other, dtype=np.float64))
+    if a.shape != b.shape:
+        raise ValueError(f"maps of {a.shape} and {b.shape}")
+    if not (b > 0).any() or not (a > 0).any():
+        return None
+    h, w = a.shape
+    u0, v0, u1, v1 = box if box is not None else (0, 0, w, h)
+    diag = max(float(np.hypot(u1 - u0, v1 - v0)), 1.0)
+    av, au = np.unravel_index(int(np.argmax(a)), a.shape)
+    bv, bu = np.unravel_index(int(np.argmax(b)), b.shape)
+    return float(np.clip(1.0 - np.hypot(int(au) - int(bu), int(av) - int(bv)) / diag, 0.0, 1.0))
 
 
 def gesture_parts(gesture_scores: Sequence[float] | None, gesture_id: int, *,
@@ -162,11 +189,12 @@ def proposal_parts(capture: Any, proposal: Any, fine: np.ndarray, *, task_score:
                    mask: np.ndarray | None = None, box: Sequence[int] | None = None,
                    on_object: float | None = None, choice: Sequence[float] = (),
                    chosen: int = 0, gesture_given: bool = False, hand: Any = None,
-                   fitness: float | None = None) -> dict[str, float | None]:
+                   fitness: float | None = None, other: np.ndarray | None = None
+                   ) -> dict[str, float | None]:
     """Every part of a :class:`~gaafdex_core.proposal.GraspProposal` made on a capture from
     ``fine`` (the map it used): the object (``mask``, ``box``; ``choice`` the scores that
     chose it, ``chosen`` its index), the task score, whether the tool fixed the gesture,
-    a registration's ``fitness``."""
+    a registration's ``fitness``, a second opinion's map (``other``)."""
     from gaafdex_core.hand.model import load_hand
 
     g = proposal.grasp
@@ -176,7 +204,7 @@ def proposal_parts(capture: Any, proposal: Any, fine: np.ndarray, *, task_score:
             **depth_parts(capture, g.contact_pixel, mask, joints=g.joints,
                           T_camera_hand=np.asarray(proposal.T_camera_hand),
                           hand=hand or load_hand()),
-            "registration_fitness": fitness}
+            "registration_fitness": fitness, "maps_agree": maps_agree(fine, other, box)}
 
 
 # ---------------------------------------------------------------------------- calibration
@@ -262,23 +290,29 @@ class Calibration:
         write_json(Path(path), self.to_json())
 
 
-def _logistic(obj: Any, path: str | Path, name: str) -> Logistic:
+def _logistic(obj: Any, path: str | Path, name: str, parts: Sequence[str]) -> Logistic:
+    """One logistic of a file whose arrays follow ``parts``; a part of :data:`PARTS` the file
+    does not list (it was written before the part existed) gets weight 0."""
     if not isinstance(obj, dict):
         raise InputError(path, name, "an object of mean, scale, weights and bias", obj)
     arrays = []
     for key in ("mean", "scale", "weights"):
         raw = obj.get(key)
         arr = np.asarray(raw) if isinstance(raw, list) else np.zeros(0)
-        if (arr.shape != (len(PARTS),) or arr.dtype.kind not in "iuf"
+        if (arr.shape != (len(parts),) or arr.dtype.kind not in "iuf"
                 or not np.all(np.isfinite(arr))):
-            raise InputError(path, f"{name}.{key}", f"{len(PARTS)} finite numbers", raw)
+            raise InputError(path, f"{name}.{key}", f"{len(parts)} finite numbers", raw)
         arrays.append(arr.astype(np.float64))
     if not np.all(arrays[1] > 0):
         raise InputError(path, f"{name}.scale", "positive numbers", obj["scale"])
     bias = obj.get("bias")
     if isinstance(bias, bool) or not isinstance(bias, int | float) or not np.isfinite(bias):
         raise InputError(path, f"{name}.bias", "a finite number", bias)
-    mean, scale, weights = arrays
+    full = [np.zeros(len(PARTS)), np.ones(len(PARTS)), np.zeros(len(PARTS))]
+    at = [PARTS.index(k) for k in parts]
+    for whole, arr in zip(full, arrays, strict=True):
+        whole[at] = arr
+    mean, scale, weights = full
     return Logistic(mean, scale, weights, float(bias))
 
 
@@ -288,13 +322,17 @@ def load_calibration(path: str | Path) -> Calibration:
     obj = read_json(Path(path))
     if not isinstance(obj, dict):
         raise InputError(path, None, "a JSON object", type(obj).__name__)
-    if obj.get("format") != FORMAT or obj.get("version") != VERSION:
-        raise InputError(path, "format", f"{FORMAT} version {VERSION}",
+    if obj.get("format") != FORMAT or obj.get("version") not in READ_VERSIONS:
+        raise InputError(path, "format", f"{FORMAT} version "
+                         + " or ".join(map(str, READ_VERSIONS)),
                          f"{obj.get('format')} {obj.get('version')}")
-    if obj.get("parts") != list(PARTS):
-        raise InputError(path, "parts", f"the parts {', '.join(PARTS)}", obj.get("parts"))
-    return Calibration(_logistic(obj.get("contact"), path, "contact"),
-                       _logistic(obj.get("gesture"), path, "gesture"),
+    parts = obj.get("parts")
+    if (not isinstance(parts, list) or not parts
+            or not all(isinstance(k, str) and k in PARTS for k in parts)
+            or len(set(parts)) != len(parts)):
+        raise InputError(path, "parts", f"distinct parts among {', '.join(PARTS)}", parts)
+    return Calibration(_logistic(obj.get("contact"), path, "contact", parts),
+                       _logistic(obj.get("gesture"), path, "gesture", parts),
                        str(obj.get("fitted_on", "")), str(path))
 
 
@@ -360,11 +398,12 @@ def fit_logistic(rows: Sequence[Mapping[str, float | None]], outcome: Sequence[b
 
 
 def fit_calibration(rows: Sequence[Mapping[str, float | None]], contact_ok: Sequence[bool],
-                    gesture_ok: Sequence[bool], *, l2: float = 1.0, fitted_on: str = ""
-                    ) -> Calibration:
+                    gesture_ok: Sequence[bool], *, l2: float = 1.0, fitted_on: str = "",
+                    without: Sequence[str] = ()) -> Calibration:
     """The :class:`Calibration` of review outcomes: whether each row's contact was on the
-    part, whether its gesture was right."""
-    return Calibration(fit_logistic(rows, contact_ok, parts=CONTACT_PARTS, l2=l2),
+    part, whether its gesture was right (the parts ``without`` left out: weight 0)."""
+    contact = tuple(k for k in CONTACT_PARTS if k not in without)
+    return Calibration(fit_logistic(rows, contact_ok, parts=contact, l2=l2),
                        fit_logistic(rows, gesture_ok, parts=GESTURE_PARTS, l2=l2), fitted_on)
 
 

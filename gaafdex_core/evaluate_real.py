@@ -164,24 +164,41 @@ def evaluate_images(predictor: Predictor, images: Sequence[RealImage], shared: s
                     "named_chosen": named, "named_choice_ok": named_ok,
                     "named_hit": named_hit,
                     # the confidence's parts (no depth here: the map, the task, the gesture)
-                    "box_parts": _parts(fine, mine, targets[k], [], 0, given=False),
+                    "box_parts": _parts(fine, mine, targets[k], [], 0, given=False,
+                                        other=_opinion(predictor, cap, targets[k], obj.tool,
+                                                       task, mine)),
                     "named_parts": _parts(named_fine, maps[named], targets[named],
-                                          list(choice), named, given=True), **cand})
+                                          list(choice), named, given=True,
+                                          other=_opinion(predictor, cap, targets[named],
+                                                         obj.tool, task, maps[named])),
+                    **cand})
     return rows
 
 
 def _parts(fine: np.ndarray, maps: dict[str, Any], target: Target, choice: list[float],
-           chosen: int, *, given: bool) -> dict[str, float | None]:
+           chosen: int, *, given: bool, other: np.ndarray | None = None
+           ) -> dict[str, float | None]:
     """The confidence's parts of a map on a target (:mod:`gaafdex_core.confidence`),
-    without the depth's: the real images are scored at the map's peak."""
-    from gaafdex_core.confidence import choice_margin, gesture_parts, map_parts
+    without the depth's: the real images are scored at the map's peak; ``other``: the
+    second opinion's map (:func:`_opinion`)."""
+    from gaafdex_core.confidence import choice_margin, gesture_parts, map_parts, maps_agree
 
     gesture = [float(x) for x in maps["gesture_scores"]]
     return {"object_margin": choice_margin(choice, chosen),
             "task_probability": float(maps["task_score"]),
             **map_parts(fine, target.mask, target.box),
             "heat_on_object": float(maps["on_object"]) if "on_object" in maps else None,
-            **gesture_parts(gesture, int(np.argmax(gesture)), given=given)}
+            **gesture_parts(gesture, int(np.argmax(gesture)), given=given),
+            "maps_agree": maps_agree(fine, other, target.box)}
+
+
+def _opinion(predictor: Predictor, cap: RGBDCapture, target: Target, tool: str, task: str,
+             maps: dict[str, Any]) -> np.ndarray | None:
+    """The second opinion on the part that prediction's confidence compares the map with:
+    the heads' map where the part memory made the map, else the predictor's own memory's."""
+    if predictor.part_memory is not None and predictor.part_memory.has(tool, task):
+        return maps["fine"]
+    return predictor.memory_map(cap, target, tool, task, predictor.opinion)
 
 
 def _fine(predictor: Predictor, cap: RGBDCapture, target: Target, tool: str, task: str,

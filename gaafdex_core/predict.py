@@ -16,7 +16,9 @@ P(tool) alone; ``"task"``: by the task score alone, the rule before the classifi
 
 With a part memory (``part_memory``, ours: :mod:`gaafdex_core.model.part_memory`) that holds
 the tool (named, or the capture's) and the task, the fine map is the memory's, and the
-proposal's ``model`` says so; the gesture and the object choice stay the heads'.
+proposal's ``model`` says so; the gesture and the object choice stay the heads'. Without
+one, the checkpoint's own memory (``<stem>.parts.safetensors``) is a second opinion for the
+confidence only (its ``maps_agree``): the map stays the heads'.
 """
 
 from __future__ import annotations
@@ -41,7 +43,12 @@ from gaafdex_core.known_tools import KnownTool, load_tool_library
 from gaafdex_core.model.backbone import backbone_id, cache_dir, load_backbone, native_bf16
 from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT, load_checkpoint
 from gaafdex_core.model.inference import image_maps, images_keys, task_maps
-from gaafdex_core.model.part_memory import PartMemory, crop_tokens, load_part_memory
+from gaafdex_core.model.part_memory import (
+    PartMemory,
+    crop_tokens,
+    load_part_memory,
+    memory_path,
+)
 from gaafdex_core.model.tool_id import (
     CONTEXTS,
     IMAGE_SIZE,
@@ -120,11 +127,13 @@ class Predictor:
         self.part_memory: PartMemory | None = None
         self._part_tokens: OrderedDict[bytes, np.ndarray] = OrderedDict()
         if part_memory is not None:
-            memory = load_part_memory(part_memory)
-            if memory.backbone != self.checkpoint.backbone:
-                raise InputError(part_memory, "backbone", f"a memory of the checkpoint's "
-                                 f"backbone {self.checkpoint.backbone}", memory.backbone)
-            self.part_memory = memory
+            self.part_memory = self._memory(part_memory)
+        own = memory_path(self.checkpoint.path) if self.checkpoint.path else None
+        #: the second opinion on the part for the confidence (its ``maps_agree``): the part
+        #: memory, else the checkpoint's own ``<stem>.parts.safetensors`` (the map stays the
+        #: heads')
+        self.opinion: PartMemory | None = self.part_memory or (
+            self._memory(own) if own is not None and own.is_file() else None)
         #: the confidence's calibration: the checkpoint's ``<stem>.confidence.json``, else the
         #: demo checkpoint's (its ``calibration`` names which), else none (parts only)
         self.calibration = find_calibration(self.checkpoint.path)
@@ -156,12 +165,20 @@ class Predictor:
             out.append(max(fits, key=lambda r: r.fitness, default=None))
         return out
 
-    def memory_map(self, capture: RGBDCapture, target: Target, tool: str | None, task: str
-                   ) -> np.ndarray | None:
-        """The part memory's fine map of a target at the capture's size (pasted back and
-        masked to the object, as :meth:`target_maps`), or None where the memory does not
-        hold the tool and task (or there is no memory)."""
-        memory = self.part_memory
+    def _memory(self, path: str | Path) -> PartMemory:
+        """A part memory of this checkpoint's backbone (an :class:`InputError` otherwise)."""
+        memory = load_part_memory(path)
+        if memory.backbone != self.checkpoint.backbone:
+            raise InputError(path, "backbone", f"a memory of the checkpoint's backbone "
+                             f"{self.checkpoint.backbone}", memory.backbone)
+        return memory
+
+    def memory_map(self, capture: RGBDCapture, target: Target, tool: str | None, task: str,
+                   memory: PartMemory | None = None) -> np.ndarray | None:
+        """The part memory's (or ``memory``'s) fine map of a target at the capture's size
+        (pasted back and masked to the object, as :meth:`target_maps`), or None where the
+        memory does not hold the tool and task (or there is no memory)."""
+        memory = memory or self.part_memory
         if memory is None or not memory.has(tool, task):
             return None
         assert tool is not None
@@ -374,8 +391,14 @@ class Predictor:
         if remembered is not None and registered is None:
             assert self.part_memory is not None
             model += f" + part memory ({self.part_memory.exemplars} exemplars)"
+        other = None  # the second opinion on the part (the confidence's maps_agree)
         if remembered is not None:
             m = dict(m, fine=remembered, heads_fine=m["fine"])
+            other = m["heads_fine"] if registered is None else None
+        elif self.opinion is not None:
+            classed = candidates[best].get("tools") or {} if candidates else {}
+            guess = tool or capture.tool or next((k for k in classed if k != "none"), None)
+            other = self.memory_map(capture, target, guess, task, self.opinion)
         proposal = propose_grasp(replace(capture, tool=tool or capture.tool), m["fine"], task,
                                  gesture_id=gid, hand=hand, contact_mask=target.mask,
                                  gesture_scores=[float(x) for x in m["gesture_scores"]],
@@ -389,13 +412,14 @@ class Predictor:
         proposal.candidates = candidates or None
         proposal.confidence = self.confidence(capture, proposal, m, target, choice, best,
                                               gesture_given=tool is not None, hand=hand,
-                                              registered=registered)
+                                              registered=registered, other=other)
         return proposal, m
 
     def confidence(self, capture: RGBDCapture, proposal: GraspProposal, m: dict[str, Any],
                    target: Target, choice: Sequence[float], best: int, *,
                    gesture_given: bool, hand: InspireHand | None = None,
-                   registered: Registration | None = None) -> dict[str, Any]:
+                   registered: Registration | None = None, other: np.ndarray | None = None
+                   ) -> dict[str, Any]:
         """The proposal's ``confidence`` (:func:`~gaafdex_core.confidence.assess`): its parts,
         and the calibrated probability where the checkpoint (or the demo's) has a
         calibration."""
@@ -406,5 +430,5 @@ class Predictor:
                                on_object=float(m["on_object"]) if "on_object" in m else None,
                                choice=choice, chosen=best, gesture_given=gesture_given,
                                hand=hand, fitness=None if registered is None
-                               else registered.fitness)
+                               else registered.fitness, other=other)
         return assess(parts, self.calibration)

@@ -141,7 +141,7 @@ class Grasp:
 CONFIDENCE_PARTS = ("object_margin", "task_probability", "heat_concentration",
                     "heat_peak_share", "heat_on_object", "gesture_probability",
                     "gesture_margin", "depth_at_contact", "normal_agreement", "hand_clearance",
-                    "registration_fitness")
+                    "registration_fitness", "maps_agree")
 
 
 def check_confidence(value: Any, source: str | None, name: str = "confidence") -> None:

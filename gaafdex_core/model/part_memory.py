@@ -66,6 +66,13 @@ def crop_tokens(backbone: ViT, crops: Sequence[np.ndarray], *, block: int = BLOC
     return np.concatenate(out) if out else np.zeros((0, g, g, backbone.dim), np.float32)
 
 
+def memory_path(checkpoint: str | Path) -> Path:
+    """``<stem>.parts.safetensors`` beside a checkpoint's ``<stem>.json``: its own memory."""
+    from gaafdex_core.io import beside_checkpoint
+
+    return beside_checkpoint(checkpoint, ".parts.safetensors")
+
+
 def pooled(heat: np.ndarray, grid: int) -> np.ndarray:
     """A map area-pooled to a grid×grid token grid, over its maximum (zeros stay zeros)."""
     m = cv2.resize(heat.astype(np.float32), (grid, grid), interpolation=cv2.INTER_AREA)

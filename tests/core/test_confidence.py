@@ -20,6 +20,7 @@ from gaafdex_core.confidence import (
     gesture_parts,
     load_calibration,
     map_parts,
+    maps_agree,
 )
 from gaafdex_core.errors import InputError
 from gaafdex_core.export import export
@@ -136,11 +137,31 @@ def test_a_calibration_file_round_trips_and_a_bad_one_is_named(tmp_path):
         path.write_text(json.dumps(dict(good, **{model: dict(good[model], **{field: bad})})))
         with pytest.raises(InputError, match=rf"{model}\.{field}"):
             load_calibration(path)
-    for field, bad in (("parts", ["task_probability"]), ("format", "pickle"),
+    for field, bad in (("parts", [*PARTS[:-1], "luck"]), ("parts", [*PARTS[:-1], PARTS[0]]),
+                       ("parts", [[1]] * len(PARTS)), ("format", "pickle"),
                        ("contact", "a number")):
         path.write_text(json.dumps(dict(good, **{field: bad})))
         with pytest.raises(InputError, match=field):
             load_calibration(path)
+    # a file written before maps_agree existed (version 2, its eleven parts) still loads,
+    # and the new part weighs nothing in it
+    old = {**good, "version": 2, "parts": list(PARTS[:-1]),
+           **{m: {k: (v[:-1] if isinstance(v, list) else v) for k, v in good[m].items()}
+              for m in ("contact", "gesture")}}
+    path.write_text(json.dumps(old))
+    back = load_calibration(path)
+    for agree in (0.0, 1.0):
+        assert back.probability({"task_probability": 0.7, "maps_agree": agree}) == pytest.approx(
+            cal.probability({"task_probability": 0.7}))
+
+
+def test_maps_agree_is_one_where_the_peaks_meet_and_falls_with_their_distance():
+    a = gaussian((100, 200), (50, 50), 4)
+    assert maps_agree(a, a) == pytest.approx(1.0)
+    far = maps_agree(a, gaussian((100, 200), (150, 50), 4), box=[0, 0, 200, 100])
+    near = maps_agree(a, gaussian((100, 200), (60, 50), 4), box=[0, 0, 200, 100])
+    assert far == pytest.approx(1 - 100 / np.hypot(200, 100), abs=1e-6) and near > far
+    assert maps_agree(a, None) is None and maps_agree(a, np.zeros_like(a)) is None
 
 
 def test_the_confidence_is_in_the_proposal_the_record_and_the_export(tmp_path):

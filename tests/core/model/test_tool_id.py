@@ -115,6 +115,15 @@ def test_the_demo_chooses_by_its_tool_classifier(real_predictor):
         choice_margin([c["tool_score"] * c["score"] for c in cands],
                       [c["id"] for c in cands].index(proposal.object["id"])),
         abs=2e-3)  # the margin of what chose
+    # the demo's own part memory is the confidence's second opinion; the map stays the heads'
+    assert real_predictor.part_memory is None and real_predictor.opinion is not None
+    from gaafdex_core.confidence import maps_agree
+
+    target = Target.of(next(o for o in found.objects if o.id == proposal.object["id"]))
+    other = real_predictor.memory_map(capture, target, "drill", "press", real_predictor.opinion)
+    heads = real_predictor.target_maps(capture, "press", [target])[0]["fine"]
+    assert proposal.confidence["parts"]["maps_agree"] == pytest.approx(
+        maps_agree(heads, other, target.box), abs=1e-4)
     try:
         real_predictor.choose_by = "tool-alone"
         by_p, _ = real_predictor.predict(capture, "press", objects=found, tool="drill")
