@@ -5,7 +5,8 @@ backbone's achieved rate against the machine's own matmul rate, and 1 vs 2 worke
 checkpoint on the embedded backbone (ViT-S/14; the demo checkpoint reads it at 224):
 
 1. seconds per capture for one task and for all six tasks (objects found, every candidate
-   scored, the grasp post-processed), each capture new to the predictor's feature LRU;
+   scored, the grasp post-processed), each capture new to the predictor's feature LRU; and
+   one task without the confidence's second opinion (``maps_agree``'s part memory);
 2. backbone images/s at ``--size`` (448: the paper's crop) at batch sizes 1, 4 and 8 (fp32,
    and bf16 autocast), with the FLOPs of
    one pass counted from the shapes (the lean last block included) and the achieved GFLOP/s
@@ -94,11 +95,17 @@ def main() -> None:
     one = statistics.median(per_capture(pred, captures, ("hold",)) for _ in range(args.repeats))
     six = statistics.median(per_capture(pred, captures, tuple(TASKS))
                             for _ in range(args.repeats))
+    opinion, pred.opinion = pred.opinion, None  # the confidence's second opinion left out
+    one_bare = statistics.median(per_capture(pred, captures, ("hold",))
+                                 for _ in range(args.repeats))
+    pred.opinion = opinion
     print(f"device {dev}, {torch.get_num_threads()} threads, checkpoint {pred.version}\n")
     print("| per capture (objects, every candidate scored, grasp) | s | × one task |")
     print("|---|---|---|")
     print(f"| one task | {one:.2f} | 1.00 |")
     print(f"| all six tasks | {six:.2f} | {six / one:.2f} |")
+    print(f"| one task, without the confidence's second opinion (its part memory) | "
+          f"{one_bare:.2f} | {one_bare / one:.2f} |")
 
     bb = pred.backbone
     size = args.size
