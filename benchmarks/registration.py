@@ -2,7 +2,7 @@
 (:mod:`gaafdex_core.registration`), against the ground-truth pose.
 
 ``python benchmarks/registration.py [--scenes 40] [--seed 4343] [--scan YAML] [--window-px 2]
-[--free-space-max 0.06] [--extra-starts 3] [--json OUT]``
+[--free-space-max 0.06] [--extra-starts 3] [--extra-mutual] [--json OUT]``
 
 Scenes: ``render_scene_sample`` of the ``--scan``'s tool (default the scanned YCB drill; the
 untextured light meshes of ``data/tools/`` are drawn in their YAML's colour) among 2–6
@@ -47,6 +47,7 @@ from gaafdex_core.known_tools import KnownTool, load_known_tool, read_mesh
 from gaafdex_core.objects import Target, find_objects
 from gaafdex_core.predict import Predictor
 from gaafdex_core.registration import (
+    EXTRA_MUTUAL,
     EXTRA_STARTS,
     FREE_SPACE_M,
     FREE_SPACE_WINDOW_PX,
@@ -96,7 +97,7 @@ def pose_error(T_fit: np.ndarray, T_gt: np.ndarray, tool: KnownTool) -> tuple[fl
 
 def run(scenes: int, seed: int, window_px: int = FREE_SPACE_WINDOW_PX,
         free_space_max: float = TRUST_FREE_SPACE, extra_starts: int = EXTRA_STARTS,
-        scan: Path = SCAN) -> list[dict[str, Any]]:
+        scan: Path = SCAN, extra_mutual: bool = EXTRA_MUTUAL) -> list[dict[str, Any]]:
     tool = load_known_tool(scan)
     tasks = tuple(tool.regions)
     pred = Predictor(choose_by="task")
@@ -111,7 +112,8 @@ def run(scenes: int, seed: int, window_px: int = FREE_SPACE_WINDOW_PX,
         T_gt = np.linalg.inv(ego.T_world_camera) @ ego.T_world_tool
         row["visible"] = float((cand.mask & ego.tool_mask).sum() / max(ego.tool_mask.sum(), 1))
         fit = register_tool(cap, cand.mask, tool, plane=scene.plane, window_px=window_px,
-                           free_space_max=free_space_max, extra_starts=extra_starts)
+                           free_space_max=free_space_max, extra_starts=extra_starts,
+                           extra_mutual=extra_mutual)
         if fit is None:
             continue
         rot, trans = pose_error(fit.T_camera_tool, T_gt, tool)
@@ -125,7 +127,8 @@ def run(scenes: int, seed: int, window_px: int = FREE_SPACE_WINDOW_PX,
             if o.id == cand.id or on_tool >= 0.5:  # a piece of the tool is no non-tool
                 continue
             f = register_tool(cap, o.mask, tool, plane=scene.plane, window_px=window_px,
-                           free_space_max=free_space_max, extra_starts=extra_starts)
+                           free_space_max=free_space_max, extra_starts=extra_starts,
+                           extra_mutual=extra_mutual)
             if f is not None:
                 row["others"].append({
                     "fitness": f.fitness, "rmse_m": f.rmse_m, "free_space": f.free_space,
@@ -279,6 +282,8 @@ def main() -> None:
                     help="the free-space share a trusted fit may have")
     ap.add_argument("--extra-starts", type=int, default=EXTRA_STARTS,
                     help="more RANSAC starts while a well-matching fit is not trusted")
+    ap.add_argument("--extra-mutual", action="store_true", default=EXTRA_MUTUAL,
+                    help="the extra starts keep RANSAC's mutual filter (as before 12-25)")
     ap.add_argument("--json")
     ap.add_argument("--lmo", metavar="SHARED", help="instead: the real LM-O desk's can "
                     "(real_adapt), with the checks before the edge window and now")
@@ -289,7 +294,7 @@ def main() -> None:
         lmo(args.lmo, args.figure)
         return
     rows = run(args.scenes, args.seed, args.window_px, args.free_space_max,
-               args.extra_starts, Path(args.scan))
+               args.extra_starts, Path(args.scan), args.extra_mutual)
     report(rows, tuple(load_known_tool(args.scan).regions))
     print(f"\n{(time.perf_counter() - t0) / 60:.1f} min")
     if args.json:

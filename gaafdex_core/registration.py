@@ -4,7 +4,8 @@ task's functional region projected from the registered pose into the image.
 The fit (Open3D): the candidate's points (its valid depth, camera frame) and points sampled
 on the mesh, both voxel-downsampled to :data:`VOXEL_M` with normals; FPFH features; a
 global fit by RANSAC over feature matches (:func:`global_fit`) from :data:`STARTS` seeds (and
-up to :data:`EXTRA_STARTS` more while the best matches well but is not trusted), each refined
+up to :data:`EXTRA_STARTS` more, without the mutual filter, while the best matches well but
+is not trusted), each refined
 by point-to-plane ICP, the best kept (fitness minus free-space violation).
 Neither sees all of the tool (the camera sees one side; the sensor has holes), so the fit is
 scored from the candidate's side: ``fitness`` the share of its points within
@@ -51,6 +52,10 @@ STARTS = 3
 #: … and up to this many more while the best matches well (fitness ≥ TRUST_FITNESS) but is
 #: not trusted: on a partial view RANSAC often lands on the tool turned over
 EXTRA_STARTS = 3
+#: the extra starts match features without RANSAC's mutual filter (every nearest match, not
+#: only the mutual ones): on a partial view the mutual matches of the right pose are few,
+#: and the search that keeps only them lands on the tool turned over (docs/registration.md)
+EXTRA_MUTUAL = False
 MODEL_POINTS = 6000
 #: a mesh's symmetries (:func:`symmetries`): turns by k × 360° / SYMMETRY_STEPS about its
 #: principal axes that move its surface no farther than SYMMETRY_FACTOR × its sampling's own
@@ -119,16 +124,17 @@ def candidate_points(capture: RGBDCapture, mask: np.ndarray) -> np.ndarray:
     return np.stack([(u - k.cx) * z / k.fx, (v - k.cy) * z / k.fy, z], axis=1)
 
 
-def global_fit(model: tuple[Any, Any], scene: tuple[Any, Any], voxel: float, seed: int
-               ) -> np.ndarray:
-    """RANSAC over mutual FPFH matches (edge-length and distance checks): T_scene_model."""
+def global_fit(model: tuple[Any, Any], scene: tuple[Any, Any], voxel: float, seed: int,
+               mutual: bool = True) -> np.ndarray:
+    """RANSAC over FPFH matches (the mutual ones only, unless ``mutual`` is false; edge-length
+    and distance checks): T_scene_model."""
     import open3d as o3d
 
     reg = o3d.pipelines.registration
     o3d.utility.random.seed(seed)
     dist = 1.5 * voxel
     result = reg.registration_ransac_based_on_feature_matching(
-        model[0], scene[0], model[1], scene[1], True, dist,
+        model[0], scene[0], model[1], scene[1], mutual, dist,
         reg.TransformationEstimationPointToPoint(False), 3,
         [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
          reg.CorrespondenceCheckerBasedOnDistance(dist)],
@@ -198,12 +204,13 @@ def register_tool(capture: RGBDCapture, mask: np.ndarray, tool: KnownTool, *,
                   plane: SupportPlane | None = None, seed: int = 0,
                   window_px: int = FREE_SPACE_WINDOW_PX,
                   free_space_max: float = TRUST_FREE_SPACE,
-                  extra_starts: int = EXTRA_STARTS) -> Registration | None:
+                  extra_starts: int = EXTRA_STARTS,
+                  extra_mutual: bool = EXTRA_MUTUAL) -> Registration | None:
     """Fit ``tool``'s mesh to the candidate ``mask``'s points (module docstring; with the
     support ``plane``, a fit that sinks into it is not trusted; ``window_px``, the free-space
     check's window, :func:`free_space_violation`, and ``free_space_max`` its trust
-    threshold; ``extra_starts``, :data:`EXTRA_STARTS`); None where the candidate has too few
-    points to fit."""
+    threshold; ``extra_starts``, :data:`EXTRA_STARTS`, and ``extra_mutual``,
+    :data:`EXTRA_MUTUAL`); None where the candidate has too few points to fit."""
     import open3d as o3d
 
     t0 = time.perf_counter()
@@ -227,7 +234,8 @@ def register_tool(capture: RGBDCapture, mask: np.ndarray, tool: KnownTool, *,
         if start >= STARTS and (best is None or best[2] < TRUST_FITNESS
                                 or trusted(*best[2:])):
             break  # the extra starts only while a fit that matches well is not trusted
-        T = global_fit(model, scene, VOXEL_M, seed * (STARTS + extra_starts) + start)
+        T = global_fit(model, scene, VOXEL_M, seed * (STARTS + extra_starts) + start,
+                       mutual=start < STARTS or extra_mutual)
         icp = o3d.pipelines.registration.registration_icp(
             model[0], scene[0], 2 * VOXEL_M, T,
             o3d.pipelines.registration.TransformationEstimationPointToPlane(),
