@@ -119,7 +119,7 @@ def run(scenes: int, seed: int, window_px: int = FREE_SPACE_WINDOW_PX,
         rot, trans = pose_error(fit.T_camera_tool, T_gt, tool)
         row.update(rotation_deg=rot, translation_m=trans,
                    fitness=fit.fitness, rmse_m=fit.rmse_m, free_space=fit.free_space,
-                   below_plane=fit.below_plane,
+                   below_plane=fit.below_plane, coverage=fit.coverage, seen=fit.seen,
                    trusted=fit.trusted, seconds=fit.seconds)
         row["others"] = []
         for o in scene.objects:
@@ -133,6 +133,7 @@ def run(scenes: int, seed: int, window_px: int = FREE_SPACE_WINDOW_PX,
                 row["others"].append({
                     "fitness": f.fitness, "rmse_m": f.rmse_m, "free_space": f.free_space,
                     "below_plane": f.below_plane, "trusted": f.trusted, "seconds": f.seconds,
+                    "coverage": f.coverage, "seen": f.seen,
                     "on_tool": on_tool,
                     "rotation_deg": pose_error(f.T_camera_tool, T_gt, tool)[0]})
         target = Target.of(cand)

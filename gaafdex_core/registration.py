@@ -77,12 +77,14 @@ class Registration:
     below_plane: float  # share of the mesh's points under the support plane (0: no plane)
     trusted: bool
     seconds: float
+    coverage: float = float("nan")  # share of the mesh's seen surface the candidate covers
+    seen: float = float("nan")  # share of the mesh's facing surface the camera sees
 
     def to_json(self) -> dict[str, Any]:
         return {"tool": self.tool, "T_camera_tool": self.T_camera_tool.tolist(),
                 "fitness": self.fitness, "rmse_m": self.rmse_m,
                 "free_space_violation": self.free_space, "below_plane": self.below_plane,
-                "trusted": self.trusted}
+                "coverage": self.coverage, "seen": self.seen, "trusted": self.trusted}
 
 
 def _cloud(points: np.ndarray, normals: np.ndarray | None = None) -> Any:
@@ -200,6 +202,37 @@ def free_space_violation(capture: RGBDCapture, T: np.ndarray, points: np.ndarray
     return float((z[seen] < d[seen] - FREE_SPACE_M).mean())
 
 
+def mesh_coverage(capture: RGBDCapture, T: np.ndarray, points: np.ndarray,
+                  normals: np.ndarray, scene_pts: np.ndarray, *,
+                  nearest: np.ndarray | None = None) -> tuple[float, float]:
+    """The fit seen from the mesh's side: (coverage, seen). Of the moved mesh's camera-facing
+    points in the image over valid depth, ``seen`` is the share not hidden more than
+    :data:`FREE_SPACE_M` behind what the depth sees (``nearest``: :func:`nearest_depth`'s
+    map) and ``coverage`` the share of those that have a candidate point within
+    :data:`INLIER_M` — near 1 where the tool is fitted right even when the candidate holds
+    another object too (its fitness, from the candidate's side, is then low)."""
+    from scipy.spatial import cKDTree
+
+    p = transform_points(T, points)
+    n = normals @ T[:3, :3].T
+    facing = (np.einsum("ij,ij->i", n, -p) > 0) & (p[:, 2] > 0)
+    q = p[facing]
+    k = capture.intrinsics
+    u = np.round(q[:, 0] * k.fx / q[:, 2] + k.cx).astype(int)
+    v = np.round(q[:, 1] * k.fy / q[:, 2] + k.cy).astype(int)
+    inside = (u >= 0) & (u < capture.width) & (v >= 0) & (v < capture.height)
+    q, u, v = q[inside], u[inside], v[inside]
+    d = (capture.depth_m if nearest is None else nearest)[v, u]
+    valid = np.isfinite(d)
+    if not valid.any():
+        return 0.0, 0.0
+    shown = valid & (q[:, 2] <= d + FREE_SPACE_M)
+    if not shown.any():
+        return 0.0, 0.0
+    dist, _ = cKDTree(scene_pts).query(q[shown])
+    return float((dist <= INLIER_M).mean()), float(shown.sum() / valid.sum())
+
+
 def register_tool(capture: RGBDCapture, mask: np.ndarray, tool: KnownTool, *,
                   plane: SupportPlane | None = None, seed: int = 0,
                   window_px: int = FREE_SPACE_WINDOW_PX,
@@ -249,9 +282,10 @@ def register_tool(capture: RGBDCapture, mask: np.ndarray, tool: KnownTool, *,
             best = (fitness - free - below, T, fitness, rmse, free, below)
     assert best is not None
     _, T, fitness, rmse, free, below = best
+    cover, seen = mesh_coverage(capture, T, mp, mn, pts, nearest=near)
     return Registration(tool.name, T, fitness, rmse, free, below,
                         trusted(fitness, rmse, free, below),
-                        time.perf_counter() - t0)
+                        time.perf_counter() - t0, cover, seen)
 
 
 def rotation_error_deg(T_a: np.ndarray, T_b: np.ndarray) -> float:

@@ -22,6 +22,8 @@ from gaafdex_core.known_tools import load_known_tool, load_tool_library
 from gaafdex_core.objects import find_objects
 from gaafdex_core.proposal import GraspProposal
 from gaafdex_core.registration import (
+    candidate_points,
+    mesh_coverage,
     nearest_depth,
     region_heatmap,
     register_tool,
@@ -127,6 +129,37 @@ def test_the_drill_registers_at_its_rendered_pose(drill_scene):
     heat = region_heatmap(cap, tool, "press", fit.T_camera_tool)
     v, u = np.unravel_index(int(np.argmax(heat)), heat.shape)
     assert ego.region_masks["press"][v, u]  # the trigger, where it really is
+
+
+def test_coverage_stays_high_when_another_object_joins_the_candidate(drill_scene):
+    """At the rendered pose the drill's seen surface is covered by the drill's own pixels, and
+    still is when a neighbour's points are merged in (the fitness, from the candidate's side,
+    falls); by half the drill's pixels, about half; turned half over, much less."""
+    from gaafdex_core.registration import MODEL_POINTS, score_fit
+
+    cap, ego = drill_scene
+    tool = load_known_tool(SCANS / "ycb_035_power_drill.yaml")
+    scene = find_objects(cap)
+    other = max((o for o in scene.objects if not (o.mask & ego.tool_mask).any()),
+                key=lambda o: o.mask.sum())
+    T_gt = np.linalg.inv(ego.T_world_camera) @ ego.T_world_tool
+    mp, mn = tool.surface(MODEL_POINTS, seed=0)
+    alone = candidate_points(cap, ego.tool_mask)
+    merged = candidate_points(cap, ego.tool_mask | other.mask)
+    cover, seen = mesh_coverage(cap, T_gt, mp, mn, alone)
+    cover_merged, _ = mesh_coverage(cap, T_gt, mp, mn, merged)
+    assert cover > 0.95 and seen > 0.5 and cover_merged >= cover
+    cols = np.nonzero(ego.tool_mask.any(axis=0))[0]
+    half = ego.tool_mask.copy()
+    half[:, : (cols[0] + cols[-1]) // 2] = False
+    assert 0.2 < mesh_coverage(cap, T_gt, mp, mn, candidate_points(cap, half))[0] < 0.8
+    assert score_fit(merged, mp, T_gt)[0] < score_fit(alone, mp, T_gt)[0]
+    turn = np.eye(4)
+    turn[:3, :3] = np.diag([1.0, -1.0, -1.0])  # half a turn about the tool's own x axis
+    centre = transform_points(T_gt, mp).mean(axis=0)
+    T_turned = T_gt @ turn
+    T_turned[:3, 3] += centre - transform_points(T_turned, mp).mean(axis=0)
+    assert mesh_coverage(cap, T_turned, mp, mn, alone)[0] < cover - 0.2
 
 
 def test_nearest_depth_takes_the_nearest_surface_and_keeps_the_holes():
