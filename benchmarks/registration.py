@@ -2,7 +2,8 @@
 (:mod:`gaafdex_core.registration`), against the ground-truth pose.
 
 ``python benchmarks/registration.py [--scenes 40] [--seed 4343] [--scan YAML] [--window-px 2]
-[--free-space-max 0.06] [--extra-starts 3] [--extra-mutual] [--json OUT]``
+[--free-space-max 0.06] [--extra-starts 3] [--extra-mutual] [--no-coverage-trust]
+[--json OUT]``
 
 Scenes: ``render_scene_sample`` of the ``--scan``'s tool (default the scanned YCB drill; the
 untextured light meshes of ``data/tools/`` are drawn in their YAML's colour) among 2–6
@@ -97,7 +98,8 @@ def pose_error(T_fit: np.ndarray, T_gt: np.ndarray, tool: KnownTool) -> tuple[fl
 
 def run(scenes: int, seed: int, window_px: int = FREE_SPACE_WINDOW_PX,
         free_space_max: float = TRUST_FREE_SPACE, extra_starts: int = EXTRA_STARTS,
-        scan: Path = SCAN, extra_mutual: bool = EXTRA_MUTUAL) -> list[dict[str, Any]]:
+        scan: Path = SCAN, extra_mutual: bool = EXTRA_MUTUAL, coverage_trust: bool = True
+        ) -> list[dict[str, Any]]:
     tool = load_known_tool(scan)
     tasks = tuple(tool.regions)
     pred = Predictor(choose_by="task")
@@ -113,7 +115,7 @@ def run(scenes: int, seed: int, window_px: int = FREE_SPACE_WINDOW_PX,
         row["visible"] = float((cand.mask & ego.tool_mask).sum() / max(ego.tool_mask.sum(), 1))
         fit = register_tool(cap, cand.mask, tool, plane=scene.plane, window_px=window_px,
                            free_space_max=free_space_max, extra_starts=extra_starts,
-                           extra_mutual=extra_mutual)
+                           extra_mutual=extra_mutual, coverage_trust=coverage_trust)
         if fit is None:
             continue
         rot, trans = pose_error(fit.T_camera_tool, T_gt, tool)
@@ -128,7 +130,7 @@ def run(scenes: int, seed: int, window_px: int = FREE_SPACE_WINDOW_PX,
                 continue
             f = register_tool(cap, o.mask, tool, plane=scene.plane, window_px=window_px,
                            free_space_max=free_space_max, extra_starts=extra_starts,
-                           extra_mutual=extra_mutual)
+                           extra_mutual=extra_mutual, coverage_trust=coverage_trust)
             if f is not None:
                 row["others"].append({
                     "fitness": f.fitness, "rmse_m": f.rmse_m, "free_space": f.free_space,
@@ -285,6 +287,8 @@ def main() -> None:
                     help="more RANSAC starts while a well-matching fit is not trusted")
     ap.add_argument("--extra-mutual", action="store_true", default=EXTRA_MUTUAL,
                     help="the extra starts keep RANSAC's mutual filter (as before 12-25)")
+    ap.add_argument("--no-coverage-trust", dest="coverage_trust", action="store_false",
+                    help="a fit below the fitness threshold is never trusted (before 12-25)")
     ap.add_argument("--json")
     ap.add_argument("--lmo", metavar="SHARED", help="instead: the real LM-O desk's can "
                     "(real_adapt), with the checks before the edge window and now")
@@ -295,7 +299,7 @@ def main() -> None:
         lmo(args.lmo, args.figure)
         return
     rows = run(args.scenes, args.seed, args.window_px, args.free_space_max,
-               args.extra_starts, Path(args.scan), args.extra_mutual)
+               args.extra_starts, Path(args.scan), args.extra_mutual, args.coverage_trust)
     report(rows, tuple(load_known_tool(args.scan).regions))
     print(f"\n{(time.perf_counter() - t0) / 60:.1f} min")
     if args.json:

@@ -10,7 +10,9 @@ by point-to-plane ICP, the best kept (fitness minus free-space violation).
 Neither sees all of the tool (the camera sees one side; the sensor has holes), so the fit is
 scored from the candidate's side: ``fitness`` the share of its points within
 :data:`INLIER_M` of the fitted mesh, ``rmse`` their distance. A fit is trusted at
-``fitness ≥ TRUST_FITNESS``, ``rmse ≤ TRUST_RMSE_M`` and, seen from the camera, at most
+``fitness ≥ TRUST_FITNESS`` (or, for a candidate that holds the tool and a neighbour, the
+mesh's seen surface covered: :func:`mesh_coverage`), ``rmse ≤ TRUST_RMSE_M`` and, seen
+from the camera, at most
 ``TRUST_FREE_SPACE`` of the mesh's facing surface in front of what the depth sees there
 (the nearest surface within :data:`FREE_SPACE_WINDOW_PX` pixels: a real sensor's depth
 edges are a pixel or two off; :func:`free_space_violation`), and, with the support plane,
@@ -39,6 +41,10 @@ VOXEL_M = 0.005
 INLIER_M = 0.008
 TRUST_FITNESS = 0.6
 TRUST_RMSE_M = 0.004
+#: … or, below TRUST_FITNESS, when the mesh's seen surface is covered (a candidate that holds
+#: the tool and a neighbour: the fit is right, the fitness low; :func:`mesh_coverage`)
+TRUST_COVERAGE = 0.9
+TRUST_SEEN = 0.5
 TRUST_FREE_SPACE = 0.06
 FREE_SPACE_M = 0.015
 #: … what the depth sees at a mesh point: the nearest surface within this many pixels of it
@@ -238,12 +244,15 @@ def register_tool(capture: RGBDCapture, mask: np.ndarray, tool: KnownTool, *,
                   window_px: int = FREE_SPACE_WINDOW_PX,
                   free_space_max: float = TRUST_FREE_SPACE,
                   extra_starts: int = EXTRA_STARTS,
-                  extra_mutual: bool = EXTRA_MUTUAL) -> Registration | None:
+                  extra_mutual: bool = EXTRA_MUTUAL,
+                  coverage_trust: bool = True) -> Registration | None:
     """Fit ``tool``'s mesh to the candidate ``mask``'s points (module docstring; with the
     support ``plane``, a fit that sinks into it is not trusted; ``window_px``, the free-space
     check's window, :func:`free_space_violation`, and ``free_space_max`` its trust
     threshold; ``extra_starts``, :data:`EXTRA_STARTS`, and ``extra_mutual``,
-    :data:`EXTRA_MUTUAL`); None where the candidate has too few points to fit."""
+    :data:`EXTRA_MUTUAL`; ``coverage_trust`` false: a fit below ``TRUST_FITNESS`` is never
+    trusted, whatever its :func:`mesh_coverage`); None where the candidate has too few points
+    to fit."""
     import open3d as o3d
 
     t0 = time.perf_counter()
@@ -283,8 +292,10 @@ def register_tool(capture: RGBDCapture, mask: np.ndarray, tool: KnownTool, *,
     assert best is not None
     _, T, fitness, rmse, free, below = best
     cover, seen = mesh_coverage(capture, T, mp, mn, pts, nearest=near)
+    covered = (coverage_trust and cover >= TRUST_COVERAGE and seen >= TRUST_SEEN
+               and trusted(TRUST_FITNESS, rmse, free, below))  # the other checks, passed
     return Registration(tool.name, T, fitness, rmse, free, below,
-                        trusted(fitness, rmse, free, below),
+                        trusted(fitness, rmse, free, below) or covered,
                         time.perf_counter() - t0, cover, seen)
 
 
