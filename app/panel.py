@@ -39,8 +39,10 @@ def fit_text(proposal: GraspProposal | None) -> str:
     reg = (proposal.object or {}).get("registration") if proposal is not None else None
     if not reg:
         return "Map: **the model's** (no trusted fit of a known tool)"
+    cover = reg.get("coverage")  # proposals before 2026-12-25 lack it
     return (f"Map: **registered {reg['tool']}** — fitness {reg['fitness']:.2f}, RMSE "
-            f"{1000 * reg['rmse_m']:.1f} mm, free space {reg['free_space_violation']:.2f}")
+            f"{1000 * reg['rmse_m']:.1f} mm, free space {reg['free_space_violation']:.2f}"
+            + ("" if cover is None else f", coverage {cover:.2f}"))
 
 
 #: the queue orders (:data:`~gaafdex_app.queue.QUEUE_ORDERS`) as the panel names them

@@ -83,8 +83,8 @@ class Registration:
     below_plane: float  # share of the mesh's points under the support plane (0: no plane)
     trusted: bool
     seconds: float
-    coverage: float = float("nan")  # share of the mesh's seen surface the candidate covers
-    seen: float = float("nan")  # share of the mesh's facing surface the camera sees
+    coverage: float  # share of the mesh's seen surface the candidate covers
+    seen: float  # share of the mesh's facing surface the camera sees
 
     def to_json(self) -> dict[str, Any]:
         return {"tool": self.tool, "T_camera_tool": self.T_camera_tool.tolist(),
