@@ -178,7 +178,7 @@ class Predictor:
         """The part memory's (or ``memory``'s) fine map of a target at the capture's size
         (pasted back and masked to the object, as :meth:`target_maps`), or None where the
         memory does not hold the tool and task (or there is no memory)."""
-        memory = memory or self.part_memory
+        memory = memory if memory is not None else self.part_memory
         if memory is None or not memory.has(tool, task):
             return None
         assert tool is not None

@@ -162,14 +162,14 @@ def score_fit(scene_pts: np.ndarray, model_pts: np.ndarray, T: np.ndarray
 
 def _projected(capture: RGBDCapture, p: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Camera-frame points (z > 0) projected: the pixels (u, v) inside the image, the
-    points' depths there and the capture's measured depth (NaN: none)."""
+    """Camera-frame points (z > 0) projected: the pixels (u, v) inside the image, the points
+    that fall there and the capture's measured depth there (NaN: none)."""
     k = capture.intrinsics
     u = np.round(p[:, 0] * k.fx / p[:, 2] + k.cx).astype(int)
     v = np.round(p[:, 1] * k.fy / p[:, 2] + k.cy).astype(int)
     ok = (u >= 0) & (u < capture.width) & (v >= 0) & (v < capture.height)
     u, v = u[ok], v[ok]
-    return u, v, p[ok, 2], capture.depth_m[v, u]
+    return u, v, p[ok], capture.depth_m[v, u]
 
 
 def nearest_depth(depth_m: np.ndarray, window_px: int) -> np.ndarray:
@@ -198,7 +198,8 @@ def free_space_violation(capture: RGBDCapture, T: np.ndarray, points: np.ndarray
     p = transform_points(T, points)
     n = normals @ T[:3, :3].T
     facing = (np.einsum("ij,ij->i", n, -p) > 0) & (p[:, 2] > 0)
-    u, v, z, _ = _projected(capture, p[facing])
+    u, v, kept, _ = _projected(capture, p[facing])
+    z = kept[:, 2]
     if nearest is None:
         nearest = nearest_depth(capture.depth_m, window_px)
     d = nearest[v, u]
@@ -222,13 +223,9 @@ def mesh_coverage(capture: RGBDCapture, T: np.ndarray, points: np.ndarray,
     p = transform_points(T, points)
     n = normals @ T[:3, :3].T
     facing = (np.einsum("ij,ij->i", n, -p) > 0) & (p[:, 2] > 0)
-    q = p[facing]
-    k = capture.intrinsics
-    u = np.round(q[:, 0] * k.fx / q[:, 2] + k.cx).astype(int)
-    v = np.round(q[:, 1] * k.fy / q[:, 2] + k.cy).astype(int)
-    inside = (u >= 0) & (u < capture.width) & (v >= 0) & (v < capture.height)
-    q, u, v = q[inside], u[inside], v[inside]
-    d = (capture.depth_m if nearest is None else nearest)[v, u]
+    u, v, q, d = _projected(capture, p[facing])
+    if nearest is not None:
+        d = nearest[v, u]
     valid = np.isfinite(d)
     if not valid.any():
         return 0.0, 0.0
@@ -351,7 +348,8 @@ def region_heatmap(capture: RGBDCapture, tool: KnownTool, task: str, T_camera_to
     pts, _ = tool.surface(20_000, seed=seed)
     near = pts[np.linalg.norm(pts - r.anchor, axis=1) <= r.radius]
     cam = np.concatenate([transform_points(T_camera_tool @ S, near) for S in symmetries(tool)])
-    u, v, z, d = _projected(capture, cam[cam[:, 2] > 0])
+    u, v, kept, d = _projected(capture, cam[cam[:, 2] > 0])
+    z = kept[:, 2]
     visible = ~np.isfinite(d) | (d >= z - tolerance_m)
     heat = np.zeros((capture.height, capture.width), np.float32)
     heat[v[visible], u[visible]] = 1.0
