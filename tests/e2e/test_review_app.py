@@ -594,7 +594,9 @@ def test_with_known_tools_the_registered_mesh_is_drawn_and_the_source_switches(
         choose(page, "Task", "press")
         wait_until(lambda: view.session.task == "press" and view.session.proposal is not None
                    and view.session.proposal.map_source == "registered", what="registered")
-        page.get_by_text("Map: registered ycb_035_power_drill").wait_for()
+        line = page.get_by_text("Map: registered ycb_035_power_drill")
+        line.wait_for()
+        assert "coverage" in line.inner_text()  # the fit from the mesh's side too
         assert view.registered.handle is not None
         shown = wait_for_drawing(page, what="the scene with the registered mesh")
         # the mesh covers pixels, and they lie over the drill's own points
