@@ -53,11 +53,10 @@ from gaafdex_core.confidence import (
     expected_calibration_error,
     fit_calibration,
 )
-from gaafdex_core.data.real import labelled_crops, load_real_annotations
+from gaafdex_core.data.real import load_real_annotations, real_memory
 from gaafdex_core.data.synth.dataset import generate_scenes
 from gaafdex_core.evaluate_real import QUESTION, distinct, evaluate_images
 from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT
-from gaafdex_core.model.part_memory import build_part_memory
 from gaafdex_core.objects import objects_or_none
 from gaafdex_core.predict import Predictor
 from gaafdex_core.taxonomy import gesture_for
@@ -117,9 +116,8 @@ def real_rows(predictor: Predictor, shared: Path) -> list[dict[str, Any]]:
     rows, own = [], predictor.opinion
     for source in sorted({im.source for im in images}):  # the memory without the source
         others = [im for im in images if im.source != source]
-        predictor.opinion = build_part_memory(
-            predictor.backbone, predictor.checkpoint.backbone, labelled_crops(others, shared),
-            sources=[im.source for im in others])
+        predictor.opinion = real_memory(others, shared, predictor.backbone,
+                                        predictor.checkpoint.backbone)
         rows += evaluate_images(predictor, [im for im in images if im.source == source], shared)
     predictor.opinion = own
     def base(r: dict[str, Any]) -> dict[str, Any]:

@@ -51,6 +51,7 @@ from gaafdex_core.data.real import (
     labelled_crops,
     leave_one_source_out,
     load_real_annotations,
+    real_memory,
 )
 from gaafdex_core.data.real_exo import load_real_exocentric, write_exocentric
 from gaafdex_core.data.synth.dataset import SELECTION_SEED, TEST_SEED, generate_dataset
@@ -61,7 +62,6 @@ from gaafdex_core.io import read_color, read_json
 from gaafdex_core.metrics import score_maps
 from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT, load_checkpoint
 from gaafdex_core.model.config import TrainConfig
-from gaafdex_core.model.part_memory import build_part_memory
 from gaafdex_core.objects import Target
 from gaafdex_core.predict import Predictor
 from gaafdex_core.train import train
@@ -139,9 +139,8 @@ def score(checkpoint: Path | None, images: Sequence[RealImage], shared: Path,
         pred = _DEMO[0]
     else:
         pred = Predictor(checkpoint, choose_by="task")
-    pred.part_memory = build_part_memory(
-        pred.backbone, pred.checkpoint.backbone, labelled_crops(memory, shared),
-        sources=[im.source for im in memory]) if memory else None
+    pred.part_memory = real_memory(memory, shared, pred.backbone,
+                                   pred.checkpoint.backbone) if memory else None
     rows = evaluate_images(pred, images, shared)
     return {"rows": rows, **summarise(rows)["all"]}
 
@@ -161,8 +160,8 @@ def synthetic(checkpoint: Path | None, work: Path, memory: Sequence[RealImage] =
     if memory:
         assert shared is not None
         pred = Predictor(checkpoint or START[0])
-        pred.part_memory = build_part_memory(pred.backbone, pred.checkpoint.backbone,
-                                             labelled_crops(memory, shared))
+        pred.part_memory = real_memory(memory, shared, pred.backbone,
+                                       pred.checkpoint.backbone)
         maps, gts, held = [], [], 0
         for im in FAHDataset.load(test, need_train=False).test:
             rgb = read_color(im.path)

@@ -81,18 +81,16 @@ def cmd_real_corrections(args: argparse.Namespace) -> int:
 
 
 def cmd_real_memory(args: argparse.Namespace) -> int:
-    from gaafdex_core.data.real import labelled_crops, load_real_annotations
+    from gaafdex_core.data.real import load_real_annotations, real_memory
     from gaafdex_core.model.backbone import load_backbone
     from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT, load_checkpoint
-    from gaafdex_core.model.part_memory import build_part_memory
 
     shared = shared_dir(args.shared)
     images = select_images(load_real_annotations(Path(args.annotations), shared),
                            Path(args.annotations), args.sources, args.images)
     name = load_checkpoint(args.checkpoint or DEMO_CHECKPOINT).backbone
-    memory = build_part_memory(load_backbone(name, args.backbone_weights), name,
-                               labelled_crops(images, shared),
-                               sources=[im.source for im in images], device=args.device)
+    memory = real_memory(images, shared, load_backbone(name, args.backbone_weights), name,
+                         device=args.device)
     path = memory.save(Path(args.out))
     print(f"{path}: {memory.exemplars} exemplars of {len(memory.parts)} tool × task pairs "
           f"from {len(images)} images (gaafdex predict … --part-memory {args.out})")

@@ -389,3 +389,13 @@ def labelled_crops(images: Sequence[RealImage], shared: str | Path) -> list[Any]
                     crop_map(dense_gt(region, im.size), crop), crop, inside,
                     source=f"{im.file} ({im.source})", labelled_by="real annotation"))
     return out
+
+
+def real_memory(images: Sequence[RealImage], shared: str | Path, backbone: Any,
+                backbone_name: str, *, device: str = "cpu") -> Any:
+    """The part memory (:func:`~gaafdex_core.model.part_memory.build_part_memory`) of the
+    images' annotations (:func:`labelled_crops`), their sources recorded."""
+    from gaafdex_core.model.part_memory import build_part_memory
+
+    return build_part_memory(backbone, backbone_name, labelled_crops(images, shared),
+                             sources=[im.source for im in images], device=device)
