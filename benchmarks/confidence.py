@@ -21,7 +21,8 @@ part adds). ``--ship`` writes the calibration fitted on everything beside the de
 checkpoint (``gaafdex_demo.confidence.json``).
 
 ``queue``: a pool of scenes, proposed and scored; a budget of K reviews (K = 10, 20, 50)
-spent in doubt-first, folder or random order by the scripted operator (a wrong proposal is
+spent in doubt-first, folder, random or useful-first order (the doubt × the share of the
+pool's proposals of the same task and gesture) by the scripted operator (a wrong proposal is
 corrected, a right one accepted: every reviewed one is a record), the demo fine-tuned on
 the export (weak synthetic data beside it, benchmarks/real_loop.py's recipe), scored on the
 held-out scenes: the share of proposals the operator would accept, and the mean GT heat at
@@ -66,7 +67,7 @@ ON_PART = 0.3  # the scripted operator's (gaafdex_app.scripted.ON_PART)
 FIT_SEED, TEST_SEED, POOL_SEED, HELD_SEED = 5100, 5200, 5300, 5400
 BUDGETS = (20, 10, 50)  # K = 20 first: the acceptance's, with several seeds
 HEADLINE_K = 20
-ORDERS = ("doubt-first", "folder", "random")
+ORDERS = ("doubt-first", "folder", "random", "useful-first")
 
 
 def scenes(work: Path, seed: int, repeats: int) -> list[Path]:
@@ -103,7 +104,8 @@ def synthetic_rows(predictor: Predictor, folders: list[Path], *, tools: bool = T
                     "scene": f.name, "task": task, "tool": tool,
                     "parts": proposal.confidence["parts"],
                     "contact_ok": bool(gt[v, u] >= ON_PART), "gt_at_contact": float(gt[v, u]),
-                    "gesture_ok": proposal.grasp.gesture_id == gesture_for(task, cap.tool)})
+                    "gesture_ok": proposal.grasp.gesture_id == gesture_for(task, cap.tool),
+                    "gesture": proposal.grasp.gesture_id})
     for r in rows:
         r["accepted"] = r["contact_ok"] and r["gesture_ok"]
     return rows
@@ -267,6 +269,11 @@ def queue(args: argparse.Namespace) -> dict[str, Any]:
     assert cal is not None, "a calibration: --calibration FILE, or the demo's (--ship)"
     doubt = {(r["scene"], r["task"]): cal.probability(r["parts"]) for r in pool_rows}
     folder_order = [(r["scene"], r["task"]) for r in pool_rows]
+    # useful-first: the doubt times how common the proposal's kind (task, gesture) is in the
+    # pool (information density: a correction of a common case moves more proposals)
+    kinds = [(r["task"], r.get("gesture")) for r in pool_rows]
+    useful = {p: (1 - doubt[p]) * kinds.count(kind) / len(kinds)
+              for p, kind in zip(folder_order, kinds, strict=True)}
 
     def held_out(checkpoint: Path | None) -> dict[str, float]:
         pred = Predictor(DEMO_CHECKPOINT) if checkpoint is None else Predictor(checkpoint)
@@ -291,6 +298,8 @@ def queue(args: argparse.Namespace) -> dict[str, Any]:
         if order != "control":  # the control: the weak set alone, no review
             if order == "doubt-first":
                 pairs = sorted(folder_order, key=lambda p: doubt[p])[:k]
+            elif order == "useful-first":
+                pairs = sorted(folder_order, key=lambda p: -useful[p])[:k]
             elif order == "folder":
                 pairs = folder_order[:k]
             else:
