@@ -52,7 +52,7 @@ class ReviewApp:
                  bag_every: int = 30, proposals: str | Path | None = None,
                  part_memory: str | Path | None = None,
                  tools: str | Path | Sequence[str | Path] | None = None,
-                 verbose: bool = True) -> None:
+                 gesture_from: str = "heads", verbose: bool = True) -> None:
         self.messages: list[str] = []
         self.extra_origins = tuple(o.rstrip("/") for o in allow_origins)
         self.token = token
@@ -95,6 +95,7 @@ class ReviewApp:
         # (tabs wait for both)
         self.part_memory = part_memory
         self.tools = tools
+        self.gesture_from = gesture_from  # Predictor's: "heads" (the paper's) or "tool"
         threading.Thread(target=self._prepare, args=(predictor, checkpoint, prefetch),
                          daemon=True).start()
 
@@ -120,7 +121,7 @@ class ReviewApp:
 
             try:
                 predictor = Predictor(checkpoint, part_memory=self.part_memory,
-                                      tools=self.tools)
+                                      tools=self.tools, gesture_from=self.gesture_from)
             except Exception as err:  # tabs wait for the model: they must hear why not
                 if not isinstance(err, InputError):
                     traceback.print_exc()
@@ -305,6 +306,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "(docs/registration.md)")
     p.add_argument("--part-memory", metavar="FILE", help="ours: a part memory (gaafdex real "
                    "memory); where it holds the tool and task, its map instead of the heads'")
+    p.add_argument("--gesture-from", default="heads", choices=("heads", "tool"),
+                   help="with no tool chosen: the heads' gesture (default, the paper's) | tool "
+                   "(ours: the gesture of the tool classifier's likeliest tool of the task)")
     p.add_argument("--out", default="reviews", help="where records and exports go")
     p.add_argument("--hand-urdf", help="another URDF with the Inspire joint names")
     p.add_argument("--host", default="127.0.0.1")
@@ -358,7 +362,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                         execute_config=load_execute_config(args.execute_config),
                         hand_url=args.hand, hand_timeout_s=args.hand_timeout,
                         bag_every=args.every, proposals=args.proposals,
-                        part_memory=args.part_memory, tools=args.tools)
+                        part_memory=args.part_memory, tools=args.tools,
+                        gesture_from=args.gesture_from)
     except InputError as err:
         print(f"gaafdex-review: error: {err}", file=sys.stderr)
         return 2

@@ -18,6 +18,12 @@ Measured, each case with the tool named (``--tool``) and with only the task:
 - **synthetic**: fresh scenes (seed 6363, ``--test-repeats`` each), the candidates of
   ``gaafdex objects``, the right one holding most of the GT heat.
 
+Also, with no tool named, the gesture: the heads' likeliest (the paper's) against the one
+FAH pairs with the task and the classifier's likeliest tool of the task
+(``--gesture-from tool``, :meth:`~gaafdex_core.model.tool_id.ToolClassifier.task_gesture`),
+on every real annotated object × task (its box; the classifier leave one source out) and
+on the synthetic test scenes' tools (``--checkpoint``: whose heads).
+
 Rules: ``task score`` (before: the heads' task score), ``P(tool)`` (the classifier alone,
 ``--choose-by tool-alone``), ``P(tool) × task score`` (the default), ``class means × task
 score`` (nearest class means instead of the classifier). The crops are seen in the
@@ -43,6 +49,7 @@ from gaafdex_core.evaluate_real import image_capture
 from gaafdex_core.model.tool_id import CONTEXTS, NONE, fit_classifier
 from gaafdex_core.objects import Target
 from gaafdex_core.predict import Predictor
+from gaafdex_core.taxonomy import gesture_for
 
 SCAN = str(Path(__file__).with_name("scans") / "ycb_035_power_drill.yaml")
 ANNOTATIONS = Path(__file__).parents[1] / "data" / "real" / "annotations.json"
@@ -59,15 +66,17 @@ def synthetic_scenes(pred: Predictor, repeats: int, seed: int, context: str) -> 
         maps = pred.target_maps(sc.capture, sc.task, sc.targets)
         out.append({"task": sc.task, "tool": sc.tool, "emb": pred.embeddings(images),
                     "task_score": np.array([float(m["task_score"]) for m in maps]),
-                    "right": {sc.best}})
+                    "right": {sc.best},
+                    "heads_gesture": int(np.argmax(maps[sc.best]["gesture_scores"]))})
     return out
 
 
 def real_cases(pred: Predictor, shared: Path, context: str, without: tuple[str, ...] = ()
-               ) -> tuple[list[dict], list[tuple]]:
-    """The real cases (as :func:`synthetic_scenes`' rows, with the source) and the real
-    exemplars (embedding, label, source), the sources ``without`` left out."""
-    cases, exemplars = [], []
+               ) -> tuple[list[dict], list[tuple], list[dict]]:
+    """The real cases (as :func:`synthetic_scenes`' rows, with the source), the real
+    exemplars (embedding, label, source) and the gesture cases (every annotated object ×
+    task: its embedding, the heads' gesture on its box), the sources ``without`` left out."""
+    cases, exemplars, gestures = [], [], []
     for im in load_real_annotations(ANNOTATIONS, shared):
         if im.source in without:
             continue
@@ -79,19 +88,22 @@ def real_cases(pred: Predictor, shared: Path, context: str, without: tuple[str, 
         exemplars += [(e, lab, im.source) for e, lab in zip(emb, labels, strict=True)]
         task_maps: dict[str, list] = {}  # every candidate's, once per task
         asked = set()  # an image's several instances of a tool are one question per task
-        for obj in im.objects:
+        for k, obj in enumerate(im.objects):
             for task in obj.regions:
+                if task not in task_maps:
+                    task_maps[task] = pred.target_maps(cap, task, targets)
+                gestures.append({"task": task, "tool": obj.tool, "emb": emb[k],
+                                 "source": im.source, "heads_gesture": int(np.argmax(
+                                     task_maps[task][k]["gesture_scores"]))})
                 if (obj.tool, task) in asked:
                     continue
                 asked.add((obj.tool, task))
-                if task not in task_maps:
-                    task_maps[task] = pred.target_maps(cap, task, targets)
                 maps = task_maps[task]
                 same = {j for j, o in enumerate(im.objects) if o.tool == obj.tool}
                 cases.append({"task": task, "tool": obj.tool, "emb": emb, "right": same,
                               "task_score": np.array([float(m["task_score"]) for m in maps]),
                               "source": im.source, "image": im.id})
-    return cases, exemplars
+    return cases, exemplars, gestures
 
 
 def class_means(embeddings: np.ndarray, labels: list[str]) -> tuple[list[str], np.ndarray]:
@@ -153,9 +165,30 @@ def exemplar_sets(pred: Predictor, shared: Path, fit_repeats: int, test_repeats:
         if len(negs) == negatives:
             break
     syn += [(e, NONE) for e in pred.embeddings(negs)]
-    real, exemplars = real_cases(pred, shared, context, without)
+    real, exemplars, gestures = real_cases(pred, shared, context, without)
     return {"syn": syn, "test": synthetic_scenes(pred, test_repeats, 6363, context), "real": real,
-            "exemplars": exemplars, "negatives": len(negs)}
+            "exemplars": exemplars, "negatives": len(negs), "gestures": gestures}
+
+
+def gesture_outcomes(rows: list[dict], classifier_of) -> list[tuple[bool, bool]]:
+    """Per row (a real object × task, or a synthetic scene's tool), whether the gesture is the
+    pair's: the heads' likeliest, and the one of the classifier's likeliest tool of the task
+    (``--gesture-from tool``; ``classifier_of(row)``: the classifier that scores the row)."""
+    out = []
+    for r in rows:
+        want = gesture_for(r["task"], r["tool"])
+        emb = r["emb"][next(iter(r["right"]))] if "right" in r else r["emb"]
+        ours = classifier_of(r).task_gesture(emb, r["task"])
+        out.append((r["heads_gesture"] == want, ours is not None and ours[0] == want))
+    return out
+
+
+def gesture_table(title: str, groups: dict[str, list[tuple[bool, bool]]]) -> None:
+    print(f"\n{title}\n\n| held out | cases | the heads' gesture (the paper's) | the "
+          "classifier's likeliest tool of the task (ours) |\n| --- | --- | --- | --- |")
+    for name, got in groups.items():
+        heads, ours = np.mean(got, axis=0)
+        print(f"| {name} | {len(got)} | {heads:.0%} | {ours:.0%} |")
 
 
 def main() -> None:
@@ -198,6 +231,16 @@ def main() -> None:
     everything = fit(None)
     table("synthetic scenes (seed 6363), fitted on synthetic + every real source",
           {"synthetic": data["test"]}, lambda _: everything)
+    loso = {src: fit(src)[0] for src in {g["source"] for g in data["gestures"]}}
+    got = gesture_outcomes(data["gestures"], lambda r: loso[r["source"]])
+    by: dict[str, list[tuple[bool, bool]]] = {}
+    for g, o in zip(data["gestures"], got, strict=True):
+        by.setdefault(g["source"], []).append(o)
+    gesture_table("gestures with no tool named, real, leave one source out (every annotated "
+                  "object × task, on its box)", {**dict(sorted(by.items())), "all": got})
+    gesture_table("gestures with no tool named, synthetic scenes (seed 6363, the tool's "
+                  "candidate), fitted on synthetic + every real source",
+                  {"synthetic": gesture_outcomes(data["test"], lambda _: everything[0])})
     if args.write:
         everything[0].save(args.write)
         print(f"wrote {args.write}: {len(everything[0].classes)} classes, "

@@ -75,6 +75,9 @@ from gaafdex_core.taxonomy import check_task, check_tool, gesture_for
 
 #: how a candidate is chosen with no object named but a tool (the first is the default)
 CHOOSE_BY = ("tool", "tool-alone", "task")
+#: where the gesture comes from when no tool is named: the heads (the paper's) or the tool
+#: classifier's likeliest tool of the task (ours)
+GESTURE_FROM = ("heads", "tool")
 
 
 class Predictor:
@@ -92,7 +95,7 @@ class Predictor:
                  autocast: bool | None = None, feature_cache: int = 64,
                  batch_size: int = 8, crop_margin: float = CROP_MARGIN,
                  crop_aspect: float = CROP_ASPECT, choose_by: str = "tool",
-                 part_memory: str | Path | None = None,
+                 gesture_from: str = "heads", part_memory: str | Path | None = None,
                  tools: str | Path | Sequence[str | Path] | None = None) -> None:
         crop_box((0, 0, 1, 1), crop_margin, crop_aspect)  # refuses a bad margin or aspect
         self.checkpoint = load_checkpoint(checkpoint or DEMO_CHECKPOINT, device=device)
@@ -118,6 +121,9 @@ class Predictor:
         #: of the checkpoint's tool classifier, <stem>.tools.json, × the task score),
         #: "tool-alone" (P(tool)) or "task" (the heads' task score on each crop alone)
         self.choose_by = choose_by
+        if gesture_from not in GESTURE_FROM:
+            raise InputError(None, "--gesture-from", " or ".join(GESTURE_FROM), gesture_from)
+        self.gesture_from = gesture_from  # with no tool named (GESTURE_FROM)
         classifier = classifier_path(self.checkpoint.path) if self.checkpoint.path else None
         self.tool_classifier: ToolClassifier | None = (
             load_classifier(classifier) if classifier is not None and classifier.exists()
@@ -325,8 +331,9 @@ class Predictor:
         ``target``: the object (or box) to work on; else, with ``objects``, the candidate
         with the best task score (each candidate's score in the proposal's ``candidates``); else
         the whole image. ``tool`` fixes the gesture through FAH's task–tool table (an
-        :class:`InputError` when the pair is not one of them); without one, the model's most
-        likely gesture (and the proposal names the capture's own tool, if any).
+        :class:`InputError` when the pair is not one of them); without one, the heads' most
+        likely gesture, or with ``gesture_from="tool"`` the one of the tool classifier's
+        likeliest tool of the task (and the proposal names the capture's own tool, if any).
         ``use_tools`` false: the known tools are not fitted (the model's map and choice).
         """
         check_task(task)
@@ -373,9 +380,14 @@ class Predictor:
             m = self.target_maps(capture, task, [target])[0]
             registered = (self.registrations(capture, [target], tool, task)[0]
                           if self.known_tools and use_tools else None)
+        note = ""
+        if gid is None and self.gesture_from == "tool" and self.tool_classifier is not None:
+            found = self.tool_classifier.task_gesture(
+                self.embeddings(self.tool_images(capture, [target]))[0], task)
+            gid, note = found if found is not None else (None, "")
         if gid is None:
             gid = int(np.argmax(m["gesture_scores"]))
-        model = self.name
+        model = self.name + note
         remembered = self.memory_map(capture, target, tool or capture.tool, task)
         if registered is not None:
             from gaafdex_core.registration import region_heatmap

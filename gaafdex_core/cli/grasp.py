@@ -168,7 +168,8 @@ def cmd_predict(args: argparse.Namespace) -> int:
             target = Target.of(objects.get(args.object, source=capture.source))
     predictor = Predictor(args.checkpoint, device=args.device,
                           backbone_weights=args.backbone_weights, choose_by=args.choose_by,
-                          part_memory=args.part_memory, tools=args.tools)
+                          gesture_from=args.gesture_from, part_memory=args.part_memory,
+                          tools=args.tools)
     tool = args.tool  # default: the capture's own, when it goes with the task
     if tool is None and capture.tool and gesture_for(args.task, capture.tool) is not None:
         tool = capture.tool
@@ -230,6 +231,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                     "checkpoint's tool classifier, <stem>.tools.json, when it has one, × the "
                     "task score) | tool-alone (P(tool)) | task (the heads' task score on each "
                     "candidate's crop)")
+    pr.add_argument("--gesture-from", default="heads", choices=("heads", "tool"),
+                    help="with no tool named (nor the capture's): the heads' gesture (default, "
+                    "the paper's) | tool (ours: the gesture of the tool classifier's likeliest "
+                    "tool of the task on the chosen object; docs/real.md)")
     pr.add_argument("--tools", metavar="DIR", nargs="+", help="known tools' folders (gaafdex "
                     "tools check): each fitted to the candidates; a trusted fit chooses the "
                     "object and draws the part (docs/registration.md)")

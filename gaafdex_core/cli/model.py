@@ -125,7 +125,8 @@ def cmd_predict_batch(args: argparse.Namespace) -> int:
 
         device = f"cuda:{int(os.environ.get('LOCAL_RANK', '0'))}"
     predictor = Predictor(args.checkpoint, device=device, backbone_weights=args.backbone_weights,
-                          batch_size=8, part_memory=args.part_memory, tools=args.tools)
+                          batch_size=8, gesture_from=args.gesture_from,
+                          part_memory=args.part_memory, tools=args.tools)
     summary = predict_folder(predictor, captures, tasks, Path(args.out),
                              batch_size=args.batch_size, workers=args.workers,
                              shard=(rank, world), progress=not args.quiet)

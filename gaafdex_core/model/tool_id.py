@@ -10,8 +10,11 @@ clutter the square crop of a small or thin object holds its neighbours).
 P(T) × the heads' task score (measured against P(T) alone, class means and the task score
 alone: ``benchmarks/tool_id.py``, docs/real.md; the others are ``--choose-by``'s options);
 with no tool named the task score chooses, as before (the classifier's P(any tool of the
-task) measured no better). The classifier ships beside the checkpoint as
-``<stem>.tools.json`` (plain numbers, checked when read; never unpickled).
+task) measured no better). With ``gesture_from="tool"`` (ours, ``--gesture-from tool``) and
+no tool named, the gesture is the one FAH pairs with the task and the chosen object's
+likeliest tool (:meth:`ToolClassifier.task_gesture`) instead of the heads' likeliest. The
+classifier ships beside the checkpoint as ``<stem>.tools.json`` (plain numbers, checked when
+read; never unpickled).
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ from gaafdex_core.errors import InputError
 from gaafdex_core.io import atomic_write_bytes, beside_checkpoint, read_json
 from gaafdex_core.model.backbone import IMAGENET_MEAN, ViT, normalise
 from gaafdex_core.model.features import view_image
-from gaafdex_core.taxonomy import TOOLS, check_tool
+from gaafdex_core.taxonomy import TOOLS, check_tool, gesture_for
 
 NONE = "none"
 CLASSES: tuple[str, ...] = (*TOOLS, NONE)
@@ -109,6 +112,18 @@ class ToolClassifier:
         """The ``k`` likeliest classes of one crop, with their probabilities."""
         p = self.probabilities(np.asarray(embedding)[None])[0]
         return {self.classes[i]: round(float(p[i]), 4) for i in np.argsort(-p)[:k]}
+
+    def task_gesture(self, embedding: np.ndarray, task: str) -> tuple[int, str] | None:
+        """The gesture FAH pairs with ``task`` and the likeliest tool class of one crop that
+        goes with the task (``none`` passed over), and a note naming that tool and its
+        probability; None when no class seen goes with it (``Predictor(gesture_from="tool")``)."""
+        p = self.probabilities(np.asarray(embedding)[None])[0]
+        for i in np.argsort(-p):
+            tool = self.classes[i]
+            gid = None if tool == NONE else gesture_for(task, tool)
+            if gid is not None:
+                return gid, f" + gesture of the tool classifier's {tool} ({p[i]:.2f})"
+        return None
 
     def to_json(self) -> dict[str, Any]:
         """A JSON-ready dict (numbers rounded to 6 decimals)."""

@@ -27,6 +27,13 @@ def test_a_hand_timeout_that_is_not_a_positive_time_is_refused(bad, capfd):
     assert stop.value.code == 2 and err.count("\n") == 1 and "--hand-timeout" in err, err
 
 
+def test_an_unknown_gesture_source_is_refused(capfd):
+    with pytest.raises(SystemExit) as stop:
+        main(["--gesture-from", "tools"])
+    err = capfd.readouterr().err
+    assert stop.value.code == 2 and err.count("\n") == 1 and "--gesture-from" in err, err
+
+
 @pytest.mark.parametrize("where", ["a file", "under a file", "proc"])
 def test_an_out_it_cannot_write_is_one_line(where, sample_scene_copies, tmp_path, capfd):
     scenes = sample_scene_copies(["mouse_click"])

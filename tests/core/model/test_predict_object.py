@@ -151,6 +151,11 @@ def test_predict_cli_object_box_and_tool(tmp_path: Path, capsys, backbone_weight
     p = json.loads(capsys.readouterr().out)
     u, v = p["grasp"]["contact_pixel"]
     assert p["object"]["box"] == [150, 60, 210, 150] and 150 <= u < 210 and 60 <= v < 150
+    # ours: with no tool, the gesture of the tool classifier's likeliest tool of the task
+    assert main(["predict", str(folder), "--task", "hold", "--box", "150", "60", "210", "150",
+                 "--gesture-from", "tool", "--json"]) == 0
+    p = json.loads(capsys.readouterr().out)
+    assert "gesture of the tool classifier's" in p["model"]
 
 
 @pytest.mark.parametrize("args, field", [

@@ -144,3 +144,62 @@ def test_the_demo_chooses_by_its_tool_classifier(real_predictor):
     again = real_predictor.embeddings(crops)  # the candidates were embedded once: kept
     assert len(real_predictor._embeddings) == held and again.shape[0] == len(crops)
     np.testing.assert_allclose(np.linalg.norm(again, axis=1), 1.0, atol=1e-5)
+
+
+def test_the_task_gesture_is_the_likeliest_tool_that_goes_with_the_task():
+    """``task_gesture``: FAH's gesture of the likeliest class that goes with the task, with
+    ``none`` and the tools the task does not go with passed over."""
+    from gaafdex_core.taxonomy import gesture_for
+
+    x, labels, centres = clusters()
+    labels = ["knife" if lab == "drill" else lab for lab in labels]  # knife, cup, none
+    clf = fit_classifier(x, labels, backbone="test")
+    knife, cup, none = (c / np.linalg.norm(c) for c in centres)
+    assert gesture_for("hold", "knife") != gesture_for("hold", "cup")
+    gid, note = clf.task_gesture(cup, "hold")
+    assert gid == gesture_for("hold", "cup") and "classifier's cup (1.00)" in note
+    gid, note = clf.task_gesture(knife, "hold")
+    assert gid == gesture_for("hold", "knife") and "knife" in note
+    # a cup is likeliest but does not go with clamp: the knife is the likeliest that does
+    gid, note = clf.task_gesture(cup, "clamp")
+    assert gid == gesture_for("clamp", "knife") and "knife (0.00)" in note
+    gid, note = clf.task_gesture(none, "hold")  # none is likeliest, and passed over
+    assert clf.probabilities(none[None])[0][clf.classes.index(NONE)] > 0.5
+    assert gid in (gesture_for("hold", "knife"), gesture_for("hold", "cup"))
+    assert clf.task_gesture(knife, "press") is None  # no class seen goes with press
+
+
+@pytest.mark.slow
+def test_with_gesture_from_tool_the_gesture_is_the_classified_tools(real_predictor):
+    """``Predictor(gesture_from="tool")`` with no tool named: the gesture is FAH's for the
+    task and the chosen object's likeliest tool of the task, and the proposal's model names
+    it; a named tool still fixes the gesture; an unknown source is refused by its flag."""
+    from gaafdex_core.data.synth.render_samples import render_scene_sample
+    from gaafdex_core.objects import Target, find_objects
+    from gaafdex_core.predict import Predictor
+    from gaafdex_core.taxonomy import gesture_for
+
+    rng = np.random.default_rng([4040, 0])
+    capture, _ = render_scene_sample("drill", ("hold",), rng, "drill_hold", clutter=(3, 3),
+                                     look="real")
+    found = find_objects(capture)
+    heads, _ = real_predictor.predict(capture, "hold", objects=found)
+    assert "tool classifier" not in heads.model
+    try:
+        real_predictor.gesture_from = "tool"
+        ours, _ = real_predictor.predict(capture, "hold", objects=found)
+        named, _ = real_predictor.predict(capture, "hold", objects=found, tool="cup")
+    finally:
+        real_predictor.gesture_from = "heads"
+    target = Target.of(next(o for o in found.objects if o.id == ours.object["id"]))
+    emb = real_predictor.embeddings(real_predictor.tool_images(capture, [target]))[0]
+    p = real_predictor.tool_classifier.probabilities(emb[None])[0]
+    classes = real_predictor.tool_classifier.classes
+    likeliest = next(classes[i] for i in np.argsort(-p)
+                     if classes[i] != NONE and gesture_for("hold", classes[i]) is not None)
+    assert ours.grasp.gesture_id == gesture_for("hold", likeliest)
+    assert f"gesture of the tool classifier's {likeliest}" in ours.model
+    assert named.grasp.gesture_id == gesture_for("hold", "cup")
+    assert "tool classifier" not in named.model
+    with pytest.raises(InputError, match="--gesture-from"):
+        Predictor(gesture_from="tools")
