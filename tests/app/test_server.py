@@ -53,6 +53,20 @@ def test_missing_checkpoint_keeps_serving_with_the_reason(scenes, tmp_path, caps
         app.stop()
 
 
+@pytest.mark.slow
+def test_the_gesture_source_reaches_the_model(scenes, tmp_path):
+    """``--gesture-from tool``: the app's model takes its gesture from the tool classifier
+    where no tool is chosen (Predictor's ``gesture_from``)."""
+    app = ReviewApp(scenes, out=tmp_path / "rev", port=free_port(), verbose=False,
+                    prefetch=False, gesture_from="tool")
+    try:
+        assert app.predictions.wait_loaded(120)
+        assert app.predictions.model is not None
+        assert app.predictions.model.gesture_from == "tool"
+    finally:
+        app.stop()
+
+
 def test_urdf_missing_a_joint_falls_back_to_the_bundled_hand(scenes, tmp_path, fake_predictor):
     urdf = DEFAULT_URDF.read_text()
     bad = tmp_path / "hand.urdf"
