@@ -110,8 +110,9 @@ def evaluate_images(predictor: Predictor, images: Sequence[RealImage], shared: s
         boxes = [o.box for o in im.objects] + [b for _, b in im.others]
         targets = [Target.from_box(list(b), cap) for b in boxes]
         classifier = predictor.tool_classifier if predictor.classifies_tools else None
+        by_tool = predictor.tool_classifier if predictor.gesture_from == "tool" else None
         emb = (predictor.embeddings(predictor.tool_images(cap, targets))
-               if classifier is not None else None)
+               if classifier is not None or by_tool is not None else None)
         found = find_objects(cap) if im.depth is not None else None
         task_maps: dict[str, list[dict[str, Any]]] = {}  # every candidate's, per task
         proposals: dict[tuple[str, str], Any] = {}  # the pipeline's, per task and tool
@@ -135,6 +136,10 @@ def evaluate_images(predictor: Predictor, images: Sequence[RealImage], shared: s
                 mine = maps[k]
                 fine = _fine(predictor, cap, targets[k], obj.tool, task, mine)
                 u, v = peak(fine)
+                gid = int(np.argmax(mine["gesture_scores"]))  # the heads', or the tool's
+                told = None if by_tool is None or emb is None else by_tool.task_gesture(
+                    emb[k], task)
+                gid = gid if told is None else told[0]
                 crop = predictor.crop(targets[k])
                 gt = dense_gt(region, im.size)
                 score = score_maps([crop_map(fine, crop)], [crop_map(gt, crop)],
@@ -156,9 +161,7 @@ def evaluate_images(predictor: Predictor, images: Sequence[RealImage], shared: s
                     "object": k, "instance": obj.instance, "candidates": len(targets),
                     "box_contact": [u, v], "box_hit": bool(mask[v, u]),
                     "KLD": score["KLD"], "SIM": score["SIM"], "NSS": score["NSS"],
-                    "gesture": int(np.argmax(mine["gesture_scores"])),
-                    "gesture_ok": int(np.argmax(mine["gesture_scores"]))
-                    == gesture_for(task, obj.tool),
+                    "gesture": gid, "gesture_ok": gid == gesture_for(task, obj.tool),
                     "auto_chosen": chosen, "auto_choice_ok": auto_ok,
                     "auto_contact": [au, av], "auto_hit": auto_hit,
                     "named_chosen": named, "named_choice_ok": named_ok,
@@ -287,10 +290,12 @@ def evaluate_real(annotations: str | Path, shared: str | Path,
                   checkpoint: str | Path | None = None, *, device: str = "cpu",
                   predictor: Predictor | None = None,
                   sources: Sequence[str] | None = None,
-                  part_memory: str | Path | None = None) -> dict[str, Any]:
+                  part_memory: str | Path | None = None,
+                  gesture_from: str = "heads") -> dict[str, Any]:
     """The real validation of a checkpoint (default: the demo one; with ``part_memory``,
-    that memory's maps where it holds the pair) on the annotations (only ``sources``, when
-    given): the rows, and summaries overall, per source and per tool."""
+    that memory's maps where it holds the pair; ``gesture_from``: the Predictor's) on the
+    annotations (only ``sources``, when given): the rows, and summaries overall, per source
+    and per tool."""
     from gaafdex_core.errors import InputError
 
     images = load_real_annotations(annotations, shared)
@@ -304,7 +309,8 @@ def evaluate_real(annotations: str | Path, shared: str | Path,
     if predictor is None:
         from gaafdex_core.predict import Predictor
 
-        predictor = Predictor(checkpoint, device=device, part_memory=part_memory)
+        predictor = Predictor(checkpoint, device=device, part_memory=part_memory,
+                              gesture_from=gesture_from)
     rows = evaluate_images(predictor, images, shared)
     classifier = predictor.tool_classifier if predictor.classifies_tools else None
     here = {im.source for im in images}
@@ -312,6 +318,7 @@ def evaluate_real(annotations: str | Path, shared: str | Path,
     memory = predictor.part_memory
     heads = predictor.checkpoint.meta.get("real_sources") or ()
     return {"annotations": str(annotations), "checkpoint": predictor.version,
+            "gesture_from": predictor.gesture_from,
             "heads_in_sample": sorted(here & {str(x) for x in heads}),
             "tool_classifier_in_sample": seen,
             "part_memory_in_sample": sorted(here & set(memory.sources if memory else ())),
@@ -327,11 +334,14 @@ def format_real(result: dict[str, Any]) -> str:
     def num(x: float | None) -> str:
         return "–" if x is None else f"{x:.3f}"
     lines = [f"real validation: {result['images']} images, {len(result['rows'])} cases, "
-             f"checkpoint {result['checkpoint']}", ""]
+             f"checkpoint {result['checkpoint']}"
+             + (", the gesture of the tool classifier's tool" if result.get("gesture_from")
+                == "tool" else ""), ""]
     if result.get("tool_classifier_in_sample"):
         lines += [f"note: the tool classifier was fitted on crops of "
                   f"{', '.join(result['tool_classifier_in_sample'])}: its 'tool named' "
-                  "columns are in-sample there (held-out figures: benchmarks/tool_id.py)", ""]
+                  + ("and gesture " if result.get("gesture_from") == "tool" else "")
+                  + "columns are in-sample there (held-out figures: benchmarks/tool_id.py)", ""]
     if result.get("heads_in_sample"):
         lines += [f"note: the checkpoint's heads were fine-tuned on the annotations of "
                   f"{', '.join(result['heads_in_sample'])}: every column is in-sample there "

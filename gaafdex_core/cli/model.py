@@ -63,7 +63,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
         real = evaluate_real(Path(args.real), shared_dir(args.shared), args.checkpoint,
                              device=args.device, sources=args.sources,
-                             part_memory=args.part_memory)
+                             part_memory=args.part_memory, gesture_from=args.gesture_from)
         if args.json:
             write_json(Path(args.json), real)
         print(format_real(real))
@@ -184,6 +184,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     ev.add_argument("--sources", nargs="*", help="--real: only these sources")
     ev.add_argument("--part-memory", metavar="FILE", help="--real: with this part memory "
                     "(gaafdex real memory; ours, docs/real.md)")
+    ev.add_argument("--gesture-from", default="heads", choices=("heads", "tool"),
+                    help="--real: the heads' gesture (default) | tool (ours: the gesture of "
+                    "the tool classifier's likeliest tool of the task)")
     ev.add_argument("--holdout-every", type=int, default=DEFAULT_HOLDOUT_EVERY)
     ev.add_argument("--part", default="held-out", help="held-out | train | all")
     ev.add_argument("--checkpoint", help="default: the demo checkpoint")

@@ -189,6 +189,27 @@ def test_the_real_validation_scores_the_model(real_predictor, shared):
     assert "| ycbv |" in format_real(result)
     with pytest.raises(InputError, match="--sources"):
         evaluate_real(ANNOTATIONS, shared, predictor=real_predictor, sources=["nope"])
+    # ours: the gesture of the tool classifier's likeliest tool of the task, on the same boxes
+    from gaafdex_core.evaluate_real import image_capture
+    from gaafdex_core.objects import Target
+    from gaafdex_core.taxonomy import gesture_for
+
+    try:
+        real_predictor.gesture_from = "tool"
+        by_tool = evaluate_real(ANNOTATIONS, shared, predictor=real_predictor,
+                                sources=["umd_ood"])
+    finally:
+        real_predictor.gesture_from = "heads"
+    assert by_tool["gesture_from"] == "tool" and "tool classifier's tool" in format_real(by_tool)
+    clf = real_predictor.tool_classifier
+    for r in by_tool["rows"]:
+        im = images[r["image"]]
+        obj = im.objects[r["object"]]
+        cap = image_capture(im, shared)
+        emb = real_predictor.embeddings(real_predictor.tool_images(
+            cap, [Target.from_box(list(obj.box), cap)]))[0]
+        assert r["gesture"] == clf.task_gesture(emb, r["task"])[0]
+        assert r["gesture_ok"] == (r["gesture"] == gesture_for(r["task"], r["tool"]))
 
 
 def test_real_corrections_are_an_export_the_training_loop_reads(shared, tmp_path, capfd):
