@@ -33,6 +33,7 @@ from gaafdex_core.export import export
 from gaafdex_core.hand import InspireHand, load_hand
 from gaafdex_core.records import ReviewStore
 from gaafdex_core.robot.fafm import ExecuteConfig, load_execute_config
+from gaafdex_core.taxonomy import GESTURE_FROM
 
 SAMPLE_SCENES = sample_scenes_dir()
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
@@ -306,7 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "(docs/registration.md)")
     p.add_argument("--part-memory", metavar="FILE", help="ours: a part memory (gaafdex real "
                    "memory); where it holds the tool and task, its map instead of the heads'")
-    p.add_argument("--gesture-from", default="heads", choices=("heads", "tool"),
+    p.add_argument("--gesture-from", default=GESTURE_FROM[0], choices=GESTURE_FROM,
                    help="with no tool chosen: the heads' gesture (default, the paper's) | tool "
                    "(ours: the gesture of the tool classifier's likeliest tool of the task)")
     p.add_argument("--out", default="reviews", help="where records and exports go")

@@ -38,7 +38,7 @@ import json
 import random
 import sys
 import time
-from collections import defaultdict
+from collections import Counter, defaultdict
 from pathlib import Path
 from typing import Any
 
@@ -272,7 +272,8 @@ def queue(args: argparse.Namespace) -> dict[str, Any]:
     # useful-first: the doubt times how common the proposal's kind (task, gesture) is in the
     # pool (information density: a correction of a common case moves more proposals)
     kinds = [(r["task"], r.get("gesture")) for r in pool_rows]
-    useful = {p: (1 - doubt[p]) * kinds.count(kind) / len(kinds)
+    share = Counter(kinds)
+    useful = {p: (1 - doubt[p]) * share[kind] / len(kinds)
               for p, kind in zip(folder_order, kinds, strict=True)}
 
     def held_out(checkpoint: Path | None) -> dict[str, float]:

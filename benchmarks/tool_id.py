@@ -39,6 +39,7 @@ import argparse
 import os
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from crops import scenes  # benchmarks/crops.py: synthetic scenes with their tool
@@ -171,14 +172,14 @@ def exemplar_sets(pred: Predictor, shared: Path, fit_repeats: int, test_repeats:
 
 
 def gesture_outcomes(rows: list[dict], classifier_of) -> list[tuple[bool, bool]]:
-    """Per row (a real object × task, or a synthetic scene's tool), whether the gesture is the
-    pair's: the heads' likeliest, and the one of the classifier's likeliest tool of the task
-    (``--gesture-from tool``; ``classifier_of(row)``: the classifier that scores the row)."""
+    """Per gesture case (a real object × task, a synthetic scene's tool: its task, tool,
+    embedding, the heads' gesture), whether the gesture is the pair's: the heads' likeliest,
+    and the one of the classifier's likeliest tool of the task (``--gesture-from tool``;
+    ``classifier_of(row)``: the classifier that scores the row)."""
     out = []
     for r in rows:
         want = gesture_for(r["task"], r["tool"])
-        emb = r["emb"][next(iter(r["right"]))] if "right" in r else r["emb"]
-        ours = classifier_of(r).task_gesture(emb, r["task"])
+        ours = classifier_of(r).task_gesture(r["emb"], r["task"])
         out.append((r["heads_gesture"] == want, ours is not None and ours[0] == want))
     return out
 
@@ -213,13 +214,18 @@ def main() -> None:
     print(f"exemplars: {len(syn)} synthetic ({data['negatives']} none), {len(exemplars)} "
           f"real; {time.perf_counter() - t0:.0f} s")
 
+    fits: dict[tuple[str | None, bool], Any] = {}  # each fit once (the tables share them)
+
     def fit(held_out: str | None, real_too: bool = True):
+        if (held_out, real_too) in fits:
+            return fits[held_out, real_too]
         rows = syn + [(e, lab) for e, lab, s in exemplars if real_too and s != held_out]
         emb, labels = np.stack([e for e, _ in rows]), [lab for _, lab in rows]
         used = ["synthetic", *sorted({s for _, _, s in exemplars if real_too and s != held_out})]
-        return (fit_classifier(emb, labels, backbone=pred.backbone_id, sources=used,
-                               context=args.context),
-                class_means(emb, labels))
+        fits[held_out, real_too] = (fit_classifier(emb, labels, backbone=pred.backbone_id,
+                                                   sources=used, context=args.context),
+                                    class_means(emb, labels))
+        return fits[held_out, real_too]
 
     by_source: dict[str, list[dict]] = {}
     for r in real:
@@ -238,9 +244,10 @@ def main() -> None:
         by.setdefault(g["source"], []).append(o)
     gesture_table("gestures with no tool named, real, leave one source out (every annotated "
                   "object × task, on its box)", {**dict(sorted(by.items())), "all": got})
+    syn_gestures = [dict(r, emb=r["emb"][next(iter(r["right"]))]) for r in data["test"]]
     gesture_table("gestures with no tool named, synthetic scenes (seed 6363, the tool's "
                   "candidate), fitted on synthetic + every real source",
-                  {"synthetic": gesture_outcomes(data["test"], lambda _: everything[0])})
+                  {"synthetic": gesture_outcomes(syn_gestures, lambda _: everything[0])})
     if args.write:
         everything[0].save(args.write)
         print(f"wrote {args.write}: {len(everything[0].classes)} classes, "

@@ -71,13 +71,10 @@ from gaafdex_core.objects import (
 from gaafdex_core.objects.scene import SupportPlane
 from gaafdex_core.proposal import GraspProposal
 from gaafdex_core.registration import Registration
-from gaafdex_core.taxonomy import check_task, check_tool, gesture_for
+from gaafdex_core.taxonomy import GESTURE_FROM, check_task, check_tool, gesture_for
 
 #: how a candidate is chosen with no object named but a tool (the first is the default)
 CHOOSE_BY = ("tool", "tool-alone", "task")
-#: where the gesture comes from when no tool is named: the heads (the paper's) or the tool
-#: classifier's likeliest tool of the task (ours)
-GESTURE_FROM = ("heads", "tool")
 
 
 class Predictor:

@@ -69,6 +69,12 @@ def tools_for_task(task: str) -> list[str]:
     return [tool for tool in TOOLS if (task, tool) in PAIR_GESTURE]
 
 
+#: where a proposal's gesture comes from when no tool is named: the heads' likeliest (the
+#: paper's) or FAH's for the task and the tool classifier's likeliest tool of it (ours;
+#: ``Predictor(gesture_from=)``, ``--gesture-from``)
+GESTURE_FROM = ("heads", "tool")
+
+
 def gesture_for(task: str, tool: str) -> int | None:
     """The published gesture id of a task–tool pair, or None when FAH has no such pair."""
     return PAIR_GESTURE.get((task, tool))

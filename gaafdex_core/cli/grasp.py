@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 from gaafdex_core.cli.common import device, parse_joints, positive_int, print_json
 from gaafdex_core.cli.robot import add_hand_sim_parser
 from gaafdex_core.errors import InputError
+from gaafdex_core.taxonomy import GESTURE_FROM
 
 if TYPE_CHECKING:
     import numpy as np
@@ -231,7 +232,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                     "checkpoint's tool classifier, <stem>.tools.json, when it has one, × the "
                     "task score) | tool-alone (P(tool)) | task (the heads' task score on each "
                     "candidate's crop)")
-    pr.add_argument("--gesture-from", default="heads", choices=("heads", "tool"),
+    pr.add_argument("--gesture-from", default=GESTURE_FROM[0], choices=GESTURE_FROM,
                     help="with no tool named (nor the capture's): the heads' gesture (default, "
                     "the paper's) | tool (ours: the gesture of the tool classifier's likeliest "
                     "tool of the task on the chosen object; docs/real.md)")

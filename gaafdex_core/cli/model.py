@@ -14,6 +14,7 @@ from gaafdex_core.errors import InputError
 from gaafdex_core.io import write_json
 from gaafdex_core.metrics import PROTOCOLS
 from gaafdex_core.model.config import TrainConfig
+from gaafdex_core.taxonomy import GESTURE_FROM
 
 
 def add_config_flags(parser: argparse.ArgumentParser) -> None:
@@ -184,7 +185,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     ev.add_argument("--sources", nargs="*", help="--real: only these sources")
     ev.add_argument("--part-memory", metavar="FILE", help="--real: with this part memory "
                     "(gaafdex real memory; ours, docs/real.md)")
-    ev.add_argument("--gesture-from", default="heads", choices=("heads", "tool"),
+    ev.add_argument("--gesture-from", default=GESTURE_FROM[0], choices=GESTURE_FROM,
                     help="--real: the heads' gesture (default) | tool (ours: the gesture of "
                     "the tool classifier's likeliest tool of the task)")
     ev.add_argument("--holdout-every", type=int, default=DEFAULT_HOLDOUT_EVERY)
