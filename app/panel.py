@@ -50,6 +50,29 @@ ORDER_LABELS = {"folder": "folder order", "doubtful": "most doubtful first",
                 "sure": "least doubtful first"}
 
 
+def gesture_text(proposal: GraspProposal | None, gesture_id: int | None) -> str:
+    """The panel's line on where the gesture came from (the proposal's ``gesture_source``),
+    or that the operator changed it."""
+    if proposal is None:
+        return ""
+    said = proposal.gesture_source
+    if said is None:
+        came = "not recorded (a proposal written before it was)"
+    elif said == "heads":
+        scores = proposal.gesture_scores
+        p = f" ({scores[proposal.grasp.gesture_id]:.2f})" if scores else ""
+        came = f"**the model's gesture heads**{p}"
+    elif said.startswith("tool classifier:"):
+        came = f"**the tool classifier's {said.split(':', 1)[1].strip()}**, by FAH's table"
+    elif said.startswith("tool:"):
+        came = f"**the tool, {said.split(':', 1)[1].strip()}**, by FAH's table"
+    else:
+        came = "**given** with the request"
+    if gesture_id is not None and gesture_id != proposal.grasp.gesture_id:
+        return f"Gesture **changed by you**; the proposal's came from {came}"
+    return f"Gesture from {came}"
+
+
 def confidence_text(proposal: GraspProposal | None) -> str:
     """The panel's line on the proposal's confidence and its weakest part."""
     conf = proposal.confidence if proposal is not None else None
@@ -83,6 +106,7 @@ class Panel:
         self.fit = gui.add_markdown("") if known_tools else None
         self.gesture_labels = [f"{g.id} · {g.name}" for g in self.gestures.values()]
         self.gesture = gui.add_dropdown("Gesture", self.gesture_labels)
+        self.gesture_from = gui.add_markdown("")
         self.finger = gui.add_dropdown("Functional finger", list(FINGERS))
         with gui.add_folder("Joints"):
             self.sliders = {}
@@ -215,6 +239,8 @@ class Panel:
                 self.map_source.value = source  # type: ignore[misc]
                 self.fit.content = fit_text(s.proposal)
             self.confidence.content = confidence_text(s.proposal) if s.proposal else ""
+            self.gesture_from.content = gesture_text(
+                s.proposal, s.state.grasp.gesture_id if s.state is not None else None)
             if s.state is not None:
                 g = s.state.grasp
                 label = self.gesture_labels[list(self.gestures).index(g.gesture_id)]

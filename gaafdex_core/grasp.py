@@ -281,6 +281,7 @@ def propose_grasp(
     gesture_scores: list[float] | None = None,
     model: str | None = None,
     source: str | None = None,
+    gesture_source: str | None = None,
 ) -> GraspProposal:
     """A :class:`GraspProposal` from a capture, a heatmap (H×W, [0, 1]) and a task.
 
@@ -288,7 +289,9 @@ def propose_grasp(
     gesture's functional finger; ``joints`` to the gesture's joint values; ``R_world_hand``
     to the surface rule of :mod:`gaafdex_core.hand.wrist`. ``contact_mask`` (H×W bool, an
     object's pixels): the contact and its normal come from the depth inside it only; the
-    hand's orientation still avoids every surface the camera sees.
+    hand's orientation still avoids every surface the camera sees. ``gesture_source`` says
+    where the gesture came from (:data:`~gaafdex_core.proposal.GESTURE_SOURCES`): by default
+    ``"tool: T"`` when FAH's table gave it for the capture's tool, else ``"given"``.
     """
     check_task(task, source=source)
     hand = hand or load_hand()
@@ -315,4 +318,6 @@ def propose_grasp(
         normal_world=(T_wc[:3, :3] @ contact.normal_camera).tolist(),
         T_camera_hand=(np.linalg.inv(T_wc) @ grasp.T_world_hand).tolist(),
         top_pixels=contact.used_pixels.tolist(), gesture_scores=gesture_scores, model=model,
-        arm=arm_target(hand, q, finger, grasp.T_world_hand).to_json())
+        arm=arm_target(hand, q, finger, grasp.T_world_hand).to_json(),
+        gesture_source=gesture_source or (
+            "given" if gesture_id is not None else f"tool: {capture.tool}"))

@@ -377,14 +377,15 @@ class Predictor:
             m = self.target_maps(capture, task, [target])[0]
             registered = (self.registrations(capture, [target], tool, task)[0]
                           if self.known_tools and use_tools else None)
-        note = ""
+        model, gesture_source = self.name, f"tool: {tool}"
         if gid is None and self.gesture_from == "tool" and self.tool_classifier is not None:
             found = self.tool_classifier.task_gesture(
                 self.embeddings(self.tool_images(capture, [target]))[0], task)
-            gid, note = found if found is not None else (None, "")
+            if found is not None:
+                gid, gesture_source = found[0], f"tool classifier: {found[1]} ({found[2]:.2f})"
+                model += f" + gesture of the tool classifier's {found[1]} ({found[2]:.2f})"
         if gid is None:
-            gid = int(np.argmax(m["gesture_scores"]))
-        model = self.name + note
+            gid, gesture_source = int(np.argmax(m["gesture_scores"])), "heads"
         remembered = self.memory_map(capture, target, tool or capture.tool, task)
         if registered is not None:
             from gaafdex_core.registration import region_heatmap
@@ -411,7 +412,8 @@ class Predictor:
         proposal = propose_grasp(replace(capture, tool=tool or capture.tool), m["fine"], task,
                                  gesture_id=gid, hand=hand, contact_mask=target.mask,
                                  gesture_scores=[float(x) for x in m["gesture_scores"]],
-                                 model=model, source=capture.source)
+                                 model=model, source=capture.source,
+                                 gesture_source=gesture_source)
         proposal.object = target.to_json()
         if proposal.object is not None:
             proposal.object["score"] = float(m["task_score"])

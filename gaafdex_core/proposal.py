@@ -172,6 +172,11 @@ def check_confidence(value: Any, source: str | None, name: str = "confidence") -
 
 #: where a proposal's fine map came from
 MAP_SOURCES = ("model", "registered")
+#: where a proposal's gesture came from, the first word(s) of its ``gesture_source``
+#: (``"tool: drill"``, ``"heads"``, ``"tool classifier: cup (0.67)"``, ``"given"``): FAH's
+#: table for the tool named (or the capture's), the gesture heads' likeliest, FAH's table for
+#: the tool classifier's likeliest tool of the task (``--gesture-from tool``), the caller's id
+GESTURE_SOURCES = ("tool", "heads", "tool classifier", "given")
 
 
 @dataclass
@@ -210,6 +215,9 @@ class GraspProposal:
     #: without correction, None uncalibrated), "parts", "weakest", "why", "calibration"};
     #: None in proposals written before it existed
     confidence: dict[str, Any] | None = None
+    #: where the gesture came from (:data:`GESTURE_SOURCES`); None in proposals written
+    #: before it existed
+    gesture_source: str | None = None
     schema_version: int = SCHEMA_VERSION
     #: where this copy came from ("model", or "batch DIR"); not written to the JSON
     source: str | None = field(default=None, compare=False)
@@ -225,7 +233,7 @@ class GraspProposal:
                 "gesture_scores": self.gesture_scores, "model": self.model,
                 "object": self.object, "candidates": self.candidates, "arm": self.arm,
                 "checkpoint": self.checkpoint, "map_source": self.map_source,
-                "confidence": self.confidence}
+                "confidence": self.confidence, "gesture_source": self.gesture_source}
 
     @classmethod
     def from_json(cls, obj: Any, *, source: str | None = None) -> GraspProposal:
@@ -269,13 +277,18 @@ class GraspProposal:
         confidence = obj.get("confidence")
         if confidence is not None:
             check_confidence(confidence, source)
+        said = obj.get("gesture_source")
+        if said is not None and (not isinstance(said, str)
+                                 or said.split(":", 1)[0] not in GESTURE_SOURCES):
+            raise InputError(source, "gesture_source", "a text beginning with one of "
+                             + ", ".join(GESTURE_SOURCES), said)
         return cls(str(obj["capture_id"]), obj["task"], obj.get("tool"), grasp,
                    str(obj["gesture_name"]), list(obj["normal_camera"]),
                    list(obj["normal_world"]), [list(r) for r in obj["T_camera_hand"]],
                    [list(p) for p in obj["top_pixels"]], obj.get("gesture_scores"),
                    obj.get("model"), target, candidates, arm,
                    obj.get("checkpoint") if isinstance(obj.get("checkpoint"), str) else None,
-                   map_source, confidence)
+                   map_source, confidence, said)
 
     def save(self, path: str | Path) -> None:
         """Write the proposal as JSON (atomically)."""

@@ -87,13 +87,15 @@ class FakePredictor:
             if not (heat * target.mask).any():  # the task's peak is elsewhere: the object's
                 heat = target.mask.astype(np.float32)
         tool = tool if tool is not None else capture.tool
-        gid = (gesture_for(task, tool) if tool else None) or 0
+        told = gesture_for(task, tool) if tool else None
+        gid = told or 0
         scores = np.full(14, 0.01, np.float32)
         scores[gid] = 1 - 0.01 * 13
         proposal = propose_grasp(capture, heat, task, gesture_id=gid, hand=hand,
                                  contact_mask=None if target is None else target.mask,
                                  gesture_scores=scores.tolist(), model=self.name,
-                                 source=capture.source)
+                                 source=capture.source,
+                                 gesture_source="heads" if told is None else f"tool: {tool}")
         proposal.tool = tool
         proposal.object = None if target is None else target.to_json()
         parts = proposal_parts(capture, proposal, heat,

@@ -99,9 +99,12 @@ def _write_proposal(args: argparse.Namespace, capture: RGBDCapture, heat: np.nda
         return
     g = proposal.grasp
     c, T = g.contact_world, g.T_world_hand
-    p = f", p={max(proposal.gesture_scores):.2f}" if proposal.gesture_scores else ""
+    said, scores = proposal.gesture_source, proposal.gesture_scores
+    came = (f", the heads' p={scores[g.gesture_id]:.2f}" if said == "heads" and scores
+            else ", as given" if said == "given"
+            else f", from the {said}" if said not in (None, "heads") else "")
     print(f"{proposal.capture_id} / {proposal.task}: gesture {g.gesture_id} "
-          f"({proposal.gesture_name}{p}), {g.functional_finger} fingertip at pixel "
+          f"({proposal.gesture_name}{came}), {g.functional_finger} fingertip at pixel "
           f"{g.contact_pixel}, world ({c[0]:+.4f}, {c[1]:+.4f}, {c[2]:+.4f}) m; "
           f"wrist at ({T[0][3]:+.4f}, {T[1][3]:+.4f}, {T[2][3]:+.4f}) m"
           + _confidence_words(proposal.confidence))

@@ -113,16 +113,16 @@ class ToolClassifier:
         p = self.probabilities(np.asarray(embedding)[None])[0]
         return {self.classes[i]: round(float(p[i]), 4) for i in np.argsort(-p)[:k]}
 
-    def task_gesture(self, embedding: np.ndarray, task: str) -> tuple[int, str] | None:
+    def task_gesture(self, embedding: np.ndarray, task: str) -> tuple[int, str, float] | None:
         """The gesture FAH pairs with ``task`` and the likeliest tool class of one crop that
-        goes with the task (``none`` passed over), and a note naming that tool and its
-        probability; None when no class seen goes with it (``Predictor(gesture_from="tool")``)."""
+        goes with the task (``none`` passed over), with that tool and its probability; None
+        when no class seen goes with it (``Predictor(gesture_from="tool")``)."""
         p = self.probabilities(np.asarray(embedding)[None])[0]
         for i in np.argsort(-p):
             tool = self.classes[i]
             gid = None if tool == NONE else gesture_for(task, tool)
             if gid is not None:
-                return gid, f" + gesture of the tool classifier's {tool} ({p[i]:.2f})"
+                return gid, tool, float(p[i])
         return None
 
     def to_json(self) -> dict[str, Any]:

@@ -285,6 +285,8 @@ def test_a_second_browser_has_its_own_panel(browser, contexts, review):
     page2.get_by_role("option", name="mouse_click · 0/1 reviewed").click()
     wait_until(lambda: value(page2, "Task") == "click", what="the scene switch")
     gesture2 = value(page2, "Gesture")
+    # the scene's tool gave the gesture (FAH's table), and the panel says so
+    page2.get_by_text("Gesture from the tool, mouse", exact=False).wait_for(timeout=60_000)
     page2.get_by_role("combobox", name="Gesture").click()
     other = next(o for o in page2.get_by_role("option").all_inner_texts()
                  if o.strip() and o.strip() != gesture2)
@@ -292,7 +294,9 @@ def test_a_second_browser_has_its_own_panel(browser, contexts, review):
     rec = wait_until(lambda: saved(review, "mouse_click", "click"), what="page 2's edit")
     assert rec["grasp"]["gesture_id"] == int(other.split(" ")[0])
     assert value(page2, "Gesture") == other.strip()
+    page2.get_by_text("Gesture changed by you", exact=False).wait_for(timeout=60_000)
     assert value(page1, "Scene") == scene1 and value(page1, "Gesture") == gesture1
+    assert page1.get_by_text("Gesture from", exact=False).count() == 1
 
 
 def test_keyboard_shortcuts_accept_and_next(browser, contexts, review):

@@ -104,10 +104,14 @@ def test_proposal_keeps_its_object_and_candidates(tmp_path: Path) -> None:
     p.save(tmp_path / "p.json")
     back = GraspProposal.load(tmp_path / "p.json")
     assert back.object == p.object and back.candidates == p.candidates
+    assert p.gesture_source == "given" and back.gesture_source == "given"
+    old = {k: v for k, v in p.to_json().items() if k != "gesture_source"}
+    assert GraspProposal.from_json(old).gesture_source is None  # written before it existed
     obj = json.loads((tmp_path / "p.json").read_text())
     for field, value in (("object", {"id": 1, "box": [5, 2, 3, 40]}),
                          ("object", {"id": -1, "box": [1, 2, 3, 4]}),
-                         ("candidates", [{"id": 0, "box": [0, 0, 5, 5], "score": "high"}])):
+                         ("candidates", [{"id": 0, "box": [0, 0, 5, 5], "score": "high"}]),
+                         ("gesture_source", "a guess"), ("gesture_source", 3)):
         bad = dict(obj, **{field: value})
         (tmp_path / "bad.json").write_text(json.dumps(bad))
         with pytest.raises(InputError, match=field):
@@ -145,7 +149,7 @@ def test_predict_cli_object_box_and_tool(tmp_path: Path, capsys, backbone_weight
     assert main(["predict", str(folder), "--task", "hold", "--object", "0", "--tool", "cup",
                  "--json"]) == 0
     p = json.loads(capsys.readouterr().out)
-    assert p["object"]["id"] == 0 and p["tool"] == "cup"
+    assert p["object"]["id"] == 0 and p["tool"] == "cup" and p["gesture_source"] == "tool: cup"
     assert main(["predict", str(folder), "--task", "hold", "--box", "150", "60", "210", "150",
                  "--json"]) == 0
     p = json.loads(capsys.readouterr().out)
@@ -156,6 +160,11 @@ def test_predict_cli_object_box_and_tool(tmp_path: Path, capsys, backbone_weight
                  "--gesture-from", "tool", "--json"]) == 0
     p = json.loads(capsys.readouterr().out)
     assert "gesture of the tool classifier's" in p["model"]
+    assert p["gesture_source"].startswith("tool classifier: ")
+    # the text line says where the gesture came from
+    assert main(["predict", str(folder), "--task", "hold", "--box", "150", "60", "210", "150"]
+                ) == 0
+    assert ", the heads' p=0." in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("args, field", [

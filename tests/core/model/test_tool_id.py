@@ -156,14 +156,14 @@ def test_the_task_gesture_is_the_likeliest_tool_that_goes_with_the_task():
     clf = fit_classifier(x, labels, backbone="test")
     knife, cup, none = (c / np.linalg.norm(c) for c in centres)
     assert gesture_for("hold", "knife") != gesture_for("hold", "cup")
-    gid, note = clf.task_gesture(cup, "hold")
-    assert gid == gesture_for("hold", "cup") and "classifier's cup (1.00)" in note
-    gid, note = clf.task_gesture(knife, "hold")
-    assert gid == gesture_for("hold", "knife") and "knife" in note
+    gid, tool, p = clf.task_gesture(cup, "hold")
+    assert gid == gesture_for("hold", "cup") and tool == "cup" and p > 0.99
+    gid, tool, _ = clf.task_gesture(knife, "hold")
+    assert gid == gesture_for("hold", "knife") and tool == "knife"
     # a cup is likeliest but does not go with clamp: the knife is the likeliest that does
-    gid, note = clf.task_gesture(cup, "clamp")
-    assert gid == gesture_for("clamp", "knife") and "knife (0.00)" in note
-    gid, note = clf.task_gesture(none, "hold")  # none is likeliest, and passed over
+    gid, tool, p = clf.task_gesture(cup, "clamp")
+    assert gid == gesture_for("clamp", "knife") and tool == "knife" and p < 0.01
+    gid, _, _ = clf.task_gesture(none, "hold")  # none is likeliest, and passed over
     assert clf.probabilities(none[None])[0][clf.classes.index(NONE)] > 0.5
     assert gid in (gesture_for("hold", "knife"), gesture_for("hold", "cup"))
     assert clf.task_gesture(knife, "press") is None  # no class seen goes with press
@@ -184,7 +184,7 @@ def test_with_gesture_from_tool_the_gesture_is_the_classified_tools(real_predict
                                      look="real")
     found = find_objects(capture)
     heads, _ = real_predictor.predict(capture, "hold", objects=found)
-    assert "tool classifier" not in heads.model
+    assert "tool classifier" not in heads.model and heads.gesture_source == "heads"
     try:
         real_predictor.gesture_from = "tool"
         ours, _ = real_predictor.predict(capture, "hold", objects=found)
@@ -199,7 +199,9 @@ def test_with_gesture_from_tool_the_gesture_is_the_classified_tools(real_predict
                      if classes[i] != NONE and gesture_for("hold", classes[i]) is not None)
     assert ours.grasp.gesture_id == gesture_for("hold", likeliest)
     assert f"gesture of the tool classifier's {likeliest}" in ours.model
+    said = f"tool classifier: {likeliest} ({p[classes.index(likeliest)]:.2f})"
+    assert ours.gesture_source == said
     assert named.grasp.gesture_id == gesture_for("hold", "cup")
-    assert "tool classifier" not in named.model
+    assert "tool classifier" not in named.model and named.gesture_source == "tool: cup"
     with pytest.raises(InputError, match="--gesture-from"):
         Predictor(gesture_from="tools")
