@@ -3,7 +3,7 @@
 
 ``python benchmarks/registration.py [--scenes 40] [--seed 4343] [--scan YAML] [--window-px 2]
 [--free-space-max 0.06] [--extra-starts 3] [--extra-mutual] [--no-coverage-trust]
-[--json OUT]``
+[--no-ambiguity] [--json OUT]``
 
 Scenes: ``render_scene_sample`` of the ``--scan``'s tool (default the scanned YCB drill; the
 untextured light meshes of ``data/tools/`` are drawn in their YAML's colour) among 2–6
@@ -98,8 +98,8 @@ def pose_error(T_fit: np.ndarray, T_gt: np.ndarray, tool: KnownTool) -> tuple[fl
 
 def run(scenes: int, seed: int, window_px: int = FREE_SPACE_WINDOW_PX,
         free_space_max: float = TRUST_FREE_SPACE, extra_starts: int = EXTRA_STARTS,
-        scan: Path = SCAN, extra_mutual: bool = EXTRA_MUTUAL, coverage_trust: bool = True
-        ) -> list[dict[str, Any]]:
+        scan: Path = SCAN, extra_mutual: bool = EXTRA_MUTUAL, coverage_trust: bool = True,
+        ambiguity: bool = True) -> list[dict[str, Any]]:
     tool = load_known_tool(scan)
     tasks = tuple(tool.regions)
     pred = Predictor(choose_by="task")
@@ -115,14 +115,15 @@ def run(scenes: int, seed: int, window_px: int = FREE_SPACE_WINDOW_PX,
         row["visible"] = float((cand.mask & ego.tool_mask).sum() / max(ego.tool_mask.sum(), 1))
         fit = register_tool(cap, cand.mask, tool, plane=scene.plane, window_px=window_px,
                            free_space_max=free_space_max, extra_starts=extra_starts,
-                           extra_mutual=extra_mutual, coverage_trust=coverage_trust)
+                           extra_mutual=extra_mutual, coverage_trust=coverage_trust,
+                           ambiguity=ambiguity)
         if fit is None:
             continue
         rot, trans = pose_error(fit.T_camera_tool, T_gt, tool)
         row.update(rotation_deg=rot, translation_m=trans,
                    fitness=fit.fitness, rmse_m=fit.rmse_m, free_space=fit.free_space,
                    below_plane=fit.below_plane, coverage=fit.coverage, seen=fit.seen,
-                   trusted=fit.trusted, seconds=fit.seconds)
+                   trusted=fit.trusted, ambiguous=fit.ambiguous, seconds=fit.seconds)
         row["others"] = []
         for o in scene.objects:
             on_tool = float((o.mask & ego.tool_mask).sum() / max(o.mask.sum(), 1))
@@ -130,12 +131,13 @@ def run(scenes: int, seed: int, window_px: int = FREE_SPACE_WINDOW_PX,
                 continue
             f = register_tool(cap, o.mask, tool, plane=scene.plane, window_px=window_px,
                            free_space_max=free_space_max, extra_starts=extra_starts,
-                           extra_mutual=extra_mutual, coverage_trust=coverage_trust)
+                           extra_mutual=extra_mutual, coverage_trust=coverage_trust,
+                           ambiguity=ambiguity)
             if f is not None:
                 row["others"].append({
                     "fitness": f.fitness, "rmse_m": f.rmse_m, "free_space": f.free_space,
                     "below_plane": f.below_plane, "trusted": f.trusted, "seconds": f.seconds,
-                    "coverage": f.coverage, "seen": f.seen,
+                    "coverage": f.coverage, "seen": f.seen, "ambiguous": f.ambiguous,
                     "on_tool": on_tool,
                     "rotation_deg": pose_error(f.T_camera_tool, T_gt, tool)[0]})
         target = Target.of(cand)
@@ -238,7 +240,21 @@ def registration_choice(row: dict[str, Any]) -> bool | None:
     return max(fits, default=(0.0, None))[1]
 
 
+def without_ambiguity(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The rows as the check before 2026-12-25 would have them: an ambiguous fit trusted
+    (the search is the same; only the last check differs)."""
+    def plain(f: dict[str, Any]) -> dict[str, Any]:
+        return dict(f, trusted=f["trusted"] or f.get("ambiguous", False), ambiguous=False)
+    return [dict(plain(r), others=[plain(o) for o in r["others"]]) if "others" in r else r
+            for r in rows]
+
+
 def report(rows: list[dict[str, Any]], tasks: tuple[str, ...]) -> None:
+    if any(r.get("ambiguous") or any(o["ambiguous"] for o in r.get("others", ()))
+           for r in rows):
+        print("\n## without the ambiguity check (the same fits)")
+        report(without_ambiguity(rows), tasks)
+        print("\n## with the ambiguity check")
     fitted = [r for r in rows if "rotation_deg" in r]
     seen = [r for r in fitted if r["visible"] >= 0.3]
     trusted = [r for r in fitted if r["trusted"]]
@@ -289,6 +305,8 @@ def main() -> None:
                     help="the extra starts keep RANSAC's mutual filter (as before 12-25)")
     ap.add_argument("--no-coverage-trust", dest="coverage_trust", action="store_false",
                     help="a fit below the fitness threshold is never trusted (before 12-25)")
+    ap.add_argument("--no-ambiguity", dest="ambiguity", action="store_false",
+                    help="no check that a turned pose fits as well (before 12-25)")
     ap.add_argument("--json")
     ap.add_argument("--lmo", metavar="SHARED", help="instead: the real LM-O desk's can "
                     "(real_adapt), with the checks before the edge window and now")
@@ -299,7 +317,8 @@ def main() -> None:
         lmo(args.lmo, args.figure)
         return
     rows = run(args.scenes, args.seed, args.window_px, args.free_space_max,
-               args.extra_starts, Path(args.scan), args.extra_mutual, args.coverage_trust)
+               args.extra_starts, Path(args.scan), args.extra_mutual, args.coverage_trust,
+               args.ambiguity)
     report(rows, tuple(load_known_tool(args.scan).regions))
     print(f"\n{(time.perf_counter() - t0) / 60:.1f} min")
     if args.json:

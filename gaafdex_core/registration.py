@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import functools
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -69,6 +70,15 @@ MODEL_POINTS = 6000
 #: scissors' flip 2.3 against 0.8 mm, the mug's handle, the drill: none)
 SYMMETRY_STEPS = 12
 SYMMETRY_FACTOR = 2.0
+#: a trusted fit is **ambiguous** when the mesh turned by k × 360° / AMBIGUITY_STEPS about
+#: one of its principal axes (not a symmetry), refined by ICP, lands more than AMBIGUITY_DEG
+#: from the fit (and its symmetric poses), passes the RMSE, free-space and plane checks and
+#: matches within AMBIGUITY_MARGIN of its fitness: the camera does not see what tells the
+#: poses apart (a mug's handle behind it, or a can taken for a mug), so the fit is not
+#: trusted (``register_tool(ambiguity=False)``: the check off, as before 2026-12-25)
+AMBIGUITY_STEPS = 6
+AMBIGUITY_DEG = 20.0
+AMBIGUITY_MARGIN = 0.05
 
 
 @dataclass(frozen=True)
@@ -85,12 +95,14 @@ class Registration:
     seconds: float
     coverage: float  # share of the mesh's seen surface the candidate covers
     seen: float  # share of the mesh's facing surface the camera sees
+    ambiguous: bool = False  # another pose fits as well (AMBIGUITY_STEPS): not trusted
 
     def to_json(self) -> dict[str, Any]:
         return {"tool": self.tool, "T_camera_tool": self.T_camera_tool.tolist(),
                 "fitness": self.fitness, "rmse_m": self.rmse_m,
                 "free_space_violation": self.free_space, "below_plane": self.below_plane,
-                "coverage": self.coverage, "seen": self.seen, "trusted": self.trusted}
+                "coverage": self.coverage, "seen": self.seen, "ambiguous": self.ambiguous,
+                "trusted": self.trusted}
 
 
 def _cloud(points: np.ndarray, normals: np.ndarray | None = None) -> Any:
@@ -242,13 +254,15 @@ def register_tool(capture: RGBDCapture, mask: np.ndarray, tool: KnownTool, *,
                   free_space_max: float = TRUST_FREE_SPACE,
                   extra_starts: int = EXTRA_STARTS,
                   extra_mutual: bool = EXTRA_MUTUAL,
-                  coverage_trust: bool = True) -> Registration | None:
+                  coverage_trust: bool = True, ambiguity: bool = True
+                  ) -> Registration | None:
     """Fit ``tool``'s mesh to the candidate ``mask``'s points (module docstring; with the
     support ``plane``, a fit that sinks into it is not trusted; ``window_px``, the free-space
     check's window, :func:`free_space_violation`, and ``free_space_max`` its trust
     threshold; ``extra_starts``, :data:`EXTRA_STARTS`, and ``extra_mutual``,
     :data:`EXTRA_MUTUAL`; ``coverage_trust`` false: a fit below ``TRUST_FITNESS`` is never
-    trusted, whatever its :func:`mesh_coverage`); None where the candidate has too few points
+    trusted, whatever its :func:`mesh_coverage`; ``ambiguity`` false: no check that another
+    pose fits as well, :data:`AMBIGUITY_STEPS`); None where the candidate has too few points
     to fit."""
     import open3d as o3d
 
@@ -268,13 +282,8 @@ def register_tool(capture: RGBDCapture, mask: np.ndarray, tool: KnownTool, *,
         return (fitness >= TRUST_FITNESS and rmse <= TRUST_RMSE_M and free <= free_space_max
                 and below <= TRUST_BELOW_PLANE)
 
-    best: tuple[float, np.ndarray, float, float, float, float] | None = None
-    for start in range(STARTS + extra_starts):  # RANSAC from several seeds, ICP each
-        if start >= STARTS and (best is None or best[2] < TRUST_FITNESS
-                                or trusted(*best[2:])):
-            break  # the extra starts only while a fit that matches well is not trusted
-        T = global_fit(model, scene, VOXEL_M, seed * (STARTS + extra_starts) + start,
-                       mutual=start < STARTS or extra_mutual)
+    def refined(T: np.ndarray) -> tuple[np.ndarray, float, float, float, float]:
+        """ICP from T, and the fit's (fitness, rmse, free space, below the plane)."""
         icp = o3d.pipelines.registration.registration_icp(
             model[0], scene[0], 2 * VOXEL_M, T,
             o3d.pipelines.registration.TransformationEstimationPointToPlane(),
@@ -284,6 +293,16 @@ def register_tool(capture: RGBDCapture, mask: np.ndarray, tool: KnownTool, *,
         free = free_space_violation(capture, T, mp, mn, nearest=near)
         below = 0.0 if plane is None else float(
             (plane.height(transform_points(T, mp)) < -PLANE_M).mean())
+        return T, fitness, rmse, free, below
+
+    best: tuple[float, np.ndarray, float, float, float, float] | None = None
+    for start in range(STARTS + extra_starts):  # RANSAC from several seeds, ICP each
+        if start >= STARTS and (best is None or best[2] < TRUST_FITNESS
+                                or trusted(*best[2:])):
+            break  # the extra starts only while a fit that matches well is not trusted
+        T, fitness, rmse, free, below = refined(global_fit(
+            model, scene, VOXEL_M, seed * (STARTS + extra_starts) + start,
+            mutual=start < STARTS or extra_mutual))
         if best is None or fitness - free - below > best[0]:
             best = (fitness - free - below, T, fitness, rmse, free, below)
     assert best is not None
@@ -291,9 +310,29 @@ def register_tool(capture: RGBDCapture, mask: np.ndarray, tool: KnownTool, *,
     cover, seen = mesh_coverage(capture, T, mp, mn, pts, nearest=near)
     covered = (coverage_trust and cover >= TRUST_COVERAGE and seen >= TRUST_SEEN
                and trusted(TRUST_FITNESS, rmse, free, below))  # the other checks, passed
-    return Registration(tool.name, T, fitness, rmse, free, below,
-                        trusted(fitness, rmse, free, below) or covered,
-                        time.perf_counter() - t0, cover, seen)
+    ok = trusted(fitness, rmse, free, below) or covered
+    ambiguous = ambiguity and ok and any(
+        g >= fitness - AMBIGUITY_MARGIN and trusted(TRUST_FITNESS, *rest)
+        for g, *rest in _turned_fits(tool, T, refined))
+    return Registration(tool.name, T, fitness, rmse, free, below, ok and not ambiguous,
+                        time.perf_counter() - t0, cover, seen, ambiguous)
+
+
+def _turned_fits(tool: KnownTool, T: np.ndarray, refined: Any
+                 ) -> Iterator[tuple[float, float, float, float]]:
+    """The fits (fitness, rmse, free space, below the plane) refined from the mesh turned
+    by k × 360° / :data:`AMBIGUITY_STEPS` about each principal axis, that end more than
+    :data:`AMBIGUITY_DEG` from ``T`` at each of the mesh's symmetric poses."""
+    centre, axes = principal_axes(tool)
+    poses = [T @ S for S in symmetries(tool)]
+    for axis in axes:
+        for k in range(1, AMBIGUITY_STEPS):
+            S = _turn(axis, 2 * np.pi * k / AMBIGUITY_STEPS, centre)
+            if any(rotation_error_deg(T @ S, P) < AMBIGUITY_DEG for P in poses):
+                continue  # a symmetry's turn: the same shape, the same fit
+            T2, *scores = refined(T @ S)
+            if all(rotation_error_deg(T2, P) > AMBIGUITY_DEG for P in poses):
+                yield tuple(scores)
 
 
 def rotation_error_deg(T_a: np.ndarray, T_b: np.ndarray) -> float:
@@ -312,6 +351,15 @@ def _turn(axis: np.ndarray, angle: float, centre: np.ndarray) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=16)
+def principal_axes(tool: KnownTool) -> tuple[np.ndarray, np.ndarray]:
+    """The centroid of the mesh's surface samples and its principal axes (3×3, one a row),
+    tool frame."""
+    pts, _ = tool.surface(MODEL_POINTS)
+    centre = pts.mean(0)
+    return centre, np.linalg.svd(pts - centre, full_matrices=False)[2]
+
+
+@functools.lru_cache(maxsize=16)
 def symmetries(tool: KnownTool) -> tuple[np.ndarray, ...]:
     """The identity and the turns (4×4, tool frame) by a multiple of 360° / SYMMETRY_STEPS
     about a principal axis of the mesh, through its centroid, that map its surface onto
@@ -324,8 +372,7 @@ def symmetries(tool: KnownTool) -> tuple[np.ndarray, ...]:
     pts, _ = tool.surface(MODEL_POINTS)
     tree = cKDTree(pts)
     noise = float(tree.query(tool.surface(MODEL_POINTS, seed=1)[0])[0].mean())
-    centre = pts.mean(0)
-    _, _, axes = np.linalg.svd(pts - centre, full_matrices=False)
+    centre, axes = principal_axes(tool)
     out = [np.eye(4)]
     for axis in axes:
         for k in range(1, SYMMETRY_STEPS):
