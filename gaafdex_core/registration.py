@@ -16,7 +16,9 @@ from the camera, at most
 ``TRUST_FREE_SPACE`` of the mesh's facing surface in front of what the depth sees there
 (the nearest surface within :data:`FREE_SPACE_WINDOW_PX` pixels: a real sensor's depth
 edges are a pixel or two off; :func:`free_space_violation`), and, with the support plane,
-at most ``TRUST_BELOW_PLANE`` of it sunk under the plane (measured on synthetic scenes
+at most ``TRUST_BELOW_PLANE`` of it sunk under the plane, and only when no turned pose
+fits as well (:data:`AMBIGUITY_STEPS`: the camera sees what tells the poses apart; measured
+on synthetic scenes
 and on the one real capture of a meshed object that the project may tune on, real_adapt's
 LM-O desk: ``benchmarks/registration.py``, docs/registration.md).
 """

@@ -3,7 +3,8 @@ known drill's mesh registered to a synthetic scene rendered with it lands at the
 pose, is trusted there and not on the other objects; its press region projected from the
 pose is the heatmap, and ``gaafdex predict --tools`` chooses the drill by it and says so; a
 real Kinect fit (real_adapt's LM-O watering can) is trusted once the free-space check looks
-2 px around each point; a symmetric mesh's region is drawn at each of its symmetric poses."""
+2 px around each point; a symmetric mesh's region is drawn at each of its symmetric poses;
+a mug whose handle the camera cannot see fits turned as well, so it is not trusted."""
 
 from pathlib import Path
 
@@ -261,3 +262,47 @@ def test_labels_for_free_are_corrections_the_training_loop_reads(drill_scene, tm
         v, u = np.unravel_index(int(np.argmax(heat)), heat.shape)
         u0, v0 = crops[s.task][:2]
         assert ego.region_masks[s.task][v + v0, u + u0]  # the registered part, where it is
+
+
+def _mug_capture(R_camera_tool: np.ndarray) -> tuple[RGBDCapture, np.ndarray]:
+    """The light YCB mug raycast alone 45 cm in front of a camera that looks 35° down on it (a
+    wall at 0.8 m behind), and its pose."""
+    import open3d as o3d
+
+    mug = load_known_tool(TOOLS / "ycb_025_mug.yaml")
+    a = np.radians(35)
+    down = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = down @ R_camera_tool, (0.0, 0.0, 0.45)
+    k = CameraIntrinsics(320, 240, 300.0, 300.0, 160.0, 120.0)
+    scene = o3d.t.geometry.RaycastingScene()
+    for v, f in ((transform_points(T, mug.vertices), mug.triangles),
+                 (np.array([[-2, -2, 0.8], [2, -2, 0.8], [2, 2, 0.8], [-2, 2, 0.8]]),
+                  np.array([[0, 1, 2], [0, 2, 3]]))):
+        scene.add_triangles(o3d.core.Tensor(v, o3d.core.float32),
+                            o3d.core.Tensor(f, o3d.core.uint32))
+    uu, vv = np.meshgrid(np.arange(k.width) + 0.5, np.arange(k.height) + 0.5)
+    d = np.stack([(uu - k.cx) / k.fx, (vv - k.cy) / k.fy, np.ones_like(uu)], -1)
+    rays = np.concatenate([np.zeros_like(d), d], -1).astype(np.float32)
+    t = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()  # along d, whose z is 1
+    return RGBDCapture(np.full((k.height, k.width, 3), 128, np.uint8), t.astype(np.float32),
+                       k), T
+
+
+def test_a_mug_seen_without_its_handle_is_ambiguous_and_not_trusted():
+    """With the handle behind the body, a mug turned about its axis fits the seen wall as
+    well: the fit is ambiguous, so not trusted (with the check off it is trusted, and turned
+    wrong). With the handle in view only one pose fits: trusted, not ambiguous."""
+    mug = load_known_tool(TOOLS / "ycb_025_mug.yaml")
+    # the mug's up (+z) towards the image's top, its handle (+x) away from the camera …
+    hidden = _mug_capture(np.array([[0.0, -1, 0], [0, 0, -1], [1, 0, 0]]))
+    # … and to the image's right
+    side = _mug_capture(np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]]))
+    for (cap, T), ambiguous in ((hidden, True), (side, False)):
+        mask = cap.depth_m < 0.7
+        fit = register_tool(cap, mask, mug)
+        plain = register_tool(cap, mask, mug, ambiguity=False)
+        assert fit is not None and plain is not None and plain.trusted
+        assert fit.ambiguous is ambiguous and fit.trusted is not ambiguous
+        assert fit.to_json()["ambiguous"] is ambiguous and not plain.ambiguous
+        assert (rotation_error_deg(plain.T_camera_tool, T) > 20) is ambiguous
