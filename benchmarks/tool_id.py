@@ -41,19 +41,67 @@ import time
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
+import torch
 from crops import scenes  # benchmarks/crops.py: synthetic scenes with their tool
 
 from gaafdex_core.data.real import load_real_annotations
 from gaafdex_core.data.synth.negatives import negative_crops
 from gaafdex_core.evaluate_real import image_capture
-from gaafdex_core.model.tool_id import CONTEXTS, NONE, fit_classifier
+from gaafdex_core.model.part_memory import crop_tokens
+from gaafdex_core.model.tool_id import CONTEXTS, FILL_RGB, NONE, fit_classifier
 from gaafdex_core.objects import Target
 from gaafdex_core.predict import Predictor
 from gaafdex_core.taxonomy import gesture_for
 
 SCAN = str(Path(__file__).with_name("scans") / "ycb_035_power_drill.yaml")
 ANNOTATIONS = Path(__file__).parents[1] / "data" / "real" / "annotations.json"
+
+
+#: token kNN: a candidate's score is the mean of the best quarter of its tokens' margins,
+#: the mean of each token's TOP_K best cosines to the named tool's exemplar tokens minus the
+#: same to the non-tools' (block-9 keys, as the part memory's, of the tokens inside the box)
+TOKEN_TOP_K, TOKEN_SHARE, TOKEN_TEMPERATURE = 3, 0.25, 20.0
+
+
+def box_tokens(pred: Predictor, images: list[np.ndarray]) -> list[np.ndarray]:
+    """Each image's block-9 keys (:func:`crop_tokens`, float16) of the tokens whose patch is
+    mostly not the box context's fill (all of a crop without it)."""
+    tok = crop_tokens(pred.backbone, images)
+    g = tok.shape[1]
+    out = []
+    for im, t in zip(images, tok, strict=True):
+        x = cv2.resize(im, (g * 14, g * 14), interpolation=cv2.INTER_AREA).astype(int)
+        shown = (np.abs(x - np.array(FILL_RGB)).sum(-1) > 3).reshape(g, 14, g, 14).mean((1, 3))
+        out.append(t[shown >= 0.5].astype(np.float16))
+    return out
+
+
+def token_banks(rows: list[tuple[str, np.ndarray]]) -> dict[str, torch.Tensor]:
+    """Per label, every exemplar's tokens stacked."""
+    by: dict[str, list[np.ndarray]] = {}
+    for label, tok in rows:
+        by.setdefault(label, []).append(tok)
+    return {k: torch.from_numpy(np.concatenate(v).astype(np.float32)) for k, v in by.items()}
+
+
+def token_scores(tokens: list[np.ndarray], tool: str, banks: dict[str, torch.Tensor]
+                 ) -> np.ndarray:
+    """Per candidate, the token kNN score for ``tool`` (:data:`TOKEN_TOP_K`)."""
+    def near(x: torch.Tensor, bank: torch.Tensor | None) -> torch.Tensor:
+        if bank is None or not len(bank):
+            return torch.full((len(x),), -1.0)
+        return (x @ bank.T).topk(min(TOKEN_TOP_K, len(bank)), dim=1).values.mean(1)
+    out = []
+    for t in tokens:
+        if not len(t):
+            out.append(-9.0)
+            continue
+        x = torch.from_numpy(t.astype(np.float32))
+        d = (near(x, banks.get(tool)) - near(x, banks.get(NONE))).sort().values
+        out.append(float(d[-max(1, int(len(d) * TOKEN_SHARE)):].mean()))
+    return np.array(out)
 
 
 def synthetic_scenes(pred: Predictor, repeats: int, seed: int, context: str) -> list[dict]:
@@ -66,6 +114,7 @@ def synthetic_scenes(pred: Predictor, repeats: int, seed: int, context: str) -> 
         images = pred.tool_images(sc.capture, sc.targets, context)
         maps = pred.target_maps(sc.capture, sc.task, sc.targets)
         out.append({"task": sc.task, "tool": sc.tool, "emb": pred.embeddings(images),
+                    "tok": box_tokens(pred, images),
                     "task_score": np.array([float(m["task_score"]) for m in maps]),
                     "right": {sc.best},
                     "heads_gesture": int(np.argmax(maps[sc.best]["gesture_scores"]))})
@@ -84,9 +133,10 @@ def real_cases(pred: Predictor, shared: Path, context: str, without: tuple[str, 
         cap = image_capture(im, shared)
         boxes = [o.box for o in im.objects] + [b for _, b in im.others]
         targets = [Target.from_box(list(b), cap) for b in boxes]
-        emb = pred.embeddings(pred.tool_images(cap, targets, context))
+        images = pred.tool_images(cap, targets, context)
+        emb, tok = pred.embeddings(images), box_tokens(pred, images)
         labels = [o.tool for o in im.objects] + [NONE] * len(im.others)
-        exemplars += [(e, lab, im.source) for e, lab in zip(emb, labels, strict=True)]
+        exemplars += [(e, lab, im.source, t) for e, lab, t in zip(emb, labels, tok, strict=True)]
         task_maps: dict[str, list] = {}  # every candidate's, once per task
         asked = set()  # an image's several instances of a tool are one question per task
         for k, obj in enumerate(im.objects):
@@ -102,6 +152,7 @@ def real_cases(pred: Predictor, shared: Path, context: str, without: tuple[str, 
                 maps = task_maps[task]
                 same = {j for j, o in enumerate(im.objects) if o.tool == obj.tool}
                 cases.append({"task": task, "tool": obj.tool, "emb": emb, "right": same,
+                              "tok": tok,
                               "task_score": np.array([float(m["task_score"]) for m in maps]),
                               "source": im.source, "image": im.id})
     return cases, exemplars, gestures
@@ -118,9 +169,12 @@ def class_means(embeddings: np.ndarray, labels: list[str]) -> tuple[list[str], n
 def choices(rows: list[dict], model) -> dict[str, list[bool]]:
     """Per rule, whether each row's right candidate (any instance of the named tool) is
     chosen."""
-    classifier, (classes, means) = model
+    classifier, (classes, means), banks, real_banks = model
     out: dict[str, list[bool]] = {"task score (before)": [], "P(tool)": [],
-                                  "P(tool) × task score": [], "class means × task score": []}
+                                  "P(tool) × task score": [], "class means × task score": [],
+                                  "token kNN": [], "token kNN (real exemplars)": [],
+                                  "P(tool) × token kNN": [],
+                                  "P(tool) × token kNN (real exemplars)": []}
     for r in rows:
         ts, right = r["task_score"], r["right"]
         p = classifier.tool_scores(r["emb"], r["tool"])
@@ -132,14 +186,20 @@ def choices(rows: list[dict], model) -> dict[str, list[bool]]:
         out["P(tool)"].append(int(np.argmax(p)) in right)
         out["P(tool) × task score"].append(int(np.argmax(p * ts)) in right)
         out["class means × task score"].append(int(np.argmax(q * ts)) in right)
+        for name, b in (("token kNN", banks), ("token kNN (real exemplars)", real_banks)):
+            k = token_scores(r["tok"], r["tool"], b)
+            soft = np.exp(TOKEN_TEMPERATURE * (k - k.max()))
+            out[name].append(int(np.argmax(k)) in right)
+            out[f"P(tool) × {name}"].append(int(np.argmax(p * soft)) in right)
     return out
 
 
 def table(title: str, groups: dict[str, list[dict]], protos_of) -> None:
     print(f"\n{title}\n")
     print("| held out | cases (multi-object) | task score (before) | P(tool) | "
-          "P(tool) × task score | class means × task score |")
-    print("| --- | --- | --- | --- | --- | --- |")
+          "P(tool) × task score | class means × task score | token kNN | token kNN (real "
+          "exemplars) | P(tool) × token kNN | P(tool) × token kNN (real exemplars) |")
+    print("| --- " * 10 + "|")
     total: dict[str, list[bool]] = {}
     for name, rows in groups.items():
         multi = [r for r in rows if len(r["emb"]) > 1]
@@ -159,13 +219,15 @@ def exemplar_sets(pred: Predictor, shared: Path, fit_repeats: int, test_repeats:
     """The synthetic exemplars (embedding, label), the synthetic test scenes, the real cases
     and the real exemplars, their crops seen in ``context`` (the negatives are crops)."""
     fit_scenes = synthetic_scenes(pred, fit_repeats, 6161, context)
-    syn = [(r["emb"][next(iter(r["right"]))], r["tool"]) for r in fit_scenes]
+    syn = [(r["emb"][next(iter(r["right"]))], r["tool"], r["tok"][next(iter(r["right"]))])
+           for r in fit_scenes]
     negs = []
     for crop, _ in negative_crops(6262):
         negs.append(crop)
         if len(negs) == negatives:
             break
-    syn += [(e, NONE) for e in pred.embeddings(negs)]
+    syn += [(e, NONE, t) for e, t in zip(pred.embeddings(negs), box_tokens(pred, negs),
+                                         strict=True)]
     real, exemplars, gestures = real_cases(pred, shared, context, without)
     return {"syn": syn, "test": synthetic_scenes(pred, test_repeats, 6363, context), "real": real,
             "exemplars": exemplars, "negatives": len(negs), "gestures": gestures}
@@ -219,12 +281,16 @@ def main() -> None:
     def fit(held_out: str | None, real_too: bool = True):
         if (held_out, real_too) in fits:
             return fits[held_out, real_too]
-        rows = syn + [(e, lab) for e, lab, s in exemplars if real_too and s != held_out]
-        emb, labels = np.stack([e for e, _ in rows]), [lab for _, lab in rows]
-        used = ["synthetic", *sorted({s for _, _, s in exemplars if real_too and s != held_out})]
+        real_rows = [(e, lab, t) for e, lab, s, t in exemplars if real_too and s != held_out]
+        rows = syn + real_rows
+        emb, labels = np.stack([e for e, _, _ in rows]), [lab for _, lab, _ in rows]
+        used = ["synthetic", *sorted({s for _, _, s, _ in exemplars
+                                      if real_too and s != held_out})]
         fits[held_out, real_too] = (fit_classifier(emb, labels, backbone=pred.backbone_id,
                                                    sources=used, context=args.context),
-                                    class_means(emb, labels))
+                                    class_means(emb, labels),
+                                    token_banks([(lab, t) for _, lab, t in rows]),
+                                    token_banks([(lab, t) for _, lab, t in real_rows]))
         return fits[held_out, real_too]
 
     by_source: dict[str, list[dict]] = {}
