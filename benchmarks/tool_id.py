@@ -26,7 +26,10 @@ on the synthetic test scenes' tools (``--checkpoint``: whose heads).
 
 Rules: ``task score`` (before: the heads' task score), ``P(tool)`` (the classifier alone,
 ``--choose-by tool-alone``), ``P(tool) × task score`` (the default), ``class means × task
-score`` (nearest class means instead of the classifier). The crops are seen in the
+score`` (nearest class means instead of the classifier), and four measured and not adopted
+(docs/real.md): ``token kNN`` (:func:`token_scores`: the named tool's exemplar tokens
+against the non-tools', of the synthetic and real crops, or of the real crops alone), alone
+and × P(tool). The crops are seen in the
 ``--context`` (default ``box``: outside the candidate's box filled; ``crop``: as the heads
 see them). With ``--write`` the classifier fitted on all the exemplars
 (synthetic and every real source) is written where the Predictor finds it
@@ -187,6 +190,8 @@ def choices(rows: list[dict], model) -> dict[str, list[bool]]:
         out["P(tool) × task score"].append(int(np.argmax(p * ts)) in right)
         out["class means × task score"].append(int(np.argmax(q * ts)) in right)
         for name, b in (("token kNN", banks), ("token kNN (real exemplars)", real_banks)):
+            if not b:  # no exemplar tokens (fitted on synthetic crops alone): no choice
+                continue
             k = token_scores(r["tok"], r["tool"], b)
             soft = np.exp(TOKEN_TEMPERATURE * (k - k.max()))
             out[name].append(int(np.argmax(k)) in right)
@@ -209,9 +214,10 @@ def table(title: str, groups: dict[str, list[dict]], protos_of) -> None:
         for k, v in got.items():
             total.setdefault(k, []).extend(v)
         print(f"| {name} | {len(rows)} ({len(multi)}) | "
-              + " | ".join(f"{np.mean(v):.0%}" for v in got.values()) + " |")
+              + " | ".join(f"{np.mean(v):.0%}" if v else "–" for v in got.values()) + " |")
     n = len(next(iter(total.values()))) if total else 0
-    print(f"| all | ({n}) | " + " | ".join(f"{np.mean(v):.0%}" for v in total.values()) + " |")
+    print(f"| all | ({n}) | " + " | ".join(f"{np.mean(v):.0%}" if v else "–"
+                                          for v in total.values()) + " |")
 
 
 def exemplar_sets(pred: Predictor, shared: Path, fit_repeats: int, test_repeats: int,
