@@ -3,7 +3,7 @@
 crop) and against class means of the same features.
 
 ``python benchmarks/tool_id.py [--shared ../shared] [--fit-repeats 6] [--test-repeats 2]
-[--negatives 300] [--without SOURCE …] [--context box|crop]
+[--negatives 300] [--without SOURCE …] [--context box|crop] [--token-budget N]
 [--write checkpoints/demo/gaafdex_demo.tools.json]``
 
 Exemplar crops: synthetic cluttered scenes of every task–tool pair (``--fit-repeats`` each,
@@ -81,10 +81,15 @@ def box_tokens(pred: Predictor, images: list[np.ndarray]) -> list[np.ndarray]:
     return out
 
 
-def token_banks(rows: list[tuple[str, np.ndarray]]) -> dict[str, torch.Tensor]:
-    """Per label, every exemplar's tokens stacked."""
+def token_banks(rows: list[tuple[str, np.ndarray]], budget: int = 0
+                ) -> dict[str, torch.Tensor]:
+    """Per label, every exemplar's tokens stacked (``budget`` > 0: at most that many of each
+    exemplar's, a fixed random subset: what a shipped bank could hold)."""
+    rng = np.random.default_rng(0)
     by: dict[str, list[np.ndarray]] = {}
     for label, tok in rows:
+        if budget and len(tok) > budget:
+            tok = tok[np.sort(rng.choice(len(tok), budget, replace=False))]
         by.setdefault(label, []).append(tok)
     return {k: torch.from_numpy(np.concatenate(v).astype(np.float32)) for k, v in by.items()}
 
@@ -270,6 +275,8 @@ def main() -> None:
     ap.add_argument("--write", metavar="FILE.tools.json")
     ap.add_argument("--context", default=CONTEXTS[0], choices=CONTEXTS,
                     help="what a crop shows around the candidate (box: outside it filled)")
+    ap.add_argument("--token-budget", type=int, default=0, metavar="N",
+                    help="token kNN: at most N tokens of each exemplar crop (0: all)")
     ap.add_argument("--without", nargs="+", default=[], metavar="SOURCE",
                     help="leave these real sources out entirely (exemplars and cases)")
     args = ap.parse_args()
@@ -295,8 +302,10 @@ def main() -> None:
         fits[held_out, real_too] = (fit_classifier(emb, labels, backbone=pred.backbone_id,
                                                    sources=used, context=args.context),
                                     class_means(emb, labels),
-                                    token_banks([(lab, t) for _, lab, t in rows]),
-                                    token_banks([(lab, t) for _, lab, t in real_rows]))
+                                    token_banks([(lab, t) for _, lab, t in rows],
+                                                args.token_budget),
+                                    token_banks([(lab, t) for _, lab, t in real_rows],
+                                                args.token_budget))
         return fits[held_out, real_too]
 
     by_source: dict[str, list[dict]] = {}
