@@ -67,7 +67,7 @@ def gesture_text(proposal: GraspProposal | None, gesture_id: int | None) -> str:
     elif said.startswith("tool:"):
         came = f"**the tool, {said.split(':', 1)[1].strip()}**, by FAH's table"
     else:
-        came = "**given** with the request"
+        came = "**the request** (its gesture id)"
     if gesture_id is not None and gesture_id != proposal.grasp.gesture_id:
         return f"Gesture **changed by you**; the proposal's came from {came}"
     return f"Gesture from {came}"
