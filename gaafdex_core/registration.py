@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import functools
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -320,7 +320,10 @@ def register_tool(capture: RGBDCapture, mask: np.ndarray, tool: KnownTool, *,
                         time.perf_counter() - t0, cover, seen, ambiguous)
 
 
-def _turned_fits(tool: KnownTool, T: np.ndarray, refined: Any
+Refined = Callable[[np.ndarray], tuple[np.ndarray, float, float, float, float]]
+
+
+def _turned_fits(tool: KnownTool, T: np.ndarray, refined: Refined
                  ) -> Iterator[tuple[float, float, float, float]]:
     """The fits (fitness, rmse, free space, below the plane) refined from the mesh turned
     by k × 360° / :data:`AMBIGUITY_STEPS` about each principal axis, that end more than
@@ -332,9 +335,9 @@ def _turned_fits(tool: KnownTool, T: np.ndarray, refined: Any
             S = _turn(axis, 2 * np.pi * k / AMBIGUITY_STEPS, centre)
             if any(rotation_error_deg(T @ S, P) < AMBIGUITY_DEG for P in poses):
                 continue  # a symmetry's turn: the same shape, the same fit
-            T2, *scores = refined(T @ S)
+            T2, fitness, rmse, free, below = refined(T @ S)
             if all(rotation_error_deg(T2, P) > AMBIGUITY_DEG for P in poses):
-                yield tuple(scores)
+                yield fitness, rmse, free, below
 
 
 def rotation_error_deg(T_a: np.ndarray, T_b: np.ndarray) -> float:
