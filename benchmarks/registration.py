@@ -16,7 +16,9 @@ other candidate less than half on the tool (false trust: a piece of the tool spl
 not a non-tool); the share of the tool the candidate holds (visible); and for each task of
 the tool, on the tool's candidate, whether the map's peak lands on the GT region: the heads'
 map (``model``), the registered mesh's (``registered``), and their product (``fusion``: the
-registered map times the heads' map over its maximum). Synthetic data only.
+registered map times the heads' map over its maximum). Where a fit is ambiguous (a turned
+pose fits as well: not trusted), the report is printed twice, without the ambiguity check
+and with it: the search is the same, only the last check differs. Synthetic data only.
 
 ``python benchmarks/registration.py --lmo ../shared [--figure JPG]`` instead: the one real
 RGB-D capture with the mesh of an object in it that the project may tune on —
