@@ -4,6 +4,7 @@ crop) and against class means of the same features.
 
 ``python benchmarks/tool_id.py [--shared ../shared] [--fit-repeats 6] [--test-repeats 2]
 [--negatives 300] [--without SOURCE …] [--context box|crop] [--token-budget N]
+[--token-clusters K]
 [--write checkpoints/demo/gaafdex_demo.tools.json]``
 
 Exemplar crops: synthetic cluttered scenes of every task–tool pair (``--fit-repeats`` each,
@@ -81,17 +82,33 @@ def box_tokens(pred: Predictor, images: list[np.ndarray]) -> list[np.ndarray]:
     return out
 
 
-def token_banks(rows: list[tuple[str, np.ndarray]], budget: int = 0
+def centroids(x: torch.Tensor, k: int, iterations: int = 10) -> torch.Tensor:
+    """``k`` unit centroids of unit vectors ``x`` (spherical k-means from a fixed random
+    start; a cluster left empty keeps its centre)."""
+    g = torch.Generator().manual_seed(0)
+    c = x[torch.randperm(len(x), generator=g)[:k]].clone()
+    for _ in range(iterations):
+        nearest = torch.cat([(x[i:i + 8192] @ c.T).argmax(1) for i in range(0, len(x), 8192)])
+        sums = torch.zeros_like(c).index_add_(0, nearest, x)
+        kept = torch.bincount(nearest, minlength=k) > 0
+        c[kept] = torch.nn.functional.normalize(sums[kept], dim=1)
+    return c
+
+
+def token_banks(rows: list[tuple[str, np.ndarray]], budget: int = 0, clusters: int = 0
                 ) -> dict[str, torch.Tensor]:
     """Per label, every exemplar's tokens stacked (``budget`` > 0: at most that many of each
-    exemplar's, a fixed random subset: what a shipped bank could hold)."""
+    exemplar's, a fixed random subset; ``clusters`` > 0: at most that many centroids of a
+    label's tokens — what a shipped bank could hold)."""
     rng = np.random.default_rng(0)
     by: dict[str, list[np.ndarray]] = {}
     for label, tok in rows:
         if budget and len(tok) > budget:
             tok = tok[np.sort(rng.choice(len(tok), budget, replace=False))]
         by.setdefault(label, []).append(tok)
-    return {k: torch.from_numpy(np.concatenate(v).astype(np.float32)) for k, v in by.items()}
+    out = {k: torch.from_numpy(np.concatenate(v).astype(np.float32)) for k, v in by.items()}
+    return {k: centroids(v, clusters) if clusters and len(v) > clusters else v
+            for k, v in out.items()}
 
 
 def token_scores(tokens: list[np.ndarray], tool: str, banks: dict[str, torch.Tensor]
@@ -277,6 +294,8 @@ def main() -> None:
                     help="what a crop shows around the candidate (box: outside it filled)")
     ap.add_argument("--token-budget", type=int, default=0, metavar="N",
                     help="token kNN: at most N tokens of each exemplar crop (0: all)")
+    ap.add_argument("--token-clusters", type=int, default=0, metavar="K",
+                    help="token kNN: each label's tokens as at most K centroids (0: all)")
     ap.add_argument("--without", nargs="+", default=[], metavar="SOURCE",
                     help="leave these real sources out entirely (exemplars and cases)")
     args = ap.parse_args()
@@ -303,9 +322,9 @@ def main() -> None:
                                                    sources=used, context=args.context),
                                     class_means(emb, labels),
                                     token_banks([(lab, t) for _, lab, t in rows],
-                                                args.token_budget),
+                                                args.token_budget, args.token_clusters),
                                     token_banks([(lab, t) for _, lab, t in real_rows],
-                                                args.token_budget))
+                                                args.token_budget, args.token_clusters))
         return fits[held_out, real_too]
 
     by_source: dict[str, list[dict]] = {}
