@@ -73,11 +73,11 @@ def box_tokens(pred: Predictor, images: list[np.ndarray]) -> list[np.ndarray]:
     """Each image's block-9 keys (:func:`crop_tokens`, float16) of the tokens whose patch is
     mostly not the box context's fill (all of a crop without it)."""
     tok = crop_tokens(pred.backbone, images)
-    g = tok.shape[1]
+    g, p = tok.shape[1], pred.backbone.patch_size
     out = []
     for im, t in zip(images, tok, strict=True):
-        x = cv2.resize(im, (g * 14, g * 14), interpolation=cv2.INTER_AREA).astype(int)
-        shown = (np.abs(x - np.array(FILL_RGB)).sum(-1) > 3).reshape(g, 14, g, 14).mean((1, 3))
+        x = cv2.resize(im, (g * p, g * p), interpolation=cv2.INTER_AREA).astype(int)
+        shown = (np.abs(x - np.array(FILL_RGB)).sum(-1) > 3).reshape(g, p, g, p).mean((1, 3))
         out.append(t[shown >= 0.5].astype(np.float16))
     return out
 
