@@ -4,7 +4,7 @@ crop) and against class means of the same features.
 
 ``python benchmarks/tool_id.py [--shared ../shared] [--fit-repeats 6] [--test-repeats 2]
 [--negatives 300] [--without SOURCE …] [--context box|crop] [--token-budget N]
-[--token-clusters K]
+[--token-clusters K] [--fresh IMAGE_ID …]
 [--write checkpoints/demo/gaafdex_demo.tools.json]``
 
 Exemplar crops: synthetic cluttered scenes of every task–tool pair (``--fit-repeats`` each,
@@ -296,6 +296,8 @@ def main() -> None:
                     help="token kNN: at most N tokens of each exemplar crop (0: all)")
     ap.add_argument("--token-clusters", type=int, default=0, metavar="K",
                     help="token kNN: each label's tokens as at most K centroids (0: all)")
+    ap.add_argument("--fresh", nargs="+", default=[], metavar="IMAGE_ID",
+                    help="also a table of these images' questions alone (a rule's fresh test)")
     ap.add_argument("--without", nargs="+", default=[], metavar="SOURCE",
                     help="leave these real sources out entirely (exemplars and cases)")
     args = ap.parse_args()
@@ -332,6 +334,10 @@ def main() -> None:
         by_source.setdefault(r["source"], []).append(r)
     table("real, leave one source out (fitted on synthetic + the other sources)",
           by_source, fit)
+    if args.fresh:
+        fresh = {s: [r for r in rows if r["image"] in args.fresh] for s, rows in by_source.items()}
+        table(f"real, the fresh images' questions ({', '.join(args.fresh)}), leave one source "
+              "out", {s: rows for s, rows in fresh.items() if rows}, fit)
     synthetic_only = fit(None, real_too=False)
     table("real, fitted on synthetic crops alone", by_source, lambda _: synthetic_only)
     everything = fit(None)

@@ -29,7 +29,7 @@ def test_the_annotations_read_and_cover_the_tools_of_real_adapt():
     images = load_real_annotations(ANNOTATIONS)
     assert {obj.tool for im in images for obj in im.objects} == COVERED
     assert {im.source for im in images} == {"ycbv", "umd", "umd_ood", "gqcnn", "ego", "hope",
-                                            "lmo", "iit"}
+                                            "lmo", "iit", "epic", "doh"}
     # GQ-CNN's three clutter and three single-object scenes (.npy), the LM-O frame (.png)
     assert sum(im.depth is not None for im in images) == 7
     for im, obj, task in cases(images):
