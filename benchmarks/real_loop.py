@@ -5,10 +5,13 @@ train --corrections``), scored on real images they did not see.
 
 ``python benchmarks/real_loop.py [--shared ../shared] [--work DIR] [--mode loso curve ship]
 [--arms demo memory fine-tuned …] [--ks 0 5 10 20 all] [--seeds 0 1 2] [--epochs 3]
-[--lr 2e-4] [--weight 4] [--exo data/real/exocentric.json] [--synthetic] [--json OUT]``
+[--lr 2e-4] [--weight 4] [--exo data/real/exocentric.json] [--synthetic]
+[--memory-synthetic 4] [--json OUT]``
 
 - ``loso``: per source, the memory of (and the fine-tune on) the annotations of every other
-  source, scored on the source's images (leave one source out), against the demo;
+  source, scored on the source's images (leave one source out), against the demo (every
+  memory also holds ``--memory-synthetic`` synthetic crops of each synthetic pair, the
+  shipped memory's recipe: ``gaafdex real memory --synthetic 4``; 0: the real crops alone);
 - ``ship``: the ship rule's synthetic bounds (docs/real.md) for the demo and the demo
   fine-tuned on every annotation, each with and without the memory of every annotation;
 - ``curve``: the correction loop as a lab would run it — a scripted operator corrects K real
@@ -55,6 +58,7 @@ from gaafdex_core.data.real import (
 )
 from gaafdex_core.data.real_exo import load_real_exocentric, write_exocentric
 from gaafdex_core.data.synth.dataset import SELECTION_SEED, TEST_SEED, generate_dataset
+from gaafdex_core.data.synth.part_crops import synthetic_part_crops
 from gaafdex_core.evaluate import evaluate
 from gaafdex_core.evaluate_real import evaluate_images, summarise
 from gaafdex_core.export import export_labelled
@@ -125,6 +129,8 @@ def fine_tune_export(corrections: Path | None, run: Path, weak: Path, *, epochs:
 
 
 _DEMO: list[Predictor] = []  # one demo predictor for every memory run (its caches kept)
+#: the synthetic labelled crops every memory holds beside the real ones (``--memory-synthetic``)
+SYNTHETIC: list[Any] = []
 #: the checkpoint the fine-tunes start from and the "demo" arm scores (``--init``)
 START = [DEMO_CHECKPOINT]
 
@@ -139,8 +145,8 @@ def score(checkpoint: Path | None, images: Sequence[RealImage], shared: Path,
         pred = _DEMO[0]
     else:
         pred = Predictor(checkpoint, choose_by="task")
-    pred.part_memory = real_memory(memory, shared, pred.backbone,
-                                   pred.checkpoint.backbone) if memory else None
+    pred.part_memory = real_memory(memory, shared, pred.backbone, pred.checkpoint.backbone,
+                                   synthetic=SYNTHETIC) if memory else None
     rows = evaluate_images(pred, images, shared)
     return {"rows": rows, **summarise(rows)["all"]}
 
@@ -161,7 +167,7 @@ def synthetic(checkpoint: Path | None, work: Path, memory: Sequence[RealImage] =
         assert shared is not None
         pred = Predictor(checkpoint or START[0])
         pred.part_memory = real_memory(memory, shared, pred.backbone,
-                                       pred.checkpoint.backbone)
+                                       pred.checkpoint.backbone, synthetic=SYNTHETIC)
         maps, gts, held = [], [], 0
         for im in FAHDataset.load(test, need_train=False).test:
             rgb = read_color(im.path)
@@ -279,6 +285,8 @@ def main() -> None:
                     "these real exocentric photos (data/real/exocentric.json)")
     ap.add_argument("--synthetic", action="store_true",
                     help="curve: also score each run on the synthetic test split")
+    ap.add_argument("--memory-synthetic", type=int, default=4, metavar="S",
+                    help="synthetic crops of each synthetic pair in every memory (0: none)")
     ap.add_argument("--json", help="also write the results here")
     args = ap.parse_args()
     shared = Path(args.shared)
@@ -287,6 +295,8 @@ def main() -> None:
         START[0] = Path(args.init)
     images = load_real_annotations(ANNOTATIONS, shared)
     t0 = time.perf_counter()
+    if args.memory_synthetic:
+        SYNTHETIC[:] = synthetic_part_crops(args.memory_synthetic, scans=(SCAN,))
     weak = weak_data(work, args.weak_per_pair)
     if args.exo:
         weak = weak_with_exo(weak, Path(args.exo), shared, work)

@@ -89,11 +89,20 @@ def cmd_real_memory(args: argparse.Namespace) -> int:
     images = select_images(load_real_annotations(Path(args.annotations), shared),
                            Path(args.annotations), args.sources, args.images)
     name = load_checkpoint(args.checkpoint or DEMO_CHECKPOINT).backbone
+    synthetic = []
+    if args.synthetic:
+        from gaafdex_core.data.synth.part_crops import synthetic_part_crops
+        from gaafdex_core.data.synth.scanned import load_scan
+
+        for scan in args.scans:  # a bad YAML stops here, before anything is rendered
+            load_scan(scan)
+        synthetic = synthetic_part_crops(args.synthetic, scans=args.scans)
     memory = real_memory(images, shared, load_backbone(name, args.backbone_weights), name,
-                         device=args.device)
+                         synthetic=synthetic, device=args.device)
     path = memory.save(Path(args.out))
-    print(f"{path}: {memory.exemplars} exemplars of {len(memory.parts)} tool × task pairs "
-          f"from {len(images)} images (gaafdex predict … --part-memory {args.out})")
+    print(f"{path}: {memory.exemplars} exemplars ({len(synthetic)} synthetic) of "
+          f"{len(memory.parts)} tool × task pairs from {len(images)} images (gaafdex predict "
+          f"… --part-memory {args.out})")
     return 0
 
 
@@ -130,6 +139,11 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     memory.add_argument("--checkpoint", help="whose backbone (default: the demo checkpoint)")
     memory.add_argument("--backbone-weights", help="for a checkpoint trained on dino_vits16")
     memory.add_argument("--device", default="cpu", type=device, help="cpu | cuda | cuda:N")
+    memory.add_argument("--synthetic", type=positive_int, metavar="S",
+                        help="also S synthetic crops of each synthetic task–tool pair (ours; "
+                        "the shipped memory: 4, with the scanned drill)")
+    memory.add_argument("--scans", nargs="+", default=[], metavar="YAML",
+                        help="scanned tools among the synthetic crops' tools")
     exo = real_sub.add_parser("exo", help="the real exocentric photos (data/real/exocentric."
                               "json): each one's crop into a dataset's exocentric split, with "
                               "MediaPipe's landmarks beside it (docs/real.md)")

@@ -392,10 +392,15 @@ def labelled_crops(images: Sequence[RealImage], shared: str | Path) -> list[Any]
 
 
 def real_memory(images: Sequence[RealImage], shared: str | Path, backbone: Any,
-                backbone_name: str, *, device: str = "cpu") -> Any:
+                backbone_name: str, *, synthetic: Sequence[Any] = (), device: str = "cpu"
+                ) -> Any:
     """The part memory (:func:`~gaafdex_core.model.part_memory.build_part_memory`) of the
-    images' annotations (:func:`labelled_crops`), their sources recorded."""
+    images' annotations (:func:`labelled_crops`) and the ``synthetic`` labelled crops
+    (:func:`~gaafdex_core.data.synth.part_crops.synthetic_part_crops`), their sources
+    recorded."""
     from gaafdex_core.model.part_memory import build_part_memory
 
-    return build_part_memory(backbone, backbone_name, labelled_crops(images, shared),
-                             sources=[im.source for im in images], device=device)
+    sources = [im.source for im in images] + (["synthetic"] if synthetic else [])
+    return build_part_memory(backbone, backbone_name,
+                             labelled_crops(images, shared) + list(synthetic),
+                             sources=sources, device=device)

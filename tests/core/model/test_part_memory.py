@@ -144,3 +144,37 @@ def test_the_cli_refuses_a_missing_memory_in_one_line(tmp_path, capfd):
                  str(tmp_path / "none.safetensors")]) == 2
     err = capfd.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "none.safetensors" in err[0]
+
+
+def test_synthetic_crops_put_their_part_on_the_tool_and_join_the_memory(real_predictor, shared):
+    from gaafdex_core.data.real import real_memory
+    from gaafdex_core.data.synth.part_crops import synthetic_part_crops
+    from gaafdex_core.taxonomy import gesture_for
+
+    pairs = [("press", "drill"), ("grip", "scissors")]
+    crops = synthetic_part_crops(2, pairs=pairs)
+    assert sorted({(c.task, c.tool) for c in crops}) == sorted(pairs) and len(crops) == 4
+    for c in crops:
+        assert c.heatmap.shape == c.image.shape[:2] and c.gesture_id == gesture_for(c.task,
+                                                                                   c.tool)
+        v, u = np.unravel_index(int(np.argmax(c.heatmap)), c.heatmap.shape)
+        u0, v0, u1, v1 = c.object_box
+        assert u0 <= u < u1 and v0 <= v < v1  # the part lies on the tool
+    images = [im for im in load_real_annotations(ANNOTATIONS, shared) if im.id == "umd_knife_01"]
+    memory = real_memory(images, shared, real_predictor.backbone, "dinov2_vits14",
+                         synthetic=crops)
+    assert memory.sources == ("synthetic", "umd") and memory.exemplars == 2 + 4
+    assert set(memory.parts) == {("knife", "hold"), ("knife", "clamp"), *(
+        (tool, task) for task, tool in pairs)}
+
+
+def test_a_bad_scan_for_the_synthetic_crops_is_one_line_and_writes_nothing(shared, tmp_path,
+                                                                           capsys):
+    out = tmp_path / "parts.safetensors"
+    bad = tmp_path / "drill.yaml"
+    bad.write_text("tool: drill\nmesh: nowhere.obj\n")
+    assert main(["real", "memory", str(ANNOTATIONS), "--shared", str(shared), "--out",
+                 str(out), "--images", "umd_knife_01", "--synthetic", "1", "--scans",
+                 str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "drill.yaml" in err[0] and not out.exists()
