@@ -18,8 +18,8 @@ train --corrections``), scored on real images they did not see.
   captures (their annotations written as corrected records, as the app's export holds them:
   the tool's crop, the region as the heatmap, the pair's gesture), the memory is built of
   them (and the demo fine-tuned on them), scored on held-out images: a third of each
-  source's images per seed, K of the rest corrected, K = 0 the demo itself. Mean and spread
-  over ``--seeds``.
+  source's images per seed, K of the rest corrected, K = 0 the demo itself (and a memory of
+  the synthetic crops alone, where there are any). Mean and spread over ``--seeds``.
 
 Each fine-tune starts from the demo, with its own recipe (its ``train_config``), a weak
 synthetic set beside the corrections (``--weak-per-pair`` per pair, cluttered real-look with
@@ -136,9 +136,11 @@ START = [DEMO_CHECKPOINT]
 
 
 def score(checkpoint: Path | None, images: Sequence[RealImage], shared: Path,
-          memory: Sequence[RealImage] = ()) -> dict[str, Any]:
+          memory: Sequence[RealImage] = (), *, synthetic_alone: bool = False
+          ) -> dict[str, Any]:
     """The box columns of the real validation on ``images``: the demo when ``checkpoint`` is
-    None, with a part memory of ``memory``'s annotations when given."""
+    None, with a part memory of ``memory``'s annotations (and :data:`SYNTHETIC`) when given,
+    or of :data:`SYNTHETIC` alone (``synthetic_alone``)."""
     if checkpoint is None:
         if not _DEMO:
             _DEMO.append(Predictor(START[0], choose_by="task"))
@@ -146,7 +148,7 @@ def score(checkpoint: Path | None, images: Sequence[RealImage], shared: Path,
     else:
         pred = Predictor(checkpoint, choose_by="task")
     pred.part_memory = real_memory(memory, shared, pred.backbone, pred.checkpoint.backbone,
-                                   synthetic=SYNTHETIC) if memory else None
+                                   synthetic=SYNTHETIC) if memory or synthetic_alone else None
     rows = evaluate_images(pred, images, shared)
     return {"rows": rows, **summarise(rows)["all"]}
 
@@ -221,6 +223,9 @@ def run_curve(images: list[RealImage], shared: Path, work: Path, weak: Path,
         for k in args.ks:
             n = len(pool) if k == "all" else int(k)
             arms: dict[str, Any] = {"memory": score(None, held, shared, memory=pool[:n])}
+            if n == 0 and SYNTHETIC:  # before any correction, the synthetic crops alone
+                arms["memory of the synthetic crops alone"] = score(None, held, shared,
+                                                                    synthetic_alone=True)
             if "fine-tuned" in args.arms:
                 ck = None if n == 0 else fine_tune(pool[:n], shared, work, weak,
                                                    f"curve_s{seed}_k{n}", epochs=args.epochs,
