@@ -56,7 +56,7 @@ from gaafdex_core.confidence import (
 )
 from gaafdex_core.data.real import load_real_annotations, real_memory
 from gaafdex_core.data.synth.dataset import generate_scenes
-from gaafdex_core.data.synth.part_crops import synthetic_part_crops
+from gaafdex_core.data.synth.part_crops import SHIPPED_PER_PAIR, synthetic_part_crops
 from gaafdex_core.evaluate_real import QUESTION, distinct, evaluate_images
 from gaafdex_core.model.checkpoint import DEMO_CHECKPOINT
 from gaafdex_core.objects import objects_or_none
@@ -64,9 +64,6 @@ from gaafdex_core.predict import Predictor
 from gaafdex_core.taxonomy import gesture_for
 
 ANNOTATIONS = Path(__file__).parents[1] / "data" / "real" / "annotations.json"
-SCAN = str(Path(__file__).with_name("scans") / "ycb_035_power_drill.yaml")
-#: the real rows' second opinion holds these synthetic crops per pair, as the shipped memory
-MEMORY_SYNTHETIC = 4
 ON_PART = 0.3  # the scripted operator's (gaafdex_app.scripted.ON_PART)
 FIT_SEED, TEST_SEED, POOL_SEED, HELD_SEED = 5100, 5200, 5300, 5400
 BUDGETS = (20, 10, 50)  # K = 20 first: the acceptance's, with several seeds
@@ -118,9 +115,11 @@ def synthetic_rows(predictor: Predictor, folders: list[Path], *, tools: bool = T
 def real_rows(predictor: Predictor, shared: Path) -> list[dict[str, Any]]:
     """The real validation's rows in both modes (box: the model's own gesture, each instance;
     tool named: the object chosen, the gesture the tool's, once per image × tool × task)."""
+    from real_loop import SCAN
+
     images = load_real_annotations(ANNOTATIONS, shared)
     rows, own = [], predictor.opinion
-    synthetic = synthetic_part_crops(MEMORY_SYNTHETIC, scans=(SCAN,))  # as the shipped memory
+    synthetic = synthetic_part_crops(SHIPPED_PER_PAIR, scans=(SCAN,))  # as the shipped memory
     for source in sorted({im.source for im in images}):  # the memory without the source
         others = [im for im in images if im.source != source]
         predictor.opinion = real_memory(others, shared, predictor.backbone,

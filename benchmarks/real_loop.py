@@ -58,7 +58,7 @@ from gaafdex_core.data.real import (
 )
 from gaafdex_core.data.real_exo import load_real_exocentric, write_exocentric
 from gaafdex_core.data.synth.dataset import SELECTION_SEED, TEST_SEED, generate_dataset
-from gaafdex_core.data.synth.part_crops import synthetic_part_crops
+from gaafdex_core.data.synth.part_crops import SHIPPED_PER_PAIR, synthetic_part_crops
 from gaafdex_core.evaluate import evaluate
 from gaafdex_core.evaluate_real import evaluate_images, summarise
 from gaafdex_core.export import export_labelled
@@ -290,7 +290,7 @@ def main() -> None:
                     "these real exocentric photos (data/real/exocentric.json)")
     ap.add_argument("--synthetic", action="store_true",
                     help="curve: also score each run on the synthetic test split")
-    ap.add_argument("--memory-synthetic", type=int, default=4, metavar="S",
+    ap.add_argument("--memory-synthetic", type=int, default=SHIPPED_PER_PAIR, metavar="S",
                     help="synthetic crops of each synthetic pair in every memory (0: none)")
     ap.add_argument("--json", help="also write the results here")
     args = ap.parse_args()

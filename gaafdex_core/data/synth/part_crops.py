@@ -18,6 +18,8 @@ from gaafdex_core.export import LabelledCrop
 
 #: the scenes' seed (the rule's run, docs/real.md)
 SEED = 7171
+#: the crops of each pair that the shipped memory holds (``--synthetic 4``, docs/real.md)
+SHIPPED_PER_PAIR = 4
 
 
 def synthetic_part_crops(per_pair: int, *, seed: int = SEED, clutter: tuple[int, int] = (2, 6),
